@@ -1,0 +1,72 @@
+"""Time of all export products for a 1920×1080 camera, beside a plain numpy thesis-model map.
+
+Products: range, near/far (corner grid), bearing, range σ from an 8-parameter covariance, and the
+compact bearing model fit. JIT compilation is timed separately (first call) from the warm run.
+The peer is the thesis's flat-sea model written per pixel in plain (vectorised) numpy, as a user
+of the thesis would, computing only range and bearing — far less than the products above.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def _camera():
+    from seaeye_calib.geometry import Camera
+    return Camera.make("LENSMODEL_OPENCV5", [935.0, 935.0, 959.5, 539.5, -0.06, 0.015, 1e-4, -1e-4, 0.0],
+                       (1920, 1080), height_m=30.0, pitch_deg=-4.0, roll_deg=0.3, yaw_deg=2.0)
+
+
+COV = {"parameters": ["f", "cx", "cy", "k1", "k2", "height", "pitch", "roll"],
+       "matrix": np.diag([1.0, 0.5, 0.5, 1e-5, 1e-6, 0.01, 1e-4, 1e-4]).tolist()}
+
+
+def thesis_numpy(w, h, hfov_deg, vfov_deg, height_m, pitch_deg):
+    """The thesis's map (seed eq. 6–14) in plain numpy: d = h / tan β, sideways d / cos α."""
+    f_h = (w / 2) / np.tan(np.radians(hfov_deg) / 2)
+    f_v = (h / 2) / np.tan(np.radians(vfov_deg) / 2)
+    u, v = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+    alpha = np.arctan((u - (w - 1) / 2) / f_h)
+    beta = -np.radians(pitch_deg) + np.arctan((v - (h - 1) / 2) / f_v)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.where(beta > 0, height_m / np.tan(beta), np.nan) / np.cos(alpha)
+    return d.astype(np.float32), np.degrees(alpha).astype(np.float32)
+
+
+def _best(f, n=3):
+    ts = []
+    for _ in range(n):
+        t = time.perf_counter()
+        f()
+        ts.append(time.perf_counter() - t)
+    return min(ts)
+
+
+def run():
+    from seaeye_calib.products import compute_products, fit_bearing_model
+
+    cam = _camera()
+
+    def products(cov):
+        p = compute_products(cam, cov)
+        fit_bearing_model(p.bearing_deg, np.isfinite(p.range_m), 959.5, 539.5)
+        return p
+
+    t0 = time.perf_counter()
+    products(COV)
+    t_first = time.perf_counter() - t0
+    t_warm = _best(lambda: products(COV))
+    t_no_sigma = _best(lambda: compute_products(cam, None))
+    t_peer = _best(lambda: thesis_numpy(1920, 1080, 91.6, 60.0, 30.0, -4.0))
+    return [
+        {"figure": "all products 1920×1080 (warm, incl. σ and bearing model)", "value": t_warm * 1e3, "unit": "ms",
+         "goal": "< 50 ms", "ok": t_warm < 0.05, "peer": "thesis map, plain numpy", "peer_value": t_peer * 1e3,
+         "ratio": t_peer / t_warm},
+        {"figure": "range+near/far+bearing 1920×1080 (warm, no σ)", "value": t_no_sigma * 1e3, "unit": "ms",
+         "goal": None, "ok": None, "peer": "thesis map, plain numpy", "peer_value": t_peer * 1e3,
+         "ratio": t_peer / t_no_sigma},
+        {"figure": "first call (JIT compile + run)", "value": t_first, "unit": "s", "goal": None, "ok": None,
+         "peer": None, "peer_value": None, "ratio": None},
+    ]

@@ -1,0 +1,3 @@
+from seaeye_calib.cli import main
+
+raise SystemExit(main())

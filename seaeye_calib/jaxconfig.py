@@ -1,0 +1,21 @@
+"""JAX set-up shared by the library and the CLI: float64 everywhere, persistent compilation cache.
+
+Imported by ``seaeye_calib/__init__.py`` so that every entry point gets the same numerics. float64
+matters: near the horizon a 1e-7 rad error in depression is metres of range.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_platforms", os.environ.get("JAX_PLATFORMS", "cpu"))
+
+_cache = os.environ.get("SEAEYE_JAX_CACHE", str(Path.home() / ".cache" / "seaeye_calib" / "jax"))
+if _cache and _cache.lower() != "off":
+    jax.config.update("jax_compilation_cache_dir", _cache)
+    # small functions compile fast; caching every one of them costs more than it saves
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)

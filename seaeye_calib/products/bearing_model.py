@@ -1,0 +1,106 @@
+"""A compact bearing model: relative bearing as a rational function of the pixel, with its max error.
+
+For systems that want a formula instead of a W×H map. With normalised pixel coordinates
+x = (u − cx) / W and y = (v − cy) / H (cx, cy: the lens's principal point),
+
+    bearing_deg(u, v) = degrees(atan2(P(x, y), Q(x, y))),
+    P = Σ_k p_k x^{i_k} y^{j_k}  (i + j ≤ degree),   Q = 1 + Σ_k q_k x^{i_k} y^{j_k}  (1 ≤ i + j ≤ degree).
+
+Why rational: for a pinhole camera pitched by θ, tan(bearing) = x' / (cos θ − y' sin θ) exactly, a
+ratio of polynomials; lens distortion adds smooth polynomial corrections. A plain polynomial of
+the bearing needs far more terms for the same error (degree 7: 0.3° on the thesis camera, against
+0.001° for this form). Fitted by linear least squares on P − tan(b)·(Q − 1) = tan(b) over the pixels
+that see the sea (where a bearing is used with a range). The degree is the smallest, up to
+``max_degree``, whose maximum error over those pixels is within ``tolerance_deg``; the model states
+that maximum error (and the RMS), measured on every such pixel, so a user knows what the formula
+costs against the map.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def _exponents(degree, *, constant=True):
+    return tuple((i, t - i) for t in range(0 if constant else 1, degree + 1) for i in range(t, -1, -1))
+
+
+def _monomials(x, y, exps):
+    return np.stack([x ** i * y ** j for i, j in exps], axis=-1)
+
+
+@dataclass(frozen=True)
+class BearingModel:
+    degree: int
+    p: tuple[float, ...]   # coefficients of P, exponents _exponents(degree)
+    q: tuple[float, ...]   # coefficients of Q − 1, exponents _exponents(degree, constant=False)
+    cx: float
+    cy: float
+    width: int
+    height: int
+    max_error_deg: float
+    rms_error_deg: float
+
+    def __call__(self, u, v):
+        """Bearing (deg) at pixels u, v (arrays broadcast)."""
+        x = (np.asarray(u, float) - self.cx) / self.width
+        y = (np.asarray(v, float) - self.cy) / self.height
+        P = _monomials(x, y, _exponents(self.degree)) @ np.asarray(self.p)
+        Q = 1.0 + _monomials(x, y, _exponents(self.degree, constant=False)) @ np.asarray(self.q)
+        return np.degrees(np.arctan2(P, Q))
+
+    def to_dict(self) -> dict:
+        return {"kind": "rational2d",
+                "formula": "bearing_deg = degrees(atan2(P, Q)); x = (u - cx) / width, y = (v - cy) / height; "
+                           "P = sum_k p[k] * x**i_k * y**j_k over p_exponents; "
+                           "Q = 1 + sum_k q[k] * x**i_k * y**j_k over q_exponents",
+                "degree": self.degree, "cx": self.cx, "cy": self.cy, "width": self.width, "height": self.height,
+                "p_exponents": [list(e) for e in _exponents(self.degree)], "p": list(self.p),
+                "q_exponents": [list(e) for e in _exponents(self.degree, constant=False)], "q": list(self.q),
+                "max_error_deg": self.max_error_deg, "rms_error_deg": self.rms_error_deg,
+                "fitted_over": "pixels below the horizon (that see the sea)"}
+
+    @staticmethod
+    def from_dict(d: dict) -> "BearingModel":
+        return BearingModel(degree=int(d["degree"]), p=tuple(float(c) for c in d["p"]),
+                            q=tuple(float(c) for c in d["q"]), cx=float(d["cx"]), cy=float(d["cy"]),
+                            width=int(d["width"]), height=int(d["height"]),
+                            max_error_deg=float(d["max_error_deg"]), rms_error_deg=float(d["rms_error_deg"]))
+
+
+def fit_bearing_model(bearing_deg: np.ndarray, mask: np.ndarray, cx: float, cy: float, *,
+                      tolerance_deg: float = 0.01, max_degree: int = 7, max_samples: int = 40_000,
+                      seed: int = 0) -> BearingModel:
+    """Fit the rational model to ``bearing_deg`` (H×W) over ``mask`` (True = use the pixel).
+
+    The fit uses at most ``max_samples`` pixels (a seeded random subset); the error is measured over
+    every masked pixel, which also exposes a pole of Q inside the field (such a degree is not chosen).
+    """
+    h, w = bearing_deg.shape
+    vv, uu = np.nonzero(mask & np.isfinite(bearing_deg) & (np.abs(bearing_deg) < 89.0))
+    if uu.size < 100:
+        raise ValueError("too few sea pixels to fit a bearing model")
+    b_all = bearing_deg[vv, uu].astype(float)
+    x_all, y_all = (uu - cx) / w, (vv - cy) / h
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(uu.size, size=min(max_samples, uu.size), replace=False)
+    t = np.tan(np.radians(b_all[pick]))
+    best = None
+    for degree in range(1, max_degree + 1):
+        ep, eq = _exponents(degree), _exponents(degree, constant=False)
+        A = np.concatenate([_monomials(x_all[pick], y_all[pick], ep),
+                            -t[:, None] * _monomials(x_all[pick], y_all[pick], eq)], axis=1)
+        coef, *_ = np.linalg.lstsq(A, t, rcond=None)
+        model = BearingModel(degree=degree, p=tuple(float(c) for c in coef[:len(ep)]),
+                             q=tuple(float(c) for c in coef[len(ep):]), cx=float(cx), cy=float(cy),
+                             width=int(w), height=int(h), max_error_deg=0.0, rms_error_deg=0.0)
+        err = np.abs(model(uu, vv) - b_all)
+        model = BearingModel(**{**model.__dict__, "max_error_deg": float(err.max()),
+                                "rms_error_deg": float(np.sqrt(np.mean(err ** 2)))})
+        if best is None or model.max_error_deg < best.max_error_deg:
+            best = model
+        if model.max_error_deg <= tolerance_deg:
+            break
+    return best

@@ -1,0 +1,52 @@
+"""Shared fixtures: the real reference data folder, and cameras of the two presets."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import seaeye_calib  # noqa: F401  (float64 JAX before any test touches jax)
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = Path(os.environ.get("SEAEYE_SHARED_DATA", REPO.parent / "shared" / "data"))
+
+# Lens parameter sets spanning what the toolkit meets: the thesis SD camera (strong barrel), a
+# milder full-HD lens, and a real mrcal OPENCV8 calibration (rational, 6016×4016).
+LENSES = {
+    "LENSMODEL_PINHOLE": (np.array([499.0, 501.0, 351.5, 287.5]), (704, 576)),
+    "LENSMODEL_OPENCV4": (np.array([499.0, 501.0, 350.2, 289.1, -0.22, 0.04, 8e-4, -5e-4]), (704, 576)),
+    "LENSMODEL_OPENCV5": (np.array([935.0, 936.0, 961.3, 538.2, -0.08, 0.02, 3e-4, 2e-4, -0.004]), (1920, 1080)),
+    "LENSMODEL_OPENCV8": (np.array([2073.872915, 2077.452267, 3004.686823, 1997.377253, 0.4791613797,
+                                    0.0266824914, 4.398264387e-05, -1.180073913e-05, 8.959722542e-05,
+                                    0.7666912469, 0.09633561231, 0.001407513313]), (6016, 4016)),
+}
+
+
+def shared(*parts) -> Path:
+    p = SHARED_DATA.joinpath(*parts)
+    if not p.exists():
+        pytest.skip(f"shared reference data not found: {p}")
+    return p
+
+
+@pytest.fixture(scope="session")
+def thesis_camera():
+    from seaeye_calib.camera_file import read_camera
+    return read_camera(REPO / "examples" / "thesis_camera.json").camera
+
+
+@pytest.fixture(scope="session")
+def fullhd_camera():
+    from seaeye_calib.geometry import Camera
+    return Camera.make("LENSMODEL_OPENCV5", [935.0, 935.0, 959.5, 539.5, -0.06, 0.015, 1e-4, -1e-4, 0.0],
+                       (1920, 1080), height_m=30.0, pitch_deg=-4.0, roll_deg=0.3, yaw_deg=2.0)
+
+
+def field_pixels(imagersize, n, seed=0, margin=0.0):
+    """n random pixels spanning the whole image (centres of edge pixels included)."""
+    w, h = imagersize
+    rng = np.random.default_rng(seed)
+    return np.c_[rng.uniform(-0.5 + margin, w - 0.5 - margin, n), rng.uniform(-0.5 + margin, h - 0.5 - margin, n)]

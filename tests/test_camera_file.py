@@ -1,0 +1,133 @@
+"""camera.json / INIT / .cameramodel reading and writing, against mrcal itself and the real models."""
+
+from __future__ import annotations
+
+import json
+
+import mrcal
+import numpy as np
+import pytest
+
+from conftest import REPO, field_pixels, shared
+from seaeye_calib.camera_file import (camera_to_dict, read_camera, read_cameramodel, read_init, write_camera,
+                                      write_cameramodel)
+from seaeye_calib.errors import CameraFileError
+from seaeye_calib.geometry import lens
+
+
+def _example():
+    return json.loads((REPO / "examples" / "thesis_camera.json").read_text())
+
+
+def test_example_is_the_thesis_setup():
+    c = read_camera(REPO / "examples" / "thesis_camera.json").camera
+    assert c.imagersize == (704, 576) and float(c.height_m) == 30.0
+    assert np.degrees(float(c.pitch_rad)) == pytest.approx(-15.0)
+    fx, fy = np.asarray(c.intrinsics[:2])
+    assert 2 * np.degrees(np.arctan(352 / fx)) == pytest.approx(82.0, abs=0.01)
+    assert 2 * np.degrees(np.arctan(288 / fy)) == pytest.approx(60.0, abs=0.01)
+    assert float(c.intrinsics[4]) == pytest.approx(-0.2)
+
+
+def test_json_round_trip(tmp_path):
+    cf = read_camera(REPO / "examples" / "thesis_camera.json")
+    write_camera(tmp_path / "c.json", cf)
+    again = read_camera(tmp_path / "c.json")
+    assert camera_to_dict(again) == camera_to_dict(cf)
+    assert camera_to_dict(cf)["covariance"]["parameters"][0] == "f"
+
+
+def test_init_with_fov(tmp_path):
+    d = {"imagersize": [704, 576], "hfov_deg": 82.0, "vfov_deg": 60.0,
+         "mount": {"height_m": 31.0, "pitch_deg": -14.0}}
+    (tmp_path / "init.json").write_text(json.dumps(d))
+    c = read_init(tmp_path / "init.json").camera
+    assert c.lensmodel == "LENSMODEL_OPENCV5"
+    np.testing.assert_allclose(np.asarray(c.intrinsics[:4]),
+                               [352 / np.tan(np.radians(41)), 288 / np.tan(np.radians(30)), 351.5, 287.5])
+    assert np.all(np.asarray(c.intrinsics[4:]) == 0)
+    with pytest.raises(CameraFileError, match="format"):
+        read_camera(tmp_path / "init.json")  # a camera.json must say its format and intrinsics
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda d: d.pop("imagersize"), "imagersize"),
+    (lambda d: d.update(lensmodel="LENSMODEL_CAHVORE"), "unknown lens model"),
+    (lambda d: d.update(intrinsics=[1.0, 2.0]), "takes a list of 9"),
+    (lambda d: d["mount"].update(height_m=-3.0), r"mount.height_m.*must be >"),
+    (lambda d: d["mount"].pop("pitch_deg"), "mount.pitch_deg"),
+    (lambda d: d["mount"].update(pitch_deg="down"), "expected a finite number"),
+    (lambda d: d.update(format="other/2"), "format"),
+    (lambda d: d["covariance"].update(matrix=[[1.0]]), "covariance.matrix"),
+    (lambda d: d["covariance"]["parameters"].__setitem__(0, "zoom"), "unknown parameter 'zoom'"),
+    (lambda d: d["earth"].update(refraction_k=1.5), "earth.refraction_k"),
+])
+def test_bad_camera_json_names_the_problem(tmp_path, edit, match):
+    d = _example()
+    edit(d)
+    p = tmp_path / "bad.json"
+    p.write_text(json.dumps(d))
+    with pytest.raises(CameraFileError, match=match) as e:
+        read_camera(p)
+    assert str(p) in str(e.value)
+
+
+@pytest.mark.parametrize("text, match", [("{", "not valid JSON"), ("[1, 2]", "JSON object"), ("", "not valid JSON")])
+def test_malformed_json(tmp_path, text, match):
+    p = tmp_path / "c.json"
+    p.write_text(text)
+    with pytest.raises(CameraFileError, match=match):
+        read_camera(p)
+
+
+@pytest.mark.parametrize("fov", [180.0, 0.0, -5.0, 200.0])
+def test_impossible_fov(tmp_path, fov):
+    p = tmp_path / "init.json"
+    p.write_text(json.dumps({"imagersize": [704, 576], "hfov_deg": fov, "mount": {"height_m": 30, "pitch_deg": -15}}))
+    with pytest.raises(CameraFileError, match="hfov_deg"):
+        read_init(p)
+
+
+@pytest.mark.parametrize("name", ["opencv8-0.cameramodel", "opencv8-1.cameramodel"])
+def test_real_mrcal_models_import_project_and_export(tmp_path, name):
+    path = shared("mrcal", name)
+    ref = mrcal.cameramodel(str(path))
+    cf = read_cameramodel(path)
+    c = cf.camera
+    assert c.lensmodel == "LENSMODEL_OPENCV8" and c.imagersize == (6016, 4016)
+    assert cf.extra["mount_from"] == "placeholder"  # a lab chessboard frame is not a ship mount
+    # identical projection over the field
+    q = field_pixels(c.imagersize, 3000, seed=7)
+    v = mrcal.unproject(q, *ref.intrinsics(), normalize=True)
+    q_jax = np.asarray(lens.project(v, c.lensmodel, c.intrinsics))
+    np.testing.assert_allclose(q_jax, mrcal.project(v, *ref.intrinsics()), atol=1e-9, rtol=0)
+    # and back to an equal .cameramodel
+    write_cameramodel(tmp_path / "out.cameramodel", cf)
+    back = mrcal.cameramodel(str(tmp_path / "out.cameramodel"))
+    assert back.intrinsics()[0] == ref.intrinsics()[0]
+    np.testing.assert_array_equal(back.intrinsics()[1], ref.intrinsics()[1])
+    np.testing.assert_array_equal(back.imagersize(), ref.imagersize())
+    np.testing.assert_array_equal(back.valid_intrinsics_region(), ref.valid_intrinsics_region())
+
+
+def test_seaeye_cameramodel_round_trip_keeps_the_mount(tmp_path):
+    cf = read_camera(REPO / "examples" / "thesis_camera.json")
+    d = _example()
+    d["mount"].update(roll_deg=1.5, yaw_deg=-7.0)
+    (tmp_path / "c.json").write_text(json.dumps(d))
+    cf = read_camera(tmp_path / "c.json")
+    write_camera(tmp_path / "c.cameramodel", cf)
+    m = mrcal.cameramodel(str(tmp_path / "c.cameramodel"))
+    # mrcal's own transform puts the camera 30 m above the sea-level frame, looking 15° down
+    centre = mrcal.transform_point_rt(m.rt_ref_cam(), np.zeros(3))
+    np.testing.assert_allclose(centre, [0, 0, -30.0], atol=1e-6)
+    back = read_camera(tmp_path / "c.cameramodel")
+    for k, v in d["mount"].items():
+        assert camera_to_dict(back)["mount"][k] == pytest.approx(v, abs=1e-6)
+
+
+def test_bad_cameramodel(tmp_path):
+    p = tmp_path / "x.cameramodel"
+    p.write_text("{ 'lensmodel': 'LENSMODEL_OPENCV5', 'intrinsics': [1, 2] }")
+    with pytest.raises(CameraFileError, match="cameramodel"):
+        read_camera(p)

@@ -1,0 +1,174 @@
+"""`seaeye export`: every product re-read by an independent reader and checked against the geometry."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import cv2
+import jax.numpy as jnp
+import mrcal
+import numpy as np
+import pytest
+
+from conftest import REPO
+from seaeye_calib.cli import main
+from seaeye_calib.geometry import Camera, pixel_to_range_bearing
+from seaeye_calib.products import compute_products, range_bearing_sigma
+from seaeye_calib.products.bearing_model import BearingModel
+
+EXAMPLE = REPO / "examples" / "thesis_camera.json"
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    out = tmp_path_factory.mktemp("export")
+    frame = np.full((576, 704, 3), 90, np.uint8)
+    cv2.imwrite(str(out / "frame.png"), frame)
+    assert main(["export", str(EXAMPLE), "-o", str(out / "p"), "--frame", str(out / "frame.png")]) == 0
+    return out / "p"
+
+
+@pytest.fixture(scope="module")
+def products(thesis_camera):
+    from seaeye_calib.camera_file import read_camera
+    cf = read_camera(EXAMPLE)
+    return cf, compute_products(cf.camera, cf.covariance)
+
+
+def test_npz_equals_in_memory_products(exported, products):
+    _, p = products
+    z = np.load(exported / "range.npz")
+    assert set(z.files) == {"range_m", "range_near_m", "range_far_m", "range_sigma_m", "bearing_deg"}
+    for k, a in p.arrays().items():
+        assert z[k].dtype == np.float32 and z[k].shape == (576, 704)
+        np.testing.assert_array_equal(z[k], a)
+
+
+def test_tiff_and_csv_read_back(exported, products):
+    _, p = products
+    for name, arr in [("range_m", p.range_m), ("bearing_deg", p.bearing_deg)]:
+        t = cv2.imread(str(exported / f"{name}.tif"), cv2.IMREAD_UNCHANGED)
+        assert t.dtype == np.float32
+        np.testing.assert_array_equal(t, arr)
+    c = np.loadtxt(exported / "range_m.csv", delimiter=",")
+    assert c.shape == (576, 704)
+    np.testing.assert_allclose(c, p.range_m, atol=5e-4, rtol=1e-6, equal_nan=True)
+
+
+def test_cameramodel_and_metadata(exported, products):
+    cf, _ = products
+    m = mrcal.cameramodel(str(exported / "camera.cameramodel"))
+    assert m.intrinsics()[0] == cf.camera.lensmodel
+    np.testing.assert_allclose(m.intrinsics()[1], np.asarray(cf.camera.intrinsics))
+    meta = json.loads((exported / "products.json").read_text())
+    assert meta["units"]["range_m"] == "m" and meta["shape"] == [576, 704]
+    assert "NaN" in meta["conventions"]["range_m"]
+    assert {"range.npz", "range_m.tif", "bearing_deg.tif", "range_m.csv", "camera.cameramodel",
+            "range_rings.png"} <= set(meta["files"])
+    png = cv2.imread(str(exported / "range_rings.png"))
+    assert png is not None and png.shape[0] > 300
+
+
+def test_range_values_are_the_geometry(products):
+    cf, p = products
+    cam = cf.camera
+    rng = np.random.default_rng(0)
+    uv = np.c_[rng.integers(0, 704, 500), rng.integers(0, 576, 500)]
+    s, b = (np.asarray(x) for x in pixel_to_range_bearing(cam, jnp.asarray(uv, float)))
+    got = p.range_m[uv[:, 1], uv[:, 0]]
+    fin = np.isfinite(s)
+    np.testing.assert_allclose(got[fin], s[fin].astype(np.float32))
+    assert np.all(np.isnan(got[~fin]))
+    np.testing.assert_allclose(p.bearing_deg[uv[:, 1], uv[:, 0]], np.degrees(b).astype(np.float32), atol=1e-5)
+
+
+def test_near_far_bracket_the_range(products):
+    _, p = products
+    fin = np.isfinite(p.range_m)
+    assert np.all(p.range_near_m[fin] <= p.range_m[fin]) and np.all(p.range_m[fin] <= p.range_far_m[fin])
+    # the footprint of a pixel just below the horizon reaches it: far is +inf there
+    assert np.isinf(p.range_far_m[fin]).any()
+    # at 1 km one pixel is a few per cent of range (DESIGN §4 table, f≈499): the interval is that wide
+    v, u = int(np.nanargmin(np.abs(p.range_m[:, 352] - 1000.0))), 352
+    width = (p.range_far_m[v, u] - p.range_near_m[v, u]) / p.range_m[v, u]
+    assert 0.05 < float(width) < 0.2
+
+
+def test_sigma_matches_finite_difference_propagation(products):
+    cf, p = products
+    cam, cov = cf.camera, cf.covariance
+    from seaeye_calib.geometry.parameters import get_params, with_params
+    names = cov["parameters"]
+    S = np.asarray(cov["matrix"])
+    q = jnp.array([400.0, 230.0])
+    p0 = np.asarray(get_params(cam, names))
+    g = []
+    for i in range(len(names)):
+        e = np.zeros_like(p0)
+        e[i] = 1e-6 * max(1.0, abs(p0[i]))
+        f = lambda x: float(pixel_to_range_bearing(with_params(cam, names, jnp.asarray(x)), q)[0])
+        g.append((f(p0 + e) - f(p0 - e)) / (2 * e[i]))
+    g = np.array(g)
+    sig_fd = np.sqrt(g @ S @ g)
+    sig, _ = range_bearing_sigma(cam, cov, q)
+    assert float(sig) == pytest.approx(sig_fd, rel=1e-4)
+    # the map factors σ through the ray depression and interpolates the smooth part (heatmap.py)
+    assert float(p.range_sigma_m[230, 400]) == pytest.approx(sig_fd, rel=1e-3)
+
+
+def test_sigma_map_equals_exact_propagation_everywhere(products):
+    cf, p = products
+    rng = np.random.default_rng(1)
+    uv = np.c_[rng.integers(0, 704, 3000), rng.integers(0, 576, 3000)]
+    exact, _ = range_bearing_sigma(cf.camera, cf.covariance, jnp.asarray(uv, float))
+    exact = np.asarray(exact)
+    got = p.range_sigma_m[uv[:, 1], uv[:, 0]]
+    fin = np.isfinite(exact)
+    assert fin.sum() > 1000 and np.array_equal(np.isfinite(got), fin)
+    rel = np.abs(got[fin] / exact[fin] - 1)
+    assert rel.max() < 5e-3 and np.median(rel) < 5e-4
+
+
+def test_sigma_is_nan_without_covariance():
+    cam = Camera.make("LENSMODEL_PINHOLE", [200.0, 200.0, 79.5, 59.5], (160, 120), height_m=20.0, pitch_deg=-10.0)
+    p = compute_products(cam, None)
+    assert np.all(np.isnan(p.range_sigma_m)) and any("no covariance" in n for n in p.notes)
+
+
+def test_bearing_model_states_its_max_error(exported, products):
+    _, p = products
+    meta = json.loads((exported / "products.json").read_text())
+    bm = BearingModel.from_dict(meta["bearing_model"])
+    vv, uu = np.nonzero(np.isfinite(p.range_m))
+    err = np.abs(bm(uu, vv) - p.bearing_deg[vv, uu])
+    assert err.max() <= bm.max_error_deg * (1 + 1e-6) + 1e-6
+    assert bm.max_error_deg < 0.01
+
+
+def _run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "seaeye_calib", *args], capture_output=True, text=True)
+
+
+@pytest.mark.parametrize("content", ['{"format": "seaeye-camera/1"', '{"format": "seaeye-camera/1", "imagersize": [704, 576], '
+                                     '"lensmodel": "LENSMODEL_OPENCV5", "intrinsics": [400,400,350,290,0,0,0,0,0], '
+                                     '"mount": {"height_m": -30, "pitch_deg": -15}}'])
+def test_bad_camera_exits_1_and_writes_nothing(tmp_path, content):
+    bad = tmp_path / "bad.json"
+    bad.write_text(content)
+    r = _run_cli("export", str(bad), "-o", str(tmp_path / "out"))
+    assert r.returncode == 1
+    assert "bad.json" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_bad_arguments_exit_2(tmp_path):
+    assert _run_cli("export", str(EXAMPLE), "-o", str(tmp_path), "--formats", "gif").returncode == 2
+    assert _run_cli("export").returncode == 2
+
+
+def test_frame_of_wrong_size_is_refused(tmp_path):
+    cv2.imwrite(str(tmp_path / "f.png"), np.zeros((10, 10, 3), np.uint8))
+    r = _run_cli("export", str(EXAMPLE), "-o", str(tmp_path / "o"), "--frame", str(tmp_path / "f.png"))
+    assert r.returncode == 1 and "704×576" in r.stderr and not (tmp_path / "o").exists()
