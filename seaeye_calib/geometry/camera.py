@@ -13,6 +13,8 @@ pixel / range arrays against the attitude arrays.
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -97,6 +99,7 @@ def pixel_to_azimuth_depression(cam: Camera, q_px, ship_pitch_rad=0.0, ship_roll
     return rotation.azimuth_depression_from_v_level(pixel_to_v_level(cam, q_px, ship_pitch_rad, ship_roll_rad))
 
 
+@jax.jit
 def pixel_to_range_bearing(cam: Camera, q_px, ship_pitch_rad=0.0, ship_roll_rad=0.0):
     """Range (m) and relative bearing (rad) of the sea point each pixel looks at.
 
@@ -128,6 +131,7 @@ def uv_to_range_bearing(cam: Camera, u_px, v_px, ship_pitch_rad=0.0, ship_roll_r
     return jnp.where(jnp.isnan(dep), jnp.nan, s), az
 
 
+@jax.jit
 def range_bearing_to_pixel(cam: Camera, range_m, rel_bearing_rad, ship_pitch_rad=0.0, ship_roll_rad=0.0
                            ) -> Float[Array, "*b 2"]:
     """Pixel of the sea point at surface distance ``range_m`` and relative bearing (rad).
@@ -180,6 +184,7 @@ def horizon_curve(cam: Camera, ship_pitch_rad=0.0, ship_roll_rad=0.0, n: int = 2
     return lens.project(v_cam, cam.lensmodel, cam.intrinsics)
 
 
+@functools.partial(jax.jit, static_argnames=("n_newton",))
 def horizon_v_at_u(cam: Camera, u_px, ship_pitch_rad=0.0, ship_roll_rad=0.0, n_newton: int = 4):
     """Row v of the sea horizon in each column u (sub-pixel; NaN where the horizon is not there).
 

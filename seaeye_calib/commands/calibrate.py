@@ -1,0 +1,151 @@
+"""Fit the camera: height, pitch, roll, yaw and lens from horizons and AIS-matched points.
+
+Residuals: horizon points (elevation of the pixel's ray plus the dip, in px) and AIS points
+(projected sea point − detected waterline pixel), each weighted by its σ (an AIS range σ mapped to
+pixels), with a robust Cauchy loss; per-frame ship pitch and roll are fitted with the globals.
+Solved with optimistix Levenberg–Marquardt on float64 JAX residuals; the parameter covariance
+(from JᵀJ and the residual scale) is written into camera.json with residual statistics per kind,
+rejected AIS points, per-frame attitude and conditioning. An ill-posed problem (no usable
+observations, all AIS points on one image row without a horizon, too few points for the free
+parameters, a rank-deficient Jacobian) is refused with the reason, and nothing is written.
+
+Examples:
+    seaeye calibrate DATASET --init DATASET/camera_init.json --horizon horizon.csv --matches matches.csv -o camera.json
+    seaeye calibrate shore/ --init init.json --matches matches.csv --free f,height,pitch,roll,yaw -o camera.json
+    seaeye calibrate DATASET --init init.json --matches m.csv --horizon h.csv --prior height=29.5±0.1 -o camera.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import re
+import sys
+from pathlib import Path
+
+HELP = "fit height, attitude, yaw and lens from horizons and AIS points, with uncertainty"
+DEFAULT_FREE = "f,cx,cy,k1,k2,height,pitch,roll,yaw"
+
+
+def _free(text: str) -> tuple[str, ...]:
+    from seaeye_calib.geometry.parameters import PARAMETER_NAMES
+    names = tuple(x.strip() for x in text.split(",") if x.strip())
+    bad = [n for n in names if n not in PARAMETER_NAMES]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown parameter(s) {', '.join(bad) or '(none)'}; choose from "
+                                         f"{','.join(PARAMETER_NAMES)}")
+    return names
+
+
+def _prior(text: str):
+    m = re.fullmatch(r"\s*(\w+)\s*=\s*([-+0-9.eE]+)\s*(?:±|\+-|:)\s*([0-9.eE+-]+)\s*", text)
+    if not m:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE±SIGMA (or NAME=VALUE:SIGMA), got {text!r}")
+    try:
+        mean, sig = float(m.group(2)), float(m.group(3))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers in {text!r}") from None
+    if not sig > 0:
+        raise argparse.ArgumentTypeError(f"the prior's σ must be > 0 in {text!r}")
+    return m.group(1), (mean, sig)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("dataset", metavar="DATASET", help="commissioning dataset folder (frames.csv orders the frames)")
+    p.add_argument("--init", metavar="INIT.json", required=True, help="what is known before the fit (INIT format)")
+    p.add_argument("-o", "--output", metavar="camera.json", required=True, help="the fitted camera")
+    p.add_argument("--matches", metavar="M.csv", help="AIS-matched waterline points (seaeye match)")
+    p.add_argument("--horizon", metavar="H.csv", help="horizon points (seaeye horizon)")
+    p.add_argument("--free", type=_free, default=_free(DEFAULT_FREE),
+                   help=f"parameters to fit (default {DEFAULT_FREE}); the others stay at INIT")
+    p.add_argument("--prior", type=_prior, action="append", default=[], metavar="NAME=VALUE±SIGMA",
+                   help="a prior on a parameter in file units, e.g. height=29.5±0.1 (repeatable)")
+    p.add_argument("--prior-intrinsics", metavar="FILE.cameramodel",
+                   help="chessboard calibration: priors on fx/f, cy, cx and distortion from its lens")
+    p.add_argument("--prior-intrinsics-sigma-px", type=float, default=1.0,
+                   help="σ of the --prior-intrinsics focal length and principal point (default 1 px)")
+    p.add_argument("--horizon-sigma-px", type=float, default=0.3, help="σ of a horizon point of weight 1 (px)")
+    p.add_argument("--detection-sigma-px", type=float, default=0.5, help="σ of a detected waterline pixel (px)")
+    p.add_argument("--robust-scale", type=float, default=3.0, help="Cauchy loss scale, in σ (default 3)")
+    p.add_argument("--no-frame-attitude", action="store_true",
+                   help="do not fit a ship attitude per frame (a fixed shore camera)")
+    p.add_argument("--report", metavar="DIR", help="write an HTML report with plots into DIR")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress messages")
+
+
+def _frame_order(dataset: Path) -> list[str] | None:
+    f = dataset / "frames.csv"
+    if not f.exists():
+        return None
+    with open(f, newline="") as fh:
+        return [row["file"] for row in csv.DictReader(fh) if row.get("file")]
+
+
+def _intrinsic_priors(path, names, sigma_px):
+    from seaeye_calib.camera_file import read_cameramodel
+    from seaeye_calib.geometry.parameters import get_params
+    cam = read_cameramodel(path).camera
+    out = {}
+    for n in names:
+        if n in ("f", "fx", "fy", "cx", "cy"):
+            out[n] = (float(get_params(cam, (n,))[0]), sigma_px)
+        elif n[0] in "kp" and n in ("k1", "k2", "k3", "k4", "k5", "k6", "p1", "p2"):
+            try:
+                out[n] = (float(get_params(cam, (n,))[0]), 0.005 if n[0] == "k" else 5e-4)
+            except (IndexError, ValueError):
+                pass
+    return out, cam
+
+
+def run(args) -> int:
+    from seaeye_calib.camera_file import CameraFile, read_init, write_camera
+    from seaeye_calib.errors import InputFileError, RefusedError
+    from seaeye_calib.fit import Settings, fit_camera, observations_from_files
+    from seaeye_calib.fit.summary import covariance_block, fit_block
+
+    dataset = Path(args.dataset)
+    if not dataset.is_dir():
+        raise InputFileError(dataset, "not a folder (expected a commissioning DATASET)")
+    init_cf = read_init(args.init)
+    init = init_cf.camera
+    if not args.matches and not args.horizon:
+        raise RefusedError("give --matches and/or --horizon: the automatic chain (horizon → match → fit → "
+                           "re-match) needs the built-in vessel detector of `seaeye estimate`, which this "
+                           "version does not have")
+    say = (lambda m: None) if args.quiet else (lambda m: print(f"calibrate: {m}", file=sys.stderr, flush=True))
+    obs = observations_from_files(args.horizon, args.matches, frame_order=_frame_order(dataset),
+                                  horizon_sigma_px=args.horizon_sigma_px)
+    say(f"{obs.n_frames} frames, {len(obs.h_frame)} horizon points, {len(obs.a_frame)} AIS points")
+    priors = dict(args.prior)
+    if args.prior_intrinsics:
+        ip, pcam = _intrinsic_priors(args.prior_intrinsics, args.free, args.prior_intrinsics_sigma_px)
+        if pcam.imagersize != init.imagersize or pcam.lensmodel != init.lensmodel:
+            raise InputFileError(args.prior_intrinsics, f"is {pcam.lensmodel} {pcam.imagersize}, but INIT is "
+                                                        f"{init.lensmodel} {init.imagersize}")
+        priors = {**ip, **priors}
+    unknown = [n for n in priors if n not in args.free]
+    if unknown:
+        say(f"note: priors on parameters that are not free are ignored: {', '.join(unknown)}")
+        priors = {k: v for k, v in priors.items() if k in args.free}
+    settings = Settings(detection_sigma_px=args.detection_sigma_px, cauchy_c=args.robust_scale)
+    try:
+        result = fit_camera(init, obs, args.free, priors=priors, settings=settings,
+                            fit_frames=False if args.no_frame_attitude else None, progress=say)
+    except ValueError as e:
+        raise RefusedError(str(e)) from None
+    fit = fit_block(result, init, result.obs, priors=priors)
+    cf = CameraFile(camera=result.camera, covariance=covariance_block(result), fit=fit,
+                    valid_intrinsics_region=init_cf.valid_intrinsics_region)
+    if args.report:
+        from seaeye_calib.fit.report import write_report
+        write_report(args.report, cf, result, dataset=dataset)
+    write_camera(args.output, cf)
+    st = result.stats
+    say(f"residual scale {st['residual_scale']:.3f}, condition number {st['condition_number']:.3g}; "
+        + ", ".join(f"{k}: {v['count']} points, rms {v['rms_px']:.3f} px, {v['outliers']} rejected"
+                    for k, v in st.items() if isinstance(v, dict) and v.get("rms_px") is not None))
+    for prm in fit["parameters"]:
+        print(f"{prm['name']:>10s} = {prm['value']:14.6f} ± {prm['sigma']:.6f} {prm['unit']:<3s} "
+              f"(INIT {prm['init']:.6f}, change {prm['change']:+.6f})")
+    print(f"wrote {args.output}")
+    return 0

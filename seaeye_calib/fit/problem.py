@@ -1,0 +1,197 @@
+"""The commissioning least-squares problem: unknowns, residuals, priors (pure JAX).
+
+Unknowns, all as one normalised vector x (LM damps every component alike, so each is divided by a
+typical scale):
+
+* the free global parameters (``--free`` names, geometry/parameters.py file units), x_g = (p − p0) / scale;
+* per frame with observations: the ship's pitch and roll offset from level (rad), x_f = Δ / 0.1°.
+
+Residuals (every one normalised by its σ, so that an honest model gives χ²/dof ≈ 1):
+
+* horizon point (u, v) of frame i: (δ_dip − depression of the pixel's ray in that frame's level
+  frame) · f / σ_h — the elevation of the ray plus the dip, in pixels (DESIGN §5);
+* AIS point: W (project(sea point at (s, b) seen with frame i's attitude) − q_detected), W the
+  whitening of the 2×2 pixel covariance J_sb diag(σ_s², σ_b²) J_sbᵀ + σ_det² I — the AIS range and
+  bearing σ mapped to pixels (a range σ of 8 m is 1.8 px at 350 m, 0.02 px at 3 km);
+* priors: (p − p_prior) / σ_prior for each global with a prior; the per-frame offsets have a weak
+  prior (σ 5°) and their mean is held at zero (the mean ship attitude belongs to the mount: without
+  this gauge the mount pitch/roll and the offsets trade off exactly).
+
+A robust Cauchy transform r ↦ sign(r) c √(log(1 + (r/c)²)) is applied per observation (on the norm
+of the AIS pixel residual), so that mismatched AIS targets and horizon outliers cannot drag the fit.
+Its scale c is graduated by the solver (wide first, so that a poor INIT does not make every point
+look like an outlier; then the final c).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from seaeye_calib.fit.observations import Observations
+from seaeye_calib.geometry import camera as camgeom
+from seaeye_calib.geometry.camera import Camera
+from seaeye_calib.geometry.parameters import check_names, get_params, with_params
+
+# typical scale of each parameter (file units): the size of a step the fit takes
+SCALES = {"f": 5.0, "fx": 5.0, "fy": 5.0, "cx": 2.0, "cy": 2.0, "k1": 0.01, "k2": 0.005, "k3": 0.002,
+          "k4": 0.01, "k5": 0.005, "k6": 0.002, "p1": 5e-4, "p2": 5e-4, "height": 0.5, "pitch": 0.05,
+          "roll": 0.05, "yaw": 0.05, "refraction": 0.02}
+FRAME_SCALE_RAD = np.radians(0.1)
+FRAME_PRIOR_SIGMA_RAD = np.radians(5.0)
+GAUGE_SIGMA_RAD = np.radians(1e-3)
+INVALID_RESIDUAL = 100.0  # normalised residual of an observation the model cannot project
+
+
+@dataclass(frozen=True)
+class Settings:
+    """How the residuals are weighted; defaults are what a commissioning engineer can expect."""
+
+    detection_sigma_px: float = 0.5     # waterline pixel noise of a matched detection
+    cauchy_c: float = 3.0               # robust-loss scale, in σ
+    horizon_points_per_frame: int = 16  # horizon points kept per frame for the fit
+
+
+class Problem(eqx.Module):
+    """Static description of one solve: base camera, free names, priors, observation arrays."""
+
+    base: Camera
+    names: tuple = eqx.field(static=True)
+    scales: jnp.ndarray
+    prior_mean: jnp.ndarray      # (G,) file units; NaN where no prior
+    prior_sigma: jnp.ndarray     # (G,) file units; inf where no prior
+    n_frames: int = eqx.field(static=True)
+    h_frame: jnp.ndarray
+    h_q: jnp.ndarray
+    h_sigma_px: jnp.ndarray
+    a_frame: jnp.ndarray
+    a_q: jnp.ndarray
+    a_range_m: jnp.ndarray
+    a_bearing_rad: jnp.ndarray
+    a_white: jnp.ndarray         # (M, 2, 2) whitening matrices of the AIS pixel residuals
+    a_weight: jnp.ndarray        # (M,) 1 for a used point, 0 for one excluded from the fit
+    f_scale_px: jnp.ndarray      # focal length that converts the horizon angle residual to pixels
+    cauchy_c: jnp.ndarray        # robust-loss scale in σ (traced: graduated without recompiling)
+    fit_frames: bool = eqx.field(static=True)
+
+    @property
+    def n_globals(self) -> int:
+        return len(self.names)
+
+    @property
+    def n_unknowns(self) -> int:
+        return self.n_globals + (2 * self.n_frames if self.fit_frames else 0)
+
+
+def make_problem(base: Camera, names, obs: Observations, *, priors: dict | None = None,
+                 settings: Settings = Settings(), fit_frames: bool = True,
+                 a_weight: np.ndarray | None = None, white_camera: Camera | None = None,
+                 white_attitude: np.ndarray | None = None, cauchy_c: float | None = None) -> Problem:
+    """Build the Problem. ``priors``: {name: (mean, σ)} in file units.
+
+    The AIS whitening is computed at ``white_camera`` (default ``base``) and per-frame attitude
+    ``white_attitude`` ((F, 2) rad): callers refresh it after a solve, since the pixel σ of a range σ
+    depends on where the point lands.
+    """
+    names = tuple(names)
+    check_names(names, base.lensmodel)
+    priors = priors or {}
+    pm = np.array([priors[n][0] if n in priors else np.nan for n in names], float)
+    ps = np.array([priors[n][1] if n in priors else np.inf for n in names], float)
+    wc = white_camera if white_camera is not None else base
+    att = np.zeros((obs.n_frames, 2)) if white_attitude is None else np.asarray(white_attitude)
+    white = ais_whitening(wc, obs, att, settings.detection_sigma_px)
+    return Problem(base=base, names=names, scales=jnp.array([SCALES[n] for n in names], float),
+                   prior_mean=jnp.asarray(pm), prior_sigma=jnp.asarray(ps), n_frames=obs.n_frames,
+                   h_frame=jnp.asarray(obs.h_frame, jnp.int32), h_q=jnp.asarray(obs.h_q, float),
+                   h_sigma_px=jnp.asarray(obs.h_sigma_px, float), a_frame=jnp.asarray(obs.a_frame, jnp.int32),
+                   a_q=jnp.asarray(obs.a_q, float), a_range_m=jnp.asarray(obs.a_range_m, float),
+                   a_bearing_rad=jnp.asarray(obs.a_bearing_rad, float), a_white=jnp.asarray(white),
+                   a_weight=jnp.asarray(np.ones(len(obs.a_frame)) if a_weight is None else a_weight, float),
+                   f_scale_px=jnp.asarray(float(base.intrinsics[1])), cauchy_c=jnp.asarray(float(cauchy_c or settings.cauchy_c)),
+                   fit_frames=fit_frames)
+
+
+def ais_whitening(cam: Camera, obs: Observations, attitude_rad: np.ndarray, detection_sigma_px: float):
+    """(M, 2, 2) W with Wᵀ W = C⁻¹, C the pixel covariance of each AIS point (see module docstring)."""
+    if len(obs.a_frame) == 0:
+        return np.zeros((0, 2, 2))
+    sp = jnp.asarray(attitude_rad[obs.a_frame, 0])
+    sr = jnp.asarray(attitude_rad[obs.a_frame, 1])
+
+    def q_of(s, b, p, r):
+        return camgeom.range_bearing_to_pixel(cam, s, b, p, r)
+
+    J = jax.vmap(jax.jacfwd(q_of, argnums=(0, 1)))(jnp.asarray(obs.a_range_m), jnp.asarray(obs.a_bearing_rad), sp, sr)
+    J = np.stack([np.asarray(J[0]), np.asarray(J[1])], axis=-1)  # (M, 2, 2): d(u, v)/d(s, b)
+    D = np.zeros((len(obs.a_frame), 2, 2))
+    D[:, 0, 0] = obs.a_range_sigma_m ** 2
+    D[:, 1, 1] = obs.a_bearing_sigma_rad ** 2
+    C = J @ D @ np.swapaxes(J, -1, -2) + detection_sigma_px ** 2 * np.eye(2)
+    C = np.where(np.isfinite(C), C, 1e12 * np.eye(2))  # a point that does not project: no weight
+    L = np.linalg.cholesky(C)
+    return np.linalg.inv(L)  # W = L⁻¹: |W r|² = rᵀ C⁻¹ r
+
+
+def unpack(problem: Problem, x):
+    """(camera, (F, 2) ship pitch/roll rad) of the normalised unknown vector x."""
+    g = x[:problem.n_globals]
+    p0 = get_params(problem.base, problem.names)
+    cam = with_params(problem.base, problem.names, p0 + problem.scales * g)
+    if problem.fit_frames:
+        att = x[problem.n_globals:].reshape(problem.n_frames, 2) * FRAME_SCALE_RAD
+    else:
+        att = jnp.zeros((problem.n_frames, 2))
+    return cam, att
+
+
+def _cauchy(r, c):
+    """sign(r) c √(log(1 + (r/c)²)): ≈ r for small r, grows only logarithmically for outliers.
+
+    Gradient-safe at r = 0 (where √ has an infinite slope): there the identity branch is taken.
+    """
+    small = jnp.abs(r) < 1e-6 * c
+    r_safe = jnp.where(small, c, r)
+    return jnp.where(small, r, jnp.sign(r_safe) * c * jnp.sqrt(jnp.log1p((r_safe / c) ** 2)))
+
+
+def residual_parts(x, problem: Problem, robust: bool = True):
+    """Normalised residuals by kind: dict of 1-D arrays (horizon, ais (2 per point), prior, frames)."""
+    cam, att = unpack(problem, x)
+    out = {}
+    if problem.h_q.shape[0]:
+        p, r = att[problem.h_frame, 0], att[problem.h_frame, 1]
+        e = camgeom.horizon_elevation_residual_rad(cam, problem.h_q, p, r) * problem.f_scale_px / problem.h_sigma_px
+        # a point whose ray became invalid (lens fold) costs as much as a gross outlier: never 0, or
+        # the solver would learn to push observations out of the model's valid region
+        e = jnp.where(jnp.isfinite(e), e, INVALID_RESIDUAL)
+        out["horizon"] = _cauchy(e, problem.cauchy_c) if robust else e
+    if problem.a_q.shape[0]:
+        p, r = att[problem.a_frame, 0], att[problem.a_frame, 1]
+        q = camgeom.range_bearing_to_pixel(cam, problem.a_range_m, problem.a_bearing_rad, p, r)
+        d = jnp.einsum("mij,mj->mi", problem.a_white, q - problem.a_q)
+        d = jnp.where(jnp.isfinite(d), d, INVALID_RESIDUAL) * problem.a_weight[:, None]
+        if robust:
+            n = jnp.sqrt(jnp.sum(d * d, axis=-1))
+            n_safe = jnp.where(n > 1e-12, n, 1.0)
+            scale = jnp.where(n > 1e-12, _cauchy(n_safe, problem.cauchy_c) / n_safe, 1.0)
+            d = d * scale[:, None]
+        out["ais"] = d.reshape(-1)
+    g = x[:problem.n_globals]
+    p0 = get_params(problem.base, problem.names)
+    has = jnp.isfinite(problem.prior_sigma)
+    out["prior"] = jnp.where(has, (p0 + problem.scales * g - jnp.where(has, problem.prior_mean, 0.0))
+                             / jnp.where(has, problem.prior_sigma, 1.0), 0.0)
+    if problem.fit_frames:
+        out["frames"] = jnp.concatenate([att.reshape(-1) / FRAME_PRIOR_SIGMA_RAD,
+                                         jnp.mean(att, axis=0) / GAUGE_SIGMA_RAD])
+    return out
+
+
+def residuals(x, problem: Problem):
+    """All normalised, robustified residuals as one vector (the function LM minimises)."""
+    return jnp.concatenate(list(residual_parts(x, problem).values()))

@@ -1,0 +1,109 @@
+"""The commissioning fit on synthetic scenes with known truth: accuracy, honest σ, robustness, refusals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from seaeye_calib.errors import RefusedError
+from seaeye_calib.fit import Settings, fit_camera
+from seaeye_calib.fit.synthetic import make_scene
+from seaeye_calib.geometry import lens
+from seaeye_calib.geometry.parameters import get_params
+
+NAMES = ("f", "cx", "cy", "k1", "k2", "height", "pitch", "roll", "yaw")
+HONEST = Settings(detection_sigma_px=0.3)
+
+
+def look_error_px(fit_cam, true_cam, n=3000):
+    """Where each pixel looks: max over the sea part of the image of |project_true(ray_fit(q)) − q| (px).
+
+    Lens and mount together — cx trades with yaw and cy with pitch (DESIGN §5), so the lens alone
+    is not what the data determine; the direction each pixel sees is.
+    """
+    from seaeye_calib.geometry import R_level_cam
+    from seaeye_calib.geometry import pixel_to_range_bearing
+    w, h = true_cam.imagersize
+    rng = np.random.default_rng(9)
+    q = np.c_[rng.uniform(0, w - 1, n), rng.uniform(0, h - 1, n)]
+    q = q[np.isfinite(np.asarray(pixel_to_range_bearing(true_cam, q)[0]))]  # the sea, where ranges are made
+    v_level = np.asarray(lens.unproject(q, fit_cam.lensmodel, fit_cam.intrinsics)) @ np.asarray(R_level_cam(fit_cam)).T
+    v_true_cam = v_level @ np.asarray(R_level_cam(true_cam))
+    q2 = np.asarray(lens.project(v_true_cam, true_cam.lensmodel, true_cam.intrinsics))
+    return float(np.nanmax(np.linalg.norm(q2 - q, axis=1))), float(np.nanmedian(np.linalg.norm(q2 - q, axis=1)))
+
+
+@pytest.fixture(scope="module")
+def clean_fit():
+    scene = make_scene(frames=30, ais_points=150, seed=1)
+    return scene, fit_camera(scene.init, scene.obs, NAMES, settings=HONEST)
+
+
+def test_recovers_the_truth_within_its_sigma(clean_fit):
+    scene, r = clean_fit
+    truth = np.asarray(get_params(scene.truth, NAMES))
+    got = np.asarray(get_params(r.camera, NAMES))
+    z = (got - truth) / np.sqrt(np.diag(r.covariance))
+    print("z-scores:", dict(zip(NAMES, np.round(z, 2))))
+    assert np.all(np.abs(z) < 4.0)
+    assert abs(got[NAMES.index("height")] - 30.0) < 0.5
+    # the per-frame ship attitude is found too (horizon: a small fraction of a pixel)
+    assert np.degrees(np.max(np.abs(r.attitude_rad - scene.attitude_rad))) < 0.05
+    assert r.stats["residual_scale"] < 1.3
+
+
+def test_where_each_pixel_looks_is_reproduced(clean_fit):
+    scene, r = clean_fit
+    worst, median = look_error_px(r.camera, scene.truth)
+    print(f"where-each-pixel-looks error: max {worst:.3f} px, median {median:.3f} px")
+    assert median < 0.5 and worst < 1.5  # 30 frames, 150 points; the slow acceptance runs 100 frames
+
+
+def test_covariance_is_symmetric_positive_definite(clean_fit):
+    _, r = clean_fit
+    np.testing.assert_allclose(r.covariance, r.covariance.T, rtol=1e-9, atol=1e-15)
+    assert np.all(np.linalg.eigvalsh(r.covariance) > 0)
+
+
+def test_wrong_vessels_are_rejected_and_do_not_drag_the_fit(clean_fit):
+    scene = make_scene(frames=30, ais_points=150, seed=1, wrong_fraction=0.1)
+    r = fit_camera(scene.init, scene.obs, NAMES, settings=HONEST)
+    _, clean = clean_fit
+    got, ref = np.asarray(get_params(r.camera, NAMES)), np.asarray(get_params(clean.camera, NAMES))
+    sig = np.sqrt(np.diag(clean.covariance))
+    assert np.all(np.abs(got - ref) < 3 * sig)
+    # most wrong matches are flagged, and few right ones
+    flagged = r.ais_outlier
+    assert flagged[scene.wrong].mean() > 0.7
+    assert flagged[~scene.wrong].mean() < 0.03
+
+
+def test_no_observations_is_refused():
+    scene = make_scene(frames=3, ais_points=3, seed=2)
+    empty = scene.obs.select_ais(np.zeros(3, bool))
+    empty.h_frame, empty.h_q, empty.h_sigma_px = np.zeros(0, int), np.zeros((0, 2)), np.zeros(0)
+    with pytest.raises(RefusedError, match="no observations"):
+        fit_camera(scene.init, empty, NAMES)
+
+
+def test_all_points_on_one_row_without_horizon_is_refused():
+    scene = make_scene(frames=5, ais_points=30, seed=3, with_horizon=False)
+    obs = scene.obs
+    obs.a_q[:, 1] = 300.0 + 0.5 * np.random.default_rng(0).random(len(obs.a_q))
+    with pytest.raises(RefusedError, match="one image row"):
+        fit_camera(scene.init, obs, NAMES)
+
+
+def test_too_few_points_for_the_free_parameters_is_refused():
+    scene = make_scene(frames=2, ais_points=3, seed=4, with_horizon=False)
+    with pytest.raises(RefusedError, match="too few observations"):
+        fit_camera(scene.init, scene.obs, NAMES)
+
+
+def test_degenerate_parameters_are_refused():
+    """fx and fy and height from AIS points at one range only: refused with the trading parameters named."""
+    scene = make_scene(frames=4, ais_points=40, seed=5, with_horizon=False)
+    obs = scene.obs
+    obs.a_range_m[:] = 2000.0
+    with pytest.raises(RefusedError, match="degenerate|one image row|cannot"):
+        fit_camera(scene.init, obs, ("fx", "fy", "cy", "height", "pitch"))
