@@ -1,0 +1,165 @@
+"""The parts of a DATASET that ``match`` reads besides the logs: frames.csv and detections.jsonl.
+
+frames.csv (INTERFACES): ``file,time_utc`` — file relative to DATASET, time ISO 8601 UTC. A frame
+without a usable time cannot be matched: such rows are counted (``LineReport``), not fatal; a file
+without the two columns is an ``InputFileError``.
+
+detections.jsonl: one JSON object per detection with ``frame`` (the frames.csv ``file``, its base
+name, or the 0-based frame index) and the waterline pixel ``u``, ``v`` — or, without them, a
+``box`` [x0, y0, x1, y1] whose bottom-middle stands in. ``pitch_deg``/``roll_deg`` (the attitude the
+runner used for the frame, from its horizon) are kept when present. ``time_utc`` alone (no
+``frame``) is matched to the frame within 1 ms. Bad lines are counted per kind.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from seaeye_calib.errors import InputFileError
+from seaeye_calib.nav.linereport import LineReport
+from seaeye_calib.nav.timeutil import parse_iso_utc, plausible
+
+
+@dataclass(slots=True)
+class Frame:
+    index: int
+    file: str
+    time_s: float
+
+
+@dataclass
+class Detections:
+    """Per frame index: (M, 2) waterline pixels, the JSON records, and the runner's attitude."""
+
+    px: dict = field(default_factory=dict)         # frame index -> (M, 2) float array
+    records: dict = field(default_factory=dict)    # frame index -> list of dict
+    attitude_deg: dict = field(default_factory=dict)  # frame index -> (pitch_deg, roll_deg)
+    report: LineReport | None = None
+
+    def of(self, k: int) -> np.ndarray:
+        return self.px.get(k, np.zeros((0, 2)))
+
+
+def read_frames_csv(path: str | os.PathLike) -> tuple[list[Frame], LineReport]:
+    path = os.fspath(path)
+    rep = LineReport(path)
+    try:
+        f = open(path, newline="", encoding="utf-8")
+    except OSError as e:
+        raise InputFileError(path, f"cannot read: {e.strerror or e}") from None
+    frames = []
+    with f:
+        reader = csv.DictReader(f)
+        if not reader.fieldnames or "file" not in reader.fieldnames or "time_utc" not in reader.fieldnames:
+            raise InputFileError(path, f"expected header 'file,time_utc', got {','.join(reader.fieldnames or [])!r}",
+                                 line=1)
+        rep.ignore("header")
+        for row in reader:
+            file = (row.get("file") or "").strip()
+            try:
+                t = parse_iso_utc(row.get("time_utc") or "")
+                if not plausible(t):
+                    raise ValueError
+            except ValueError:
+                rep.drop("malformed", reader.line_num)
+                continue
+            if not file:
+                rep.drop("malformed", reader.line_num)
+                continue
+            frames.append(Frame(len(frames), file, t))
+            rep.use()
+        rep.lines = reader.line_num
+    return frames, rep
+
+
+def read_detections_jsonl(path: str | os.PathLike, frames: list[Frame]) -> Detections:
+    path = os.fspath(path)
+    rep = LineReport(path)
+    by_file = {fr.file: fr.index for fr in frames}
+    by_base = {}
+    for fr in frames:
+        by_base.setdefault(Path(fr.file).name, fr.index)
+    times = np.array([fr.time_s for fr in frames])
+    order = np.argsort(times)
+    out = Detections(report=rep)
+    try:
+        f = open(path, "r", encoding="utf-8", errors="replace")
+    except OSError as e:
+        raise InputFileError(path, f"cannot read: {e.strerror or e}") from None
+    px: dict = {}
+    with f:
+        n = 0
+        for n, line in enumerate(f, start=1):
+            text = line.strip()
+            if not text:
+                rep.ignore("blank")
+                continue
+            try:
+                d = json.loads(text)
+                if not isinstance(d, dict):
+                    raise ValueError
+            except ValueError:
+                rep.drop("malformed", n)
+                continue
+            k = _frame_index(d, by_file, by_base, times, order, len(frames))
+            if k is None:
+                rep.drop("bad_value", n)
+                continue
+            uv = _waterline(d)
+            if uv is None:
+                rep.drop("malformed", n)
+                continue
+            px.setdefault(k, []).append(uv)
+            out.records.setdefault(k, []).append(d)
+            p, r = d.get("pitch_deg"), d.get("roll_deg")
+            if _finite(p) and _finite(r):
+                out.attitude_deg.setdefault(k, (float(p), float(r)))
+            rep.use()
+        rep.lines = n
+    out.px = {k: np.asarray(v, float).reshape(-1, 2) for k, v in px.items()}
+    return out
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _frame_index(d, by_file, by_base, times, order, n_frames):
+    fr = d.get("frame")
+    if isinstance(fr, str):
+        if fr in by_file:
+            return by_file[fr]
+        if Path(fr).name in by_base:
+            return by_base[Path(fr).name]
+        if fr.isdigit():
+            fr = int(fr)
+    if isinstance(fr, int) and not isinstance(fr, bool) and 0 <= fr < n_frames:
+        return fr
+    t = d.get("time_utc")
+    if isinstance(t, str) and len(times):
+        try:
+            ts = parse_iso_utc(t)
+        except ValueError:
+            return None
+        i = int(np.searchsorted(times[order], ts))
+        for j in (i - 1, i):
+            if 0 <= j < len(order) and abs(times[order[j]] - ts) <= 0.0015:
+                return int(order[j])
+    return None
+
+
+def _waterline(d):
+    u, v = d.get("u"), d.get("v")
+    if _finite(u) and _finite(v):
+        return float(u), float(v)
+    box = d.get("box")
+    if isinstance(box, list) and len(box) == 4 and all(_finite(x) for x in box):
+        return 0.5 * (box[0] + box[2]), float(box[3])
+    return None

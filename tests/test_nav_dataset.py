@@ -1,0 +1,49 @@
+"""frames.csv and detections.jsonl readers: frame references, fallbacks, bad lines counted."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from seaeye_calib.errors import InputFileError
+from seaeye_calib.nav.dataset import read_detections_jsonl, read_frames_csv
+from seaeye_calib.nav.timeutil import parse_iso_utc
+
+
+def test_frames_csv(tmp_path):
+    f = tmp_path / "frames.csv"
+    f.write_text("file,time_utc\nframes/a.png,2020-06-01T10:00:00.040Z\nframes/b.png,yesterday\n"
+                 ",2020-06-01T10:00:01Z\nframes/c.png,2020-06-01T10:00:02.000Z\n")
+    frames, rep = read_frames_csv(f)
+    assert [(fr.index, fr.file) for fr in frames] == [(0, "frames/a.png"), (1, "frames/c.png")]
+    assert frames[0].time_s == parse_iso_utc("2020-06-01T10:00:00.040Z")
+    assert rep.problems["malformed"] == 2 and rep.first_lines["malformed"] == [3, 4] and rep.balanced
+    (tmp_path / "bad.csv").write_text("name,t\n")
+    with pytest.raises(InputFileError, match="file,time_utc"):
+        read_frames_csv(tmp_path / "bad.csv")
+
+
+def test_detections_frame_references_and_fallbacks(tmp_path):
+    frames_csv = tmp_path / "frames.csv"
+    frames_csv.write_text("file,time_utc\nframes/a.png,2020-06-01T10:00:00.040Z\nframes/b.png,2020-06-01T10:00:02Z\n")
+    frames, _ = read_frames_csv(frames_csv)
+    lines = [
+        {"frame": "frames/a.png", "u": 10.5, "v": 300.25, "pitch_deg": 0.5, "roll_deg": -1.0},
+        {"frame": "b.png", "u": 11.0, "v": 301.0},                       # base name
+        {"frame": 1, "box": [100, 200, 140, 260]},                        # index; box bottom-middle
+        {"time_utc": "2020-06-01T10:00:00.0405Z", "u": 1.0, "v": 2.0},  # by time, within 1 ms
+        {"frame": "frames/zzz.png", "u": 1.0, "v": 2.0},                 # unknown frame
+        {"frame": "frames/a.png", "u": "x", "v": 2.0},                    # not a pixel
+        "[1, 2]",
+        "{not json",
+    ]
+    p = tmp_path / "d.jsonl"
+    p.write_text("\n".join(x if isinstance(x, str) else json.dumps(x) for x in lines) + "\n\n")
+    d = read_detections_jsonl(p, frames)
+    assert d.of(0).tolist() == [[10.5, 300.25], [1.0, 2.0]]
+    assert d.of(1).tolist() == [[11.0, 301.0], [120.0, 260.0]]
+    assert d.attitude_deg == {0: (0.5, -1.0)}
+    rep = d.report
+    assert rep.used == 4 and rep.problems == {"bad_value": 1, "malformed": 3} and rep.balanced
+    assert rep.first_lines["malformed"] == [6, 7, 8]
