@@ -72,7 +72,7 @@ def _lm_solve(problem: Problem, x0, max_steps: int):
     """
     d = jnp.linalg.norm(jax.jacfwd(residuals)(x0, problem), axis=0)
     d = jnp.maximum(d, 1e-8 * jnp.max(d))
-    solver = optx.LevenbergMarquardt(rtol=1e-8, atol=1e-8, linear_solver=lx.QR())
+    solver = optx.LevenbergMarquardt(rtol=1e-7, atol=1e-7, linear_solver=lx.QR())
     sol = optx.least_squares(lambda z, args: residuals(z / d, args), solver, x0 * d, args=problem,
                              max_steps=max_steps, throw=False)
     return sol.value / d, sol.result, sol.stats["num_steps"]
