@@ -31,6 +31,19 @@ def _monomials(x, y, exps):
     return np.stack([x ** i * y ** j for i, j in exps], axis=-1)
 
 
+def _poly(x, y, exps, coef):
+    """Σ c_k x^i y^j, accumulated from cached powers (no (N, K) matrix: fast on whole images)."""
+    deg = max((i + j for i, j in exps), default=0)
+    xp, yp = [np.ones_like(x)], [np.ones_like(y)]
+    for _ in range(deg):
+        xp.append(xp[-1] * x)
+        yp.append(yp[-1] * y)
+    out = np.zeros_like(x)
+    for (i, j), c in zip(exps, coef):
+        out += c * (xp[i] * yp[j])
+    return out
+
+
 @dataclass(frozen=True)
 class BearingModel:
     degree: int
@@ -47,8 +60,8 @@ class BearingModel:
         """Bearing (deg) at pixels u, v (arrays broadcast)."""
         x = (np.asarray(u, float) - self.cx) / self.width
         y = (np.asarray(v, float) - self.cy) / self.height
-        P = _monomials(x, y, _exponents(self.degree)) @ np.asarray(self.p)
-        Q = 1.0 + _monomials(x, y, _exponents(self.degree, constant=False)) @ np.asarray(self.q)
+        P = _poly(x, y, _exponents(self.degree), self.p)
+        Q = 1.0 + _poly(x, y, _exponents(self.degree, constant=False), self.q)
         return np.degrees(np.arctan2(P, Q))
 
     def to_dict(self) -> dict:
@@ -71,7 +84,7 @@ class BearingModel:
 
 
 def fit_bearing_model(bearing_deg: np.ndarray, mask: np.ndarray, cx: float, cy: float, *,
-                      tolerance_deg: float = 0.01, max_degree: int = 7, max_samples: int = 40_000,
+                      tolerance_deg: float = 0.01, max_degree: int = 7, max_samples: int = 20_000,
                       seed: int = 0) -> BearingModel:
     """Fit the rational model to ``bearing_deg`` (H×W) over ``mask`` (True = use the pixel).
 
@@ -86,8 +99,15 @@ def fit_bearing_model(bearing_deg: np.ndarray, mask: np.ndarray, cx: float, cy: 
     x_all, y_all = (uu - cx) / w, (vv - cy) / h
     rng = np.random.default_rng(seed)
     pick = rng.choice(uu.size, size=min(max_samples, uu.size), replace=False)
+    # the degree is chosen on a check sample (every pixel would cost seconds per degree at 1080p);
+    # the chosen model's stated errors are then measured on every sea pixel
+    check = rng.choice(uu.size, size=min(4 * max_samples, uu.size), replace=False)
     t = np.tan(np.radians(b_all[pick]))
-    best = None
+
+    def errors(model, idx):
+        return np.abs(model(uu[idx], vv[idx]) - b_all[idx])
+
+    best, best_err = None, np.inf
     for degree in range(1, max_degree + 1):
         ep, eq = _exponents(degree), _exponents(degree, constant=False)
         A = np.concatenate([_monomials(x_all[pick], y_all[pick], ep),
@@ -96,11 +116,11 @@ def fit_bearing_model(bearing_deg: np.ndarray, mask: np.ndarray, cx: float, cy: 
         model = BearingModel(degree=degree, p=tuple(float(c) for c in coef[:len(ep)]),
                              q=tuple(float(c) for c in coef[len(ep):]), cx=float(cx), cy=float(cy),
                              width=int(w), height=int(h), max_error_deg=0.0, rms_error_deg=0.0)
-        err = np.abs(model(uu, vv) - b_all)
-        model = BearingModel(**{**model.__dict__, "max_error_deg": float(err.max()),
-                                "rms_error_deg": float(np.sqrt(np.mean(err ** 2)))})
-        if best is None or model.max_error_deg < best.max_error_deg:
-            best = model
-        if model.max_error_deg <= tolerance_deg:
+        e = float(errors(model, check).max())
+        if e < best_err:
+            best, best_err = model, e
+        if e <= tolerance_deg:
             break
-    return best
+    err = np.abs(best(uu, vv) - b_all)
+    return BearingModel(**{**best.__dict__, "max_error_deg": float(err.max()),
+                           "rms_error_deg": float(np.sqrt(np.mean(err ** 2)))})
