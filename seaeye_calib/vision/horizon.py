@@ -1,0 +1,470 @@
+"""Sea-horizon detection: robust, sub-pixel, and honest about "not found".
+
+SYNOPSIS
+    from seaeye_calib.vision import detect_horizon
+    res = detect_horizon(image)                 # (H, W) or (H, W, 3|4) uint8/uint16/float
+    if res.found:
+        res.points        # (N, 2) float64 (u, v) sub-pixel, pixel centres at integers (DESIGN §3)
+        res.weights       # (N,) in (0, 1]: (σ_ref / σ_v)², capped at 1
+        res.sigma_px      # (N,) 1-σ uncertainty of each v
+        res.curve(u)      # fitted smooth curve v(u) (full-resolution pixels)
+    else:
+        res.reason        # why not: "no edge", "not smooth", "too little of the width", …
+
+The maths and the stages (docs/horizon.md):
+
+1. coarse (horizon_coarse.py): on a frame downscaled to ~320 px wide, weighted Hough candidates of
+   either polarity within the roll range, each tracked column by column and fitted by a robust
+   quadratic;
+2. screening (horizon_fine.py): the best candidates are measured together at 24 full-resolution
+   columns with a blurred step + hinge edge model (δ, σ_δ per column, in linear light: the display
+   gamma is undone first) and scored by coverage, span, smoothness and contrast-to-noise;
+3. choice: the *topmost* horizon-like candidate (the horizon is the top of the sea: foam and surf
+   lines below it can be stronger), then a search for a weaker horizon-like edge above it;
+4. fine: the chosen curve measured at 64 columns in a narrow band around the screened curve;
+   robust polynomial v(u) of degree 2 … 6 by BIC (never a straight line), IRLS with
+   Tukey's biweight, so that vessels, masts, glitter and clouds are outliers;
+5. decision: a confidence in [0, 1] from coverage, span, smoothness, contrast-to-noise, the margin
+   over rival edges above, and the absence of sea texture above the edge; the frame is refused
+   (``found = False``, no points) below ``settings.min_confidence`` or when a hard gate fails —
+   never a guessed line.
+
+With ``camera`` (a ``geometry.Camera``), the search is limited to the band where that camera's
+horizon can be for |ship pitch| ≤ ``settings.max_ship_pitch_deg`` and |ship roll| ≤
+``settings.max_ship_roll_deg``. ``prior`` (the previous frame's result) narrows it further.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import cv2
+import numpy as np
+
+from seaeye_calib.vision.horizon_coarse import Candidate, CoarseImage, find_candidates, sea_texture_above
+from seaeye_calib.vision.horizon_curve import PolyCurve, fit_poly, fit_poly_auto
+from seaeye_calib.vision.horizon_fine import fit_edges, initial_offsets, sample_strips
+
+
+@dataclass(frozen=True)
+class HorizonSettings:
+    """Detector settings (defaults are for every camera; nothing is tuned per frame)."""
+
+    coarse_width: int = 320  # width of the coarse frame (px)
+    max_tilt_deg: float = 22.0  # largest horizon tilt searched (roll ±15° plus lens and margin)
+    n_columns: int = 64  # sampled columns in the fine stage
+    n_fine_candidates: int = 5  # coarse candidates measured at full resolution
+    max_degree: int = 6  # highest polynomial degree of the curve (strong barrel distortion needs 6)
+    sigma_ref_px: float = 0.1  # σ_v that gets weight 1
+    min_coverage: float = 0.55  # fraction of the crossed columns with an inlier point
+    min_span: float = 0.6  # fraction of the crossed width between the outermost inliers
+    max_rms_px: float = 1.0  # RMS of inliers about the curve (full-resolution px)
+    min_snr: float = 3.0  # edge contrast / pixel noise
+    min_confidence: float = 0.5
+    max_ship_pitch_deg: float = 8.0  # camera band: ship attitude range searched
+    max_ship_roll_deg: float = 20.0
+    prior_band_px: float = 25.0  # ± band around the prior curve (full-resolution px)
+    # display gamma undone before the sub-pixel fit (optics blur in linear light, cameras encode
+    # gamma after): None = 2.2 (sRGB-like) for colour frames, 1 for grey (thermal) frames
+    gamma: float | None = None
+
+
+@dataclass
+class HorizonResult:
+    """One frame's horizon. ``points`` etc. are empty when ``found`` is False."""
+
+    found: bool
+    reason: str
+    confidence: float
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    weights: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    sigma_px: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    curve: PolyCurve | None = None
+    polarity: int = 0  # +1 sea brighter than sky, −1 darker
+    features: dict = field(default_factory=dict)
+    time_s: float = 0.0
+
+    def v_at(self, u):
+        """Curve row at columns u (NaN when not found)."""
+        if self.curve is None:
+            return np.full(np.shape(u), np.nan)
+        return self.curve(u)
+
+
+def to_grey(image: np.ndarray) -> np.ndarray:
+    """float32 grey image from (H, W), (H, W, 3) BGR or (H, W, 4) BGRA of any integer/float type."""
+    a = np.asarray(image)
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[..., 0]
+    if a.ndim == 3:
+        if a.shape[2] == 4:
+            a = a[..., :3]
+        if a.shape[2] != 3:
+            raise ValueError(f"expected an (H, W), (H, W, 3) or (H, W, 4) image, got shape {a.shape}")
+        if a.dtype not in (np.uint8, np.uint16, np.float32):
+            a = a.astype(np.float32)
+        a = cv2.cvtColor(a, cv2.COLOR_BGR2GRAY)
+    elif a.ndim != 2:
+        raise ValueError(f"expected an (H, W), (H, W, 3) or (H, W, 4) image, got shape {a.shape}")
+    g = a.astype(np.float32)
+    if a.dtype == np.uint16:
+        g *= 255.0 / 65535.0
+    elif a.dtype.kind == "f" and g.size and float(np.nanmax(g)) <= 1.0:
+        g *= 255.0
+    return g
+
+
+class _Linear:
+    """The frame as the fine stage reads it: indexing gives linear-light grey values,
+    Σ_c w_c · 255 (V_c / 255)^γ over the colour channels (BT.601 weights), computed only for the
+    pixels read. Mixing channels after undoing the gamma keeps a colour edge where it is."""
+
+    _W_BGR = np.array([0.114, 0.587, 0.299])
+
+    def __init__(self, image, grey, gamma):
+        self.gamma = float(gamma)
+        self.shape = grey.shape
+        a = np.asarray(image)
+        if a.ndim == 3 and a.shape[2] >= 3 and self.gamma != 1.0:
+            self.src = a[..., :3]
+            scale = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}.get(a.dtype)
+            if scale is None:  # float input, 0…1 or 0…255
+                scale = 1.0 if a.size and float(np.nanmax(a)) <= 1.0 else 255.0
+            self.scale = scale
+        else:
+            self.src, self.grey = None, grey
+
+    def __getitem__(self, idx):
+        if self.src is None:
+            a = self.grey[idx]
+            return a if self.gamma == 1.0 else 255.0 * np.power(np.clip(a, 0, None) / 255.0, self.gamma)
+        v = np.asarray(self.src[idx], np.float64) / self.scale
+        return 255.0 * (np.power(np.clip(v, 0, None), self.gamma) @ self._W_BGR)
+
+
+def _is_colour(image) -> bool:
+    """True for a 3/4-channel frame whose channels differ (a grey frame stored as RGB(A) is grey)."""
+    a = np.asarray(image)
+    if a.ndim != 3 or a.shape[2] < 3:
+        return False
+    sub = a[::7, ::7, :3]
+    return not (np.array_equal(sub[..., 0], sub[..., 1]) and np.array_equal(sub[..., 1], sub[..., 2]))
+
+
+def _refused(reason, conf=0.0, t0=None, **features):
+    return HorizonResult(False, reason, float(conf), features=features,
+                         time_s=0.0 if t0 is None else time.perf_counter() - t0)
+
+
+def _ramp(x, lo, hi):
+    """0 at lo, 1 at hi (either order), linear between."""
+    return float(np.clip((x - lo) / (hi - lo), 0.0, 1.0))
+
+
+def _camera_band(camera, w, h, s, settings):
+    """(v_min, v_max) per coarse column where ``camera``'s horizon can be (None: not in the image)."""
+    from seaeye_calib.vision.horizon_camera import horizon_band
+    return horizon_band(camera, w, h, s, settings.max_ship_pitch_deg, settings.max_ship_roll_deg)
+
+
+@dataclass
+class _Fine:
+    u: np.ndarray
+    v: np.ndarray
+    sig: np.ndarray
+    inl: np.ndarray
+    curve: PolyCurve
+    feats: dict
+
+
+def _measure(grey, guides, u_cols, polarity, search, K, s, blur0=1.0):
+    """Sub-pixel edge rows at ``u_cols`` near each guide curve: the strongest edge of ``polarity``
+    within ±``search`` px, then the edge model fitted in a narrow window around it.
+
+    ``guides`` is one curve or a list (each measured at all ``u_cols``, in one batched fit);
+    the outputs are (G·N,) arrays, guide after guide.
+    """
+    guides = guides if isinstance(guides, (list, tuple)) else [guides]
+    pol = np.repeat(np.broadcast_to(np.asarray(polarity), (len(guides),)), len(u_cols))
+    parts = [sample_strips(grey, gd, u_cols, search, K) for gd in guides]
+    d, I, valid = (np.concatenate([p[i] for p in parts]) for i in range(3))
+    delta0, _ = initial_offsets(d, I, valid, search, pol, smooth=max(0.8, 0.5 * s))
+    win = float(np.clip(2.5 * blur0 + 3.0, 4.0, 8.0))
+    n = len(u_cols)
+    parts = [sample_strips(grey, gd, u_cols, win, K, shift=delta0[i * n:(i + 1) * n]) for i, gd in enumerate(guides)]
+    d, I, valid, vg = (np.concatenate([p[i] for p in parts]) for i in range(4))
+    delta, sig, blur, step, kink, noise, ok = fit_edges(d, I, valid, delta0, window=win, blur0=blur0)
+    ok &= (pol * step > 0) & (sig < 2.0)
+    return vg + delta, sig, blur, step, noise, ok
+
+
+def _features(grey, uf, v, sig, blur, step, noise, ok, settings, quick=False) -> _Fine | None:
+    h, w = grey.shape
+    if np.count_nonzero(ok) < 8:
+        return None
+    if quick:  # candidate screening: one robust cubic
+        fr = fit_poly(uf[ok], v[ok], sig[ok], degree=3, half_width=0.5 * (w - 1), u0=0.5 * (w - 1), n_iter=8)
+    else:
+        fr = fit_poly_auto(uf[ok], v[ok], sig[ok], max_degree=settings.max_degree,
+                           half_width=0.5 * (w - 1), u0=0.5 * (w - 1))
+    inl = np.zeros(len(uf), bool)
+    inl[np.flatnonzero(ok)[fr.inliers]] = True
+    vc = fr.curve(uf)
+    n_cross = max(np.count_nonzero((vc >= 0) & (vc <= h - 1)), 1)
+    cov = np.count_nonzero(inl) / n_cross
+    span = (uf[inl].max() - uf[inl].min()) / max(uf.max() - uf.min(), 1) if np.any(inl) else 0.0
+    snr = float(np.median(np.abs(step[inl]) / np.maximum(noise[inl], 0.3))) if np.any(inl) else 0.0
+    feats = dict(coverage=float(cov), span=float(span), rms_px=float(fr.rms), snr=snr,
+                 blur_px=float(np.median(blur[inl])) if np.any(inl) else np.nan,
+                 step=float(np.median(step[inl])) if np.any(inl) else 0.0,
+                 degree=fr.curve.degree, n_points=int(np.count_nonzero(inl)), n_columns=int(len(uf)))
+    return _Fine(uf, v, sig, inl, fr.curve, feats)
+
+
+def _columns(w, n, settings):
+    K = int(np.clip(w / settings.n_columns / 2 - 1, 1, 3))
+    n = min(n, w // 3)
+    return np.round(np.linspace(K, w - 1 - K, n)).astype(int), K
+
+
+def _evaluate(grey, guides, pols, s, settings) -> list[_Fine | None]:
+    """One batched single-pass measurement of several candidate curves at a few columns."""
+    u_cols, K = _columns(grey.shape[1], 24, settings)
+    v, sig, blur, step, noise, ok = _measure(grey, guides, u_cols, pols, 2.0 * s + 5.0, K, s)
+    n = len(u_cols)
+    out = []
+    for i, gd in enumerate(guides):
+        sl = slice(i * n, (i + 1) * n)
+        vg = gd(u_cols.astype(float))
+        cross = (vg >= 0) & (vg <= grey.shape[0] - 1)
+        out.append(_features(grey, u_cols.astype(float), v[sl], sig[sl], blur[sl], step[sl], noise[sl],
+                             ok[sl] & cross, settings, quick=True) if np.count_nonzero(cross) >= 8 else None)
+    return out
+
+
+def _fine_stage(grey, guide: PolyCurve, polarity, s, settings, blur=None) -> _Fine | None:
+    """Full measurement of one curve at all columns; with ``blur`` (the screening's measured edge
+    blur, the guide then being a measured curve) in one pass in a narrow band, else in two."""
+    h, w = grey.shape
+    u_cols, K = _columns(w, settings.n_columns, settings)
+    vg = guide(u_cols.astype(float))
+    u_cols = u_cols[(vg >= 0) & (vg <= h - 1)]
+    if len(u_cols) < 8:
+        return None
+    uf = u_cols.astype(float)
+    if blur is not None and np.isfinite(blur):
+        search = float(np.clip(1.5 * blur + 2.0, 2.5, 5.0))
+        return _features(grey, uf, *_measure(grey, guide, u_cols, polarity, search, K, 1.0, blur0=blur), settings)
+    f = _features(grey, uf, *_measure(grey, guide, u_cols, polarity, 2.0 * s + 5.0, K, s), settings)
+    if f is None:
+        return None
+    b_med = f.feats["blur_px"] if np.isfinite(f.feats["blur_px"]) else 1.5
+    search = float(np.clip(1.5 * b_med + 1.5, 2.0, 5.0))
+    return _features(grey, uf, *_measure(grey, f.curve, u_cols, polarity, search, K, 1.0, blur0=b_med), settings)
+
+
+def _passes(ft, settings) -> bool:
+    return (ft["coverage"] >= settings.min_coverage and ft["span"] >= settings.min_span
+            and ft["rms_px"] <= settings.max_rms_px and ft["snr"] >= settings.min_snr)
+
+
+def _horizon_like(ft, settings, s=1.0) -> bool:
+    """Smooth, long and clear enough to be the sea horizon (stricter than the refusal gates).
+
+    The screening fit is a cubic; a strongly distorted horizon departs from it by an amount that
+    scales with the frame size, hence the smoothness limit of 0.4 coarse pixels (``s`` = full
+    pixels per coarse pixel) when that is more than 0.9 ``max_rms_px``."""
+    return (ft["coverage"] >= 0.7 and ft["span"] >= 0.75 and ft["snr"] >= settings.min_snr
+            and ft["rms_px"] <= max(0.9 * settings.max_rms_px, 0.4 * s))
+
+
+def _choose(fines, w, settings, s=1.0):
+    """The sea horizon among measured candidates: the topmost horizon-like one.
+
+    Edges inside the sea (foam and surf lines, wakes, swell crests in thermal images) can be
+    stronger and just as long as the horizon, but the horizon is the top of the sea; edges above it
+    (clouds, land) are rarely as smooth. Without a horizon-like candidate: the best one (which the
+    gates will then refuse).
+    """
+    q0 = fines[0][0]
+    uu = np.linspace(0, w - 1, 32)
+    ok = [t for t in fines if t[0] >= 0.15 * q0 and _horizon_like(t[1].feats, settings, s)]
+    if not ok:
+        return fines[0]
+    return min(ok, key=lambda t: float(np.median(t[1].curve(uu))))
+
+
+def _evaluate_candidates(grey, cands, s_u, s_v, settings):
+    """[(quality, _Fine, Candidate)] for the coarse candidates that could be measured."""
+    if not cands:
+        return []
+    guides = [_to_full(c.curve, s_u, s_v) for c in cands]
+    return [(_quality(f, settings, s_u), f, c) for c, f in
+            zip(cands, _evaluate(grey, guides, [c.polarity for c in cands], s_v, settings)) if f is not None]
+
+
+def _shortlist(cands: list[Candidate], wc, n):
+    """The best ``n`` coarse candidates, plus up to 3 smooth, well-covered ones above the best
+    (the horizon is the top of the sea and is often weaker than the foam or surf below it)."""
+    top = list(cands[:n])
+    if not top:
+        return top
+    uu = np.linspace(0, wc - 1, 16)
+    ref = np.median(top[0].curve(uu))
+    above = [c for c in cands[n:] if c.coverage >= 0.6 and c.rms <= 1.0 and np.median(c.curve(uu)) < ref - 1.0]
+    above.sort(key=lambda c: -c.score)
+    return top + above[:3]
+
+
+def _summaries(fines):
+    """Short, JSON-friendly description of the measured candidates (diagnostics)."""
+    return [dict(quality=round(float(q), 3), v_median=round(float(np.median(f.v)), 1), polarity=c.polarity,
+                 **{k: round(float(f.feats[k]), 3) for k in ("coverage", "span", "rms_px", "snr")})
+            for q, f, c in fines]
+
+
+def _to_coarse(curve: PolyCurve, s_u, s_v) -> PolyCurve:
+    """Inverse of ``_to_full``."""
+    c = np.array(curve.coeffs, float) / s_v
+    c[-1] += 0.5 / s_v - 0.5
+    return PolyCurve(c, (curve.u0 + 0.5) / s_u - 0.5, curve.half_width / s_u)
+
+
+def _to_full(curve: PolyCurve, s_u, s_v) -> PolyCurve:
+    """A coarse-image curve in full-resolution pixels (pixel centres: x_full = (x + 0.5) s − 0.5)."""
+    c = np.array(curve.coeffs, float) * s_v
+    c[-1] += 0.5 * s_v - 0.5
+    return PolyCurve(c, (curve.u0 + 0.5) * s_u - 0.5, curve.half_width * s_u)
+
+
+def _quality(f: _Fine, settings, s=1.0) -> float:
+    """Plausibility in [0, 1] of a measured curve: coverage, span, smoothness, contrast/noise."""
+    ft = f.feats
+    r_ok = max(0.5, 0.2 * s)  # cubic screening fits: the misfit of a distorted horizon grows with size
+    return (_ramp(ft["coverage"], settings.min_coverage - 0.05, 0.85) * _ramp(ft["span"], settings.min_span - 0.05, 0.85)
+            * _ramp(ft["rms_px"], 3.0 * r_ok, r_ok) * _ramp(ft["snr"], settings.min_snr * 0.7, 6.0))
+
+
+def detect_horizon(image: np.ndarray, *, camera=None, prior: HorizonResult | None = None,
+                   settings: HorizonSettings | None = None) -> HorizonResult:
+    """Find the sea horizon in one frame (see the module docstring); never raises on image content.
+
+    ARGUMENTS
+        image: (H, W) grey or (H, W, 3) BGR / (H, W, 4) BGRA, uint8, uint16 or float (0…1 or 0…255).
+        camera: optional ``geometry.Camera`` of this frame's size: limits the search band.
+        prior: optional previous ``HorizonResult`` (found) of the same camera: narrows the band.
+        settings: ``HorizonSettings``.
+    RETURNED VALUE
+        ``HorizonResult``; ``found`` False with a ``reason`` when there is no trustworthy horizon.
+    """
+    t0 = time.perf_counter()
+    settings = settings or HorizonSettings()
+    grey = to_grey(image)
+    h, w = grey.shape
+    gamma = settings.gamma if settings.gamma is not None else (2.2 if _is_colour(image) else 1.0)
+    if h < 16 or w < 32:
+        return _refused(f"image too small ({w}×{h})", t0=t0)
+    if not np.all(np.isfinite(grey)):
+        grey = np.nan_to_num(grey)
+    fine_img = _Linear(image, grey, gamma)
+    s = max(1.0, w / settings.coarse_width)
+    wc, hc = int(round(w / s)), int(round(h / s))
+    s_u, s_v = w / wc, h / hc
+    small = cv2.resize(grey, (wc, hc), interpolation=cv2.INTER_AREA) if s > 1 else grey.copy()
+    band = None
+    if camera is not None:
+        band = _camera_band(camera, wc, hc, (s_u, s_v), settings)
+        if band is None:
+            return _refused("the camera's horizon cannot be in this frame", t0=t0)
+    if prior is not None and prior.found and prior.curve is not None:
+        uc = (np.arange(wc) + 0.5) * s_u - 0.5
+        pv = (prior.curve(uc) + 0.5) / s_v - 0.5
+        b = settings.prior_band_px / s_v
+        pb = (pv - b, pv + b)
+        band = pb if band is None else (np.maximum(band[0], pb[0]), np.minimum(band[1], pb[1]))
+    if float(np.percentile(small, 99) - np.percentile(small, 1)) < 2.0:
+        return _refused("blank frame (no contrast)", t0=t0)
+    coarse = CoarseImage(small, settings.max_tilt_deg)
+    cands = find_candidates(coarse, max_tilt_deg=settings.max_tilt_deg, band=band)
+    if not cands:
+        if prior is not None and prior.found:  # the prior may be stale: search the whole frame
+            return detect_horizon(image, camera=camera, settings=settings)
+        return _refused("no long edge of horizon orientation", t0=t0, n_candidates=0)
+    fines = _evaluate_candidates(fine_img, _shortlist(cands, wc, settings.n_fine_candidates), s_u, s_v, settings)
+    if not fines:
+        return _refused("no candidate edge could be measured at full resolution", t0=t0, n_candidates=len(cands))
+    fines.sort(key=lambda t: -t[0])
+    q, f, c = _choose(fines, w, settings, s_u)
+    screened_ok = _horizon_like(f.feats, settings, s_u)
+    q0_screen = q
+    # the horizon is the top of the sea: look for a weaker horizon-like edge above the one chosen
+    for _ in range(3):
+        if not _horizon_like(f.feats, settings, s_u):
+            break
+        uc = (np.arange(wc) + 0.5) * s_u - 0.5
+        top = (f.curve(uc) + 0.5) / s_v - 0.5 - 2.0
+        above = (np.full(wc, -1e9) if band is None else band[0], top if band is None else np.minimum(band[1], top))
+        if not coarse.has_edges_in(above):  # a clean sky: nothing above to look at
+            break
+        c_above = find_candidates(coarse, max_tilt_deg=settings.max_tilt_deg, band=above, n_peaks=4)
+        measured = [t for t in _evaluate_candidates(fine_img, c_above[:3], s_u, s_v, settings)
+                    if np.median(t[1].curve(uc) - f.curve(uc)) < -2.0]
+        fines += measured  # rivals for the margin below, even when not horizon-like
+        f_above = [t for t in measured if _horizon_like(t[1].feats, settings, s_u) and t[0] >= 0.15]
+        if not f_above:
+            break
+        q, f, c = min(f_above, key=lambda t: float(np.median(t[1].curve(uc))))
+    full = _fine_stage(fine_img, f.curve, c.polarity, 1.0, settings, blur=f.feats["blur_px"])
+    if full is not None:
+        f = full
+    # margin over the best candidate that is a different curve and not below the chosen one
+    uu = np.linspace(0, w - 1, 32)
+    rivals = [qq for qq, ff, _ in fines if ff is not f and np.median(np.abs(ff.curve(uu) - f.curve(uu))) > 3.0
+              and not np.median(ff.curve(uu) - f.curve(uu)) > 3.0]
+    q2 = max(rivals, default=0.0)
+    q = max(q, _quality(f, settings))
+    margin = 1.0 - q2 / q if q > 0 else 0.0
+    ft = dict(f.feats, candidates=_summaries(fines), quiet=c.quiet, region_step=c.step, coarse_score=c.score, n_candidates=len(cands))
+    ft["rival_quality"] = q2
+    conf = _quality(f, settings) * _ramp(margin, 0.0, 0.35)
+    if not screened_ok:  # the fallback "best" edge was never horizon-like: the full fit cannot vouch for it
+        conf = min(conf, q0_screen)
+    # sea texture must not continue above the horizon (a foam or surf line under a faint horizon).
+    # Not asked of an edge smooth to 0.2 px across the frame: breaking waves are never that
+    # straight, while a cloud bank just above a crisp horizon has texture of its own.
+    tex_ratio, tex_contrast = sea_texture_above(coarse, _to_coarse(f.curve, s_u, s_v))
+    tex_ok = 1.0
+    if np.isfinite(tex_ratio) and tex_contrast >= 1.0 and f.feats["rms_px"] > 0.2:
+        tex_ok = _ramp(tex_ratio, 0.35, 0.15)
+        conf *= tex_ok
+    ft["quality"] = q
+    ft["sea_texture_above"] = float(tex_ratio) if np.isfinite(tex_ratio) else None
+    # hard gates, with the reason a person can act on
+    reason = ""
+    if ft["snr"] < settings.min_snr:
+        reason = f"edge too faint (contrast/noise {ft['snr']:.1f} < {settings.min_snr:g})"
+    elif ft["coverage"] < settings.min_coverage:
+        reason = f"edge covers too little of the width ({ft['coverage']:.0%} < {settings.min_coverage:.0%})"
+    elif ft["span"] < settings.min_span:
+        reason = f"edge spans too little of the width ({ft['span']:.0%} < {settings.min_span:.0%})"
+    elif ft["rms_px"] > settings.max_rms_px:
+        reason = f"edge is not smooth (RMS {ft['rms_px']:.2f} px > {settings.max_rms_px:g} px): land, cloud or deck"
+    elif conf < settings.min_confidence and tex_ok < 0.6:
+        reason = (f"sea texture continues above the edge ({tex_ratio:.0%} of that below): "
+                  "probably a foam or surf line under a faint horizon")
+    elif conf < settings.min_confidence:
+        reason = (f"ambiguous: another edge is nearly as good (margin {margin:.0%})" if margin < 0.35
+                  else f"low confidence {conf:.2f}")
+    if reason:
+        return _refused(reason, conf, t0=t0, **ft)
+    inl = f.inl
+    pts = np.stack([f.u[inl], f.v[inl]], -1)
+    sig = np.maximum(f.sig[inl], 1e-3)
+    wts = np.minimum(1.0, (settings.sigma_ref_px / sig) ** 2)
+    return HorizonResult(True, "", conf, pts, wts, sig, f.curve, c.polarity, ft, time.perf_counter() - t0)
+
+
+def with_settings(**kw) -> HorizonSettings:
+    """``HorizonSettings`` with some fields changed."""
+    return replace(HorizonSettings(), **kw)

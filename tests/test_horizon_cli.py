@@ -1,0 +1,108 @@
+"""`seaeye horizon`: inputs (files, folder, DATASET, video), outputs (CSV, summary, overlays),
+unreadable frames, camera files and exit statuses."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from seaeye_calib.camera_file import write_camera
+from seaeye_calib.cli import main
+from seaeye_calib.vision.horizon_scenes import render_scene
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return {"clear": render_scene("clear", seed=21), "fog": render_scene("fog", seed=21),
+            "ir": render_scene("ir", seed=22)}
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_folder_with_an_unreadable_frame(tmp_path, scenes, capsys):
+    src = tmp_path / "in"
+    src.mkdir()
+    cv2.imwrite(str(src / "a_clear.png"), scenes["clear"].image)
+    cv2.imwrite(str(src / "b_fog.jpg"), scenes["fog"].image)
+    cv2.imwrite(str(src / "c_ir.png"), scenes["ir"].image)
+    (src / "d_broken.png").write_bytes(b"\x89PNG\r\n\x1a\n not really")
+    out = tmp_path / "out" / "horizon.csv"
+    rc = main(["horizon", str(src), "-o", str(out), "--overlay", str(tmp_path / "ov"), "--no-progress"])
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert "d_broken.png: skipped" in err and "b_fog.jpg: no horizon" in err
+    rows = _rows(out)
+    assert list(rows[0]) == ["frame", "u", "v", "weight", "sigma_px", "confidence"]
+    frames = {r["frame"] for r in rows}
+    assert frames == {"a_clear.png", "c_ir.png"}  # the fog frame has no rows
+    clear = [r for r in rows if r["frame"] == "a_clear.png"]
+    u = np.array([float(r["u"]) for r in clear])
+    v = np.array([float(r["v"]) for r in clear])
+    assert np.median(np.abs(v - np.interp(u, np.arange(704), scenes["clear"].horizon_v))) < 0.2
+    assert all(0 < float(r["weight"]) <= 1 for r in rows)
+    summ = json.loads((tmp_path / "out" / "horizon.summary.json").read_text())
+    st = {f["frame"]: f for f in summ["frames"]}
+    assert st["b_fog.jpg"]["status"] == "refused" and st["b_fog.jpg"]["reason"]
+    assert st["d_broken.png"]["status"] == "error"
+    assert summ["totals"] == {**summ["totals"], "frames": 4, "found": 2, "refused": 1, "unreadable": 1}
+    overlays = sorted(p.name for p in (tmp_path / "ov").iterdir())
+    assert overlays == ["a_clear.png", "b_fog.png", "c_ir.png"]
+    assert cv2.imread(str(tmp_path / "ov" / "a_clear.png")).shape == (576, 704, 3)
+
+
+def test_dataset_folder_uses_frames_csv_names_and_a_camera(tmp_path, scenes):
+    ds = tmp_path / "DS"
+    (ds / "frames").mkdir(parents=True)
+    cv2.imwrite(str(ds / "frames" / "f0.png"), scenes["clear"].image)
+    cv2.imwrite(str(ds / "frames" / "f1.png"), scenes["fog"].image)
+    (ds / "frames.csv").write_text("file,time_utc\nframes/f0.png,2020-06-01T10:00:00.000Z\n"
+                                   "frames/f1.png,2020-06-01T10:00:02.000Z\n")
+    cam = tmp_path / "cam.json"
+    write_camera(cam, scenes["clear"].camera)
+    out = tmp_path / "h.csv"
+    assert main(["horizon", str(ds), "-o", str(out), "--camera", str(cam), "--no-progress"]) == 0
+    assert {r["frame"] for r in _rows(out)} == {"frames/f0.png"}
+
+
+def test_single_files_and_video(tmp_path, scenes):
+    img = tmp_path / "x.png"
+    cv2.imwrite(str(img), scenes["clear"].image)
+    vid = tmp_path / "v.avi"
+    wr = cv2.VideoWriter(str(vid), cv2.VideoWriter_fourcc(*"MJPG"), 5, (704, 576))
+    if not wr.isOpened():
+        pytest.skip("no video writer in this OpenCV build")
+    for _ in range(2):
+        wr.write(scenes["clear"].image)
+    wr.release()
+    out = tmp_path / "h.csv"
+    assert main(["horizon", str(img), str(vid), "-o", str(out), "--no-progress"]) == 0
+    assert {r["frame"] for r in _rows(out)} == {str(img), f"{vid}#0", f"{vid}#1"}
+
+
+def test_failures_exit_1_and_write_nothing(tmp_path, capsys):
+    out = tmp_path / "h.csv"
+    assert main(["horizon", str(tmp_path / "missing"), "-o", str(out)]) == 1
+    assert "no such file or folder" in capsys.readouterr().err
+    ds = tmp_path / "DS"
+    ds.mkdir()
+    (ds / "frames.csv").write_text("name,time\nx.png,0\n")
+    assert main(["horizon", str(ds), "-o", str(out)]) == 1
+    assert "frames.csv:1" in capsys.readouterr().err
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"")
+    assert main(["horizon", str(bad), "-o", str(out), "--no-progress"]) == 1
+    assert "no frame could be read" in capsys.readouterr().err
+    assert not out.exists() or _rows(out) == []
+
+
+def test_bad_arguments_exit_2(tmp_path):
+    with pytest.raises(SystemExit) as e:
+        main(["horizon", str(tmp_path)])  # no -o
+    assert e.value.code == 2
