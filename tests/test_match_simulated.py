@@ -56,6 +56,7 @@ def _check(root, camera_file, tmp_path, min_right=0.99):
     from seaeye_calib.nav import geodesy
     own_truth = {r["time_utc"]: r for r in csv.DictReader((root / "truth_own_ship.csv").open())}
     total, ours, along = [], [], []
+    lat_total, lat_ours, lat_gps, dhead = [], [], [], []
     for r in rows:
         f, t = by[(r["frame"], int(r["mmsi"]))]
         o = own_truth[r["time_utc"]]
@@ -73,9 +74,26 @@ def _check(root, camera_file, tmp_path, min_right=0.99):
         ours.append(e - los)
         along.append(los)
         assert abs(e) < 3.0 * float(r["range_sigma_m"])
+        # the same across the line of sight (the bearing): the lateral error at the target, in m,
+        # against the GPS errors across it (target's AIS to the right of the line of sight, own
+        # ship's to the left) and the own heading's error (gyro noise and 0.1° rounding: simulated)
+        lat_g = ee * math.cos(az) - en * math.sin(az) - s_o * math.sin(math.radians(az_o) - az)
+        dh = (float(r["own_heading_deg"]) - f["heading_deg"] + 180.0) % 360.0 - 180.0
+        db = (float(r["rel_bearing_deg"]) - t["rel_bearing_deg"] + 180.0) % 360.0 - 180.0
+        lat_e = t["range_m"] * math.radians(db)
+        lat_total.append(lat_e)
+        lat_ours.append(t["range_m"] * math.radians(db + dh) - lat_g)
+        lat_gps.append(lat_g)
+        dhead.append(dh)
+        assert abs(db) < 3.0 * float(r["bearing_sigma_deg"])
     rms = lambda x: float(np.sqrt(np.mean(np.square(x))))
     assert rms(ours) < 0.5 * rms(along) and rms(ours) < 1.5, (rms(ours), rms(along))   # well below the GPS
     assert rms(total) < 10.0                             # (the simulated GPS RMS is 5–10 m per vessel)
+    # bearing: what is left after the simulated GPS errors is ours (camera vs antenna position,
+    # hull reference point, fix times, heading source/time): a metre-level lateral bias of near
+    # vessels shows here, while in pixels it hides among the GPS errors of one or two near vessels
+    assert rms(lat_ours) < 0.5 * rms(lat_gps) and rms(lat_ours) < 1.0, (rms(lat_ours), rms(lat_gps))
+    assert abs(float(np.median(dhead))) < 0.05 and rms(dhead) < 0.1, (np.median(dhead), rms(dhead))
     return job, right, n_ais
 
 
