@@ -18,7 +18,6 @@ Examples:
 from __future__ import annotations
 
 import argparse
-import csv
 import re
 import sys
 from pathlib import Path
@@ -74,11 +73,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _frame_order(dataset: Path) -> list[str] | None:
+    from seaeye_calib.nav.dataset import read_frames_csv
     f = dataset / "frames.csv"
     if not f.exists():
         return None
-    with open(f, newline="") as fh:
-        return [row["file"] for row in csv.DictReader(fh) if row.get("file")]
+    frames, _ = read_frames_csv(f)
+    return [fr.file for fr in frames]
 
 
 def _intrinsic_priors(path, names, sigma_px):
