@@ -14,8 +14,9 @@ camera.json (INTERFACES.md)::
      "fit": {...}}                                              optional
 
 INIT is the same, except that ``intrinsics`` may be replaced by ``hfov_deg`` (and optionally
-``vfov_deg``): a datasheet guess, turned into a centred lens with fx = (W/2) / tan(hfov/2) and
-fy from vfov (fy = fx when vfov is absent), and zero distortion. ``lensmodel`` then defaults to
+``vfov_deg`` or ``pixel_aspect``): a datasheet guess, turned into a centred lens with
+fx = (W/2) / tan(hfov/2), fy = fx · pixel_aspect when given, else from vfov (fy = fx when neither
+is given), and zero distortion. ``lensmodel`` then defaults to
 ``LENSMODEL_OPENCV5`` so that distortion can be fitted.
 
 Covariance units are those of the parameters as written in the file (geometry/parameters.py):
@@ -122,7 +123,11 @@ def _intrinsics_from_fov(path, d, lensmodel, imagersize):
     w, h = imagersize
     hfov = _num(path, d, "hfov_deg", lo=0.0, hi=180.0, lo_open=True, hi_open=True)
     fx = (w / 2) / math.tan(math.radians(hfov) / 2)
-    if "vfov_deg" in d:
+    if "pixel_aspect" in d:
+        # fy / fx from the sensor's datasheet: with a distorted lens this beats the ratio implied by
+        # two FOVs, which pinhole arithmetic gets wrong (barrel distortion shrinks the edges unevenly)
+        fy = fx * _num(path, d, "pixel_aspect", lo=0.2, hi=5.0)
+    elif "vfov_deg" in d:
         vfov = _num(path, d, "vfov_deg", lo=0.0, hi=180.0, lo_open=True, hi_open=True)
         fy = (h / 2) / math.tan(math.radians(vfov) / 2)
     else:
@@ -194,7 +199,7 @@ def _parse(path, d, *, init: bool) -> CameraFile:
         cam = Camera.make(lensmodel, intrinsics, imagersize, **mount, **earth)
     except ValueError as e:
         raise CameraFileError(path, str(e)) from None
-    known = {"format", "imagersize", "lensmodel", "intrinsics", "hfov_deg", "vfov_deg", "mount", "earth",
+    known = {"format", "imagersize", "lensmodel", "intrinsics", "hfov_deg", "vfov_deg", "pixel_aspect", "mount", "earth",
              "covariance", "fit", "valid_intrinsics_region"}
     fit = d.get("fit")
     if fit is not None and not isinstance(fit, dict):

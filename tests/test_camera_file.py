@@ -50,6 +50,18 @@ def test_init_with_fov(tmp_path):
         read_camera(tmp_path / "init.json")  # a camera.json must say its format and intrinsics
 
 
+def test_init_pixel_aspect_sets_fy(tmp_path):
+    d = {"imagersize": [704, 576], "hfov_deg": 82.0, "vfov_deg": 60.0, "pixel_aspect": 1.1,
+         "mount": {"height_m": 30.0, "pitch_deg": -15.0}}
+    (tmp_path / "init.json").write_text(json.dumps(d))
+    c = read_init(tmp_path / "init.json").camera
+    assert float(c.intrinsics[1]) == pytest.approx(1.1 * float(c.intrinsics[0]))
+    d["pixel_aspect"] = 0.0
+    (tmp_path / "init.json").write_text(json.dumps(d))
+    with pytest.raises(CameraFileError, match="pixel_aspect"):
+        read_init(tmp_path / "init.json")
+
+
 @pytest.mark.parametrize("edit, match", [
     (lambda d: d.pop("imagersize"), "imagersize"),
     (lambda d: d.update(lensmodel="LENSMODEL_CAHVORE"), "unknown lens model"),
