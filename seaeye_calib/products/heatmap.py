@@ -140,7 +140,7 @@ def range_sigma_map(cam: Camera, covariance: dict, *, step_px: int = 8, depressi
     for n in ("height", "refraction"):
         fields.append(Sa[..., names.index(n)] if n in names else np.zeros(a.shape[:2]))
     mu, mv = _interp_matrix(w, ku), _interp_matrix(h, kv)
-    A, Bh, Bk = (mv @ np.nan_to_num(f, nan=np.nan) @ mu.T for f in fields)
+    A, Bh, Bk = (mv @ f @ mu.T for f in fields)
 
     if depression is None:
         depression = _range_bearing_maps(cam)[-1]
