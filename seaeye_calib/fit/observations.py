@@ -9,13 +9,13 @@ matches.csv  ``frame,time_utc,mmsi,u,v,range_m,rel_bearing_deg,range_sigma_m`` [
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from seaeye_calib.csvio import csv_rows
 from seaeye_calib.errors import InputFileError
 
 
@@ -82,25 +82,10 @@ def _float(path, line, row, key, *, lo=None, lo_open=False):
     return x
 
 
-def _rows(path, required):
-    try:
-        f = open(path, newline="")
-    except OSError as e:
-        raise InputFileError(path, f"cannot read: {e.strerror or e}") from None
-    with f:
-        reader = csv.DictReader(f)
-        missing = [c for c in required if c not in (reader.fieldnames or [])]
-        if missing:
-            raise InputFileError(path, f"missing column(s) {', '.join(missing)}; expected header "
-                                       f"{','.join(required)}", line=1)
-        for i, row in enumerate(reader, start=2):
-            yield i, row
-
-
 def read_horizon_csv(path: str | os.PathLike, *, sigma_px: float = 0.3):
     """(frame names, (N, 2) px, (N,) σ px) from horizon.csv; σ = ``sigma_px`` / √weight."""
     frames, q, sig = [], [], []
-    for line, row in _rows(path, ["frame", "u", "v", "weight"]):
+    for line, row in csv_rows(path, ["frame", "u", "v", "weight"]):
         w = _float(path, line, row, "weight", lo=0.0, lo_open=True)
         frames.append(row["frame"])
         q.append((_float(path, line, row, "u"), _float(path, line, row, "v")))
@@ -112,7 +97,7 @@ def read_matches_csv(path: str | os.PathLike):
     """Rows of matches.csv as arrays: frame names, (M, 2) px, range, bearing (rad), σs, mmsi."""
     cols = ["frame", "time_utc", "mmsi", "u", "v", "range_m", "rel_bearing_deg", "range_sigma_m"]
     out = {k: [] for k in ("frame", "q", "s", "b", "ss", "sb", "mmsi")}
-    for line, row in _rows(path, cols):
+    for line, row in csv_rows(path, cols):
         s = _float(path, line, row, "range_m", lo=0.0, lo_open=True)
         ss = _float(path, line, row, "range_sigma_m", lo=0.0, lo_open=True)
         out["frame"].append(row["frame"])

@@ -13,7 +13,6 @@ runner used for the frame, from its horizon) are kept when present. ``time_utc``
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -22,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from seaeye_calib.csvio import csv_rows
 from seaeye_calib.errors import InputFileError
 from seaeye_calib.nav.linereport import LineReport
 from seaeye_calib.nav.timeutil import parse_iso_utc, plausible
@@ -50,32 +50,24 @@ class Detections:
 def read_frames_csv(path: str | os.PathLike) -> tuple[list[Frame], LineReport]:
     path = os.fspath(path)
     rep = LineReport(path)
-    try:
-        f = open(path, newline="", encoding="utf-8")
-    except OSError as e:
-        raise InputFileError(path, f"cannot read: {e.strerror or e}") from None
     frames = []
-    with f:
-        reader = csv.DictReader(f)
-        if not reader.fieldnames or "file" not in reader.fieldnames or "time_utc" not in reader.fieldnames:
-            raise InputFileError(path, f"expected header 'file,time_utc', got {','.join(reader.fieldnames or [])!r}",
-                                 line=1)
-        rep.ignore("header")
-        for row in reader:
-            file = (row.get("file") or "").strip()
-            try:
-                t = parse_iso_utc(row.get("time_utc") or "")
-                if not plausible(t):
-                    raise ValueError
-            except ValueError:
-                rep.drop("malformed", reader.line_num)
-                continue
-            if not file:
-                rep.drop("malformed", reader.line_num)
-                continue
-            frames.append(Frame(len(frames), file, t))
-            rep.use()
-        rep.lines = reader.line_num
+    rep.ignore("header")
+    n = 1
+    for n, row in csv_rows(path, ["file", "time_utc"]):
+        file = (row.get("file") or "").strip()
+        try:
+            t = parse_iso_utc(row.get("time_utc") or "")
+            if not plausible(t):
+                raise ValueError
+        except ValueError:
+            rep.drop("malformed", n)
+            continue
+        if not file:
+            rep.drop("malformed", n)
+            continue
+        frames.append(Frame(len(frames), file, t))
+        rep.use()
+    rep.lines = n
     return frames, rep
 
 

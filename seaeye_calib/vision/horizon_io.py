@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 
 from seaeye_calib.atomic import atomic_open
+from seaeye_calib.csvio import csv_rows
 from seaeye_calib.errors import InputFileError
 
 IMAGE_EXTS = {".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm", ".ppm", ".webp"}
@@ -47,20 +48,12 @@ class Frame:
 
 def _dataset_frames(root: Path) -> list[FrameRef]:
     path = root / "frames.csv"
-    try:
-        f = open(path, newline="")
-    except OSError as e:
-        raise InputFileError(path, f"cannot read: {e.strerror or e}") from None
-    with f:
-        reader = csv.DictReader(f)
-        if reader.fieldnames is None or "file" not in reader.fieldnames:
-            raise InputFileError(path, f"expected a header with a 'file' column, got {reader.fieldnames!r}", line=1)
-        refs = []
-        for i, row in enumerate(reader, start=2):
-            name = (row.get("file") or "").strip()
-            if not name:
-                raise InputFileError(path, "empty 'file' value", line=i, key="file")
-            refs.append(FrameRef(name, root / name))
+    refs = []
+    for i, row in csv_rows(path, ["file"]):
+        name = (row.get("file") or "").strip()
+        if not name:
+            raise InputFileError(path, "empty 'file' value", line=i, key="file")
+        refs.append(FrameRef(name, root / name))
     return refs
 
 
