@@ -37,6 +37,7 @@ class FrameRef:
     path: Path | None  # image file (None for a video frame)
     video: Path | None = None
     index: int | None = None
+    time_utc: str | None = None  # ISO 8601 from frames.csv, when the input is a DATASET
 
 
 @dataclass
@@ -53,7 +54,7 @@ def _dataset_frames(root: Path) -> list[FrameRef]:
         name = (row.get("file") or "").strip()
         if not name:
             raise InputFileError(path, "empty 'file' value", line=i, key="file")
-        refs.append(FrameRef(name, root / name))
+        refs.append(FrameRef(name, root / name, time_utc=(row.get("time_utc") or "").strip() or None))
     return refs
 
 

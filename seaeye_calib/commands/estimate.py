@@ -1,0 +1,74 @@
+"""The detector runner: every vessel's range and bearing, frame by frame.
+
+Per frame: the horizon is found and this frame's pitch and roll fitted to it (unless
+--no-horizon-correction); the detector finds vessels; each box is refined to its waterline pixel
+(the hull–sea edge, sub-pixel; the box bottom when no edge is found, flagged "box-bottom"); the
+camera model turns the waterline pixel into range, the range interval of its pixel footprint, 1-σ
+(calibration covariance + waterline σ + this frame's attitude σ) and relative bearing.
+
+INPUT is image files, a folder of images, a video file, or a DATASET folder (frame times from its
+frames.csv; a video's from --start-time plus the frame index over the container's frame rate).
+
+Output (-o): detections.jsonl, one JSON object per detection (INTERFACES.md): frame, time_utc, box
+[x0, y0, x1, y1], score, class, u, v (waterline pixel), range_m, range_near_m, range_far_m (null:
+the footprint reaches the horizon), range_sigma_m, rel_bearing_deg (clockwise from the bow),
+bearing_sigma_deg, pitch_deg, roll_deg (the ship attitude used), attitude ("horizon",
+"last-horizon" or "nominal"), waterline ("edge" or "box-bottom"). `-o -` streams to stdout.
+
+--detector classical (default; no weights needed) or onnx:PATH (a YOLOv5/v8/v11 ONNX model run by
+OpenCV DNN; COCO class "boat"). --annotate DIR writes each frame with boxes, waterline points and
+"2.4 km, 12.3°" labels. --nmea-udp HOST:PORT sends one NMEA 0183 $RATTM sentence per target per
+frame (range in NM, bearing relative to the bow) for chart plotters such as OpenCPN.
+
+Exit status: 0 when the run finished (unreadable frames are listed and skipped), 1 when no frame
+could be processed or the job failed (bad camera file, input, model), 2 on bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from seaeye_calib.errors import SeaeyeError
+
+HELP = "detector runner: vessels → waterline → range and bearing per frame (detections.jsonl)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("inputs", nargs="+", metavar="INPUT", help="image files, a folder of images, a video, or a DATASET")
+    p.add_argument("--camera", required=True, metavar="CAM.json", help="calibrated camera (seaeye-camera/1)")
+    p.add_argument("-o", "--output", required=True, metavar="D.jsonl", help="detections (JSON lines); - for stdout")
+    p.add_argument("--detector", default="classical", metavar="classical|onnx:PATH",
+                   help="vessel detector (default: classical)")
+    p.add_argument("--annotate", metavar="DIR", help="write annotated frames (PNG) into DIR")
+    p.add_argument("--nmea-udp", metavar="HOST:PORT", help="send NMEA 0183 TTM target sentences over UDP")
+    p.add_argument("--no-horizon-correction", action="store_true",
+                   help="use the calibrated nominal attitude instead of each frame's horizon")
+    p.add_argument("--start-time", metavar="ISO", help="UTC time of a video's first frame, e.g. 2020-06-01T10:00:00Z")
+    p.add_argument("--fps", type=float, help="video frame rate when the container has none")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args) -> int:
+    from seaeye_calib.camera_file import read_camera
+    from seaeye_calib.estimate.job import make_detector, run_estimate
+    from seaeye_calib.estimate.runner import RunnerSettings
+
+    cf = read_camera(args.camera)
+    detector = make_detector(args.detector)
+    settings = RunnerSettings(horizon_correction=not args.no_horizon_correction)
+    s = run_estimate(args.inputs, cf, output=args.output, detector=detector, settings=settings,
+                     annotate_dir=args.annotate, nmea_udp=args.nmea_udp, start_time=args.start_time,
+                     fps=args.fps, progress=not args.no_progress)
+    ms = s.per_frame_ms
+    att = ", ".join(f"{k} {v}" for k, v in s.attitude_counts.items() if v)
+    where = "stdout" if args.output == "-" else args.output
+    print(f"seaeye estimate: {s.frames} frames, {s.detections} targets → {where} in {s.seconds:.1f} s "
+          f"({s.frames / max(s.seconds, 1e-9):.1f} frames/s); attitude: {att or 'none'}; "
+          f"per frame: detector {ms['detector']:.1f} ms, horizon {ms['horizon']:.1f} ms, "
+          f"waterline {ms['waterline']:.1f} ms, ranging {ms['ranging']:.1f} ms"
+          + (f"; {s.unreadable} frames skipped" if s.unreadable else "")
+          + ("; INTERRUPTED (frames so far kept)" if s.interrupted else ""), file=sys.stderr)
+    if s.frames == 0:
+        raise SeaeyeError("no frame could be processed" + (f" ({s.problems[0][1]})" if s.problems else ""))
+    return 0

@@ -1,0 +1,176 @@
+"""``seaeye estimate`` as a library call: frames in, detections.jsonl (and friends) out.
+
+Frames are streamed one at a time (vision/horizon_io.py). An unreadable or wrong-sized frame is
+reported and skipped; the run goes on. The JSON lines go to a temporary file that replaces the output
+only at the end, so a reader never sees half a file; an interrupted run (Ctrl-C) still keeps every
+frame finished before the interrupt. ``-`` as output streams the lines to stdout instead (for a live
+bridge feed).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+
+from seaeye_calib.atomic import atomic_open
+from seaeye_calib.camera_file import CameraFile
+from seaeye_calib.errors import SeaeyeError
+from seaeye_calib.estimate.outputs import annotate, jsonl_line
+from seaeye_calib.estimate.runner import Runner, RunnerSettings
+from seaeye_calib.nav.timeutil import format_iso_utc, parse_iso_utc
+
+
+@dataclass
+class EstimateSummary:
+    frames: int
+    unreadable: int
+    detections: int
+    attitude_counts: dict
+    per_frame_ms: dict
+    seconds: float
+    interrupted: bool
+    problems: list  # (frame, problem)
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def make_detector(spec: str):
+    """Detector for a ``--detector`` value: ``classical`` or ``onnx:PATH``."""
+    spec = (spec or "classical").strip()
+    if spec == "classical":
+        from seaeye_calib.vision.detector_classical import ClassicalDetector
+        return ClassicalDetector()
+    if spec.startswith("onnx:"):
+        path = spec[len("onnx:"):]
+        if not path:
+            raise SeaeyeError("--detector onnx:PATH needs the model's path after 'onnx:'")
+        from seaeye_calib.vision.detector_onnx import OnnxDetector
+        return OnnxDetector(path)
+    raise SeaeyeError(f"unknown detector {spec!r}: use 'classical' or 'onnx:PATH' (a YOLO ONNX model)")
+
+
+def _video_times(refs, start_time: str | None, fps: float | None):
+    """Frame time (UNIX s or None) per video frame: --start-time + index / frame rate."""
+    t0 = parse_iso_utc(start_time) if start_time else None
+    rates = {}
+    out = {}
+    for r in refs:
+        if r.video is None or t0 is None:
+            continue
+        if r.video not in rates:
+            rate = fps
+            if not rate:
+                cap = cv2.VideoCapture(str(r.video))
+                rate = cap.get(cv2.CAP_PROP_FPS) if cap.isOpened() else 0.0
+                cap.release()
+            if not rate or not math.isfinite(rate) or rate <= 0:
+                raise SeaeyeError(f"{r.video}: the video has no frame rate; give --fps")
+            rates[r.video] = rate
+        out[id(r)] = t0 + r.index / rates[r.video]
+    return out
+
+
+def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, detector=None,
+                 settings: RunnerSettings | None = None, annotate_dir: str | None = None,
+                 nmea_udp: str | None = None, start_time: str | None = None, fps: float | None = None,
+                 progress: bool = True, log=sys.stderr) -> EstimateSummary:
+    """Run the detector runner over INPUT frames; write detections.jsonl to ``output``."""
+    from tqdm import tqdm
+
+    from seaeye_calib.vision import horizon_io as hio
+
+    if start_time:
+        try:
+            parse_iso_utc(start_time)
+        except ValueError as e:
+            raise SeaeyeError(f"--start-time: {e}") from None
+    refs = hio.list_frames(inputs)
+    vtimes = _video_times(refs, start_time, fps)
+    runner = Runner(camera_file, detector if detector is not None else make_detector("classical"), settings)
+    cam = camera_file.camera
+    ann = Path(annotate_dir) if annotate_dir else None
+    if ann is not None:
+        ann.mkdir(parents=True, exist_ok=True)
+    sender = None
+    if nmea_udp:
+        from seaeye_calib.nav.ttm import TtmSender
+        sender = TtmSender(nmea_udp)
+    problems, n_det, interrupted = [], 0, False
+    t_start = time.perf_counter()
+    to_stdout = output == "-"
+
+    def loop(out):
+        nonlocal n_det, interrupted
+        bar = tqdm(total=len(refs), unit="frame", file=sys.stderr, disable=(not progress) or None,
+                   desc="estimate", leave=False, dynamic_ncols=True)
+        try:
+            for fr in hio.iter_frames(refs):
+                bar.update(1)
+                name = fr.ref.name
+                if fr.image is None:
+                    problems.append((name, fr.problem))
+                    continue
+                h, w = fr.image.shape[:2]
+                if (w, h) != tuple(cam.imagersize):
+                    problems.append((name, f"frame is {w}×{h}, the camera is for "
+                                           f"{cam.imagersize[0]}×{cam.imagersize[1]}"))
+                    continue
+                t_utc = fr.ref.time_utc
+                if t_utc is None and id(fr.ref) in vtimes:
+                    t_utc = format_iso_utc(vtimes[id(fr.ref)])
+                res = runner.process(fr.image, frame=name, time_utc=t_utc)
+                for rec in res.records:
+                    out.write(jsonl_line(rec))
+                if to_stdout:
+                    out.flush()
+                n_det += len(res.records)
+                if sender is not None:
+                    _send_ttm(sender, res.records, t_utc)
+                if ann is not None:
+                    ok, buf = cv2.imencode(".png", annotate(fr.image, res, frame=name))
+                    if ok:
+                        with atomic_open(ann / hio.overlay_name(name), "wb") as f:
+                            f.write(buf.tobytes())
+                if bar.n % 10 == 0 and runner.timings.frames:
+                    bar.set_postfix(targets=n_det, refresh=False)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            bar.close()
+
+    try:
+        if to_stdout:
+            loop(sys.stdout)
+        else:
+            with atomic_open(output, "w") as f:
+                loop(f)
+    finally:
+        if sender is not None:
+            sender.close()
+    for name, problem in problems:
+        print(f"  {name}: skipped: {problem}", file=log)
+    tm = runner.timings
+    return EstimateSummary(frames=tm.frames, unreadable=len(problems), detections=n_det,
+                           attitude_counts=dict(runner.counts), per_frame_ms=tm.per_frame_ms(),
+                           seconds=time.perf_counter() - t_start, interrupted=interrupted,
+                           problems=problems)
+
+
+def _send_ttm(sender, records, t_utc):
+    from datetime import datetime, timezone
+
+    from seaeye_calib.nav.ttm import ttm_sentence
+    when = None
+    if t_utc:
+        when = datetime.fromtimestamp(parse_iso_utc(t_utc), tz=timezone.utc)
+    sentences = [ttm_sentence(rec["target"], rec["range_m"], rec["rel_bearing_deg"], reference="R",
+                              time_utc=when, name=f"CAM{rec['target']:02d}")
+                 for rec in records if rec.get("range_m") is not None and rec["target"] <= 99]
+    if sentences:
+        sender.send(sentences)

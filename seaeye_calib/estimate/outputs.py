@@ -1,0 +1,72 @@
+"""The runner's outputs: detections.jsonl lines and annotated frames (the file side of estimate)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import cv2
+import numpy as np
+
+
+def jsonl_line(record: dict) -> str:
+    """One detections.jsonl line; non-finite numbers become null (JSON has no NaN)."""
+    def clean(x):
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [clean(v) for v in x]
+        return x
+    return json.dumps(clean(record), allow_nan=False, separators=(",", ":")) + "\n"
+
+
+def range_label(range_m: float | None, bearing_deg: float | None) -> str:
+    """"2.4 km, 12.3°" (metres below 1 km); "beyond horizon" when the range is unknown."""
+    b = "" if bearing_deg is None else f", {bearing_deg:.1f}°"
+    if range_m is None:
+        return "beyond horizon" + b
+    if range_m < 1000.0:
+        return f"{range_m:.0f} m{b}"
+    return f"{range_m / 1000.0:.1f} km{b}"
+
+
+def annotate(image: np.ndarray, result, *, frame: str = "") -> np.ndarray:
+    """BGR uint8 picture of one frame with boxes, waterline points, range/bearing labels and the
+    horizon used, for a person to check."""
+    img = image
+    if img.dtype != np.uint8:
+        img = cv2.normalize(img.astype(np.float32), None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
+    h, w = img.shape[:2]
+    fs = max(0.35, w / 2200)
+    sh = 4  # fixed-point bits for sub-pixel drawing
+    k = 1 << sh
+    hz = result.horizon
+    if hz is not None and getattr(hz, "found", False) and hz.curve is not None:
+        u = np.arange(0, w, max(1, w // 200), dtype=float)
+        pts = np.round(np.stack([u, hz.curve(u)], -1) * k).astype(np.int32)
+        cv2.polylines(img, [pts], False, (0, 255, 255), 1, cv2.LINE_AA, shift=sh)
+    for rec in result.records:
+        x0, y0, x1, y1 = rec["box"]
+        edge = rec.get("waterline") == "edge"
+        colour = (0, 220, 0) if edge else (0, 165, 255)
+        cv2.rectangle(img, (int(round(x0 * k)), int(round(y0 * k))), (int(round(x1 * k)), int(round(y1 * k))),
+                      colour, 1, cv2.LINE_AA, shift=sh)
+        cu, cv_ = rec["u"], rec["v"]
+        r = 4 * k
+        cv2.line(img, (int((cu) * k) - r, int(cv_ * k)), (int(cu * k) + r, int(cv_ * k)), (0, 0, 255), 1, cv2.LINE_AA, shift=sh)
+        cv2.line(img, (int(cu * k), int(cv_ * k) - r), (int(cu * k), int(cv_ * k) + r), (0, 0, 255), 1, cv2.LINE_AA, shift=sh)
+        text = range_label(rec.get("range_m"), rec.get("rel_bearing_deg"))
+        (tw, th), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, fs, 1)
+        tx = int(min(max(0, x0), w - tw - 2))
+        ty = int(y0 - 4) if y0 - th - 6 > 0 else int(y1 + th + 4)
+        cv2.rectangle(img, (tx - 1, ty - th - 2), (tx + tw + 1, ty + base), (0, 0, 0), -1)
+        cv2.putText(img, text, (tx, ty), cv2.FONT_HERSHEY_SIMPLEX, fs, colour, 1, cv2.LINE_AA)
+    line = (f"{frame}  attitude: {result.attitude} pitch {math.degrees(result.pitch_rad):+.2f}° "
+            f"roll {math.degrees(result.roll_rad):+.2f}°  {len(result.records)} targets")
+    (tw, th), base = cv2.getTextSize(line, cv2.FONT_HERSHEY_SIMPLEX, fs, 1)
+    cv2.rectangle(img, (0, h - th - base - 8), (min(w - 1, tw + 10), h - 1), (0, 0, 0), -1)
+    cv2.putText(img, line, (5, h - base - 4), cv2.FONT_HERSHEY_SIMPLEX, fs, (255, 255, 255), 1, cv2.LINE_AA)
+    return img

@@ -1,0 +1,114 @@
+"""Waterline pixels → range, footprint interval, bearing and their 1-σ (pure JAX, no I/O).
+
+For a waterline pixel (u, v) seen in a frame at ship attitude (θ, φ):
+
+* range s and relative bearing b from ``geometry.camera.uv_to_range_bearing``;
+* the footprint interval [s(u, v + ½), s(u, v − ½)]: the ranges of the pixel row's lower and upper
+  edges (INTERFACES: range_near_m / range_far_m); the far edge is +inf when it reaches the horizon;
+* σ² = g_pᵀ Σ_p g_p + g_xᵀ Σ_x g_x, where g_p are the derivatives by the calibrated parameters
+  (Σ_p the camera file's covariance, file units) and g_x those by x = (u, v, θ, φ) with
+  Σ_x = diag(σ_u², σ_v²) ⊕ Σ_attitude (the waterline's pixel σ and this frame's attitude σ from its
+  horizon). The two sources are independent: the calibration is fixed before the run.
+
+All derivatives are forward-mode (few inputs, many points). Batches are padded to power-of-two
+lengths so a run compiles a handful of shapes.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from seaeye_calib.geometry import camera as camgeom
+from seaeye_calib.geometry.camera import Camera
+from seaeye_calib.geometry.parameters import check_names, get_params, with_params
+
+
+@dataclass(frozen=True)
+class Ranged:
+    """Per-point results, numpy arrays of shape (N,). Ranges in m, bearings and σ in degrees."""
+
+    range_m: np.ndarray
+    range_near_m: np.ndarray
+    range_far_m: np.ndarray
+    range_sigma_m: np.ndarray
+    rel_bearing_deg: np.ndarray
+    bearing_sigma_deg: np.ndarray
+
+
+def _s_b(cam, u, v, pitch, roll):
+    s, az = camgeom.uv_to_range_bearing(cam, u, v, pitch, roll)
+    return s, jnp.rad2deg(az)
+
+
+@functools.partial(jax.jit, static_argnames=("names",))
+def _range_points(cam: Camera, u, v, sig_u, sig_v, pitch, roll, att_cov, names, p_cov):
+    s, b = _s_b(cam, u, v, pitch, roll)
+    near, _ = _s_b(cam, u, v + 0.5, pitch, roll)
+    far, _ = _s_b(cam, u, v - 0.5, pitch, roll)
+
+    # derivatives by (u, v, θ, φ): one forward pass per input, all points at once
+    def by_x(x):
+        return _s_b(cam, u + x[0], v + x[1], pitch + x[2], roll + x[3])
+
+    js, jb = jax.jacfwd(by_x)(jnp.zeros(4))  # (N, 4)
+    var_pix_s = (js[:, 0] * sig_u) ** 2 + (js[:, 1] * sig_v) ** 2
+    var_pix_b = (jb[:, 0] * sig_u) ** 2 + (jb[:, 1] * sig_v) ** 2
+    var_att_s = jnp.einsum("ni,ij,nj->n", js[:, 2:], att_cov, js[:, 2:])
+    var_att_b = jnp.einsum("ni,ij,nj->n", jb[:, 2:], att_cov, jb[:, 2:])
+    var_s, var_b = var_pix_s + var_att_s, var_pix_b + var_att_b
+    if names:
+        p0 = get_params(cam, list(names))
+
+        def by_p(p):
+            return _s_b(with_params(cam, list(names), p), u, v, pitch, roll)
+
+        ps, pb = jax.jacfwd(by_p)(p0)  # (N, P)
+        var_s = var_s + jnp.einsum("ni,ij,nj->n", ps, p_cov, ps)
+        var_b = var_b + jnp.einsum("ni,ij,nj->n", pb, p_cov, pb)
+    ok = jnp.isfinite(s)
+    nan = jnp.nan
+    return (jnp.where(ok, s, nan), jnp.where(ok, near, nan), jnp.where(ok, far, nan),
+            jnp.where(ok, jnp.sqrt(jnp.maximum(var_s, 0.0)), nan), b, jnp.sqrt(jnp.maximum(var_b, 0.0)))
+
+
+def _bucket(n: int) -> int:
+    return max(8, 1 << (max(n, 1) - 1).bit_length())
+
+
+def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, pitch_rad=0.0, roll_rad=0.0,
+                 attitude_cov=None, covariance: dict | None = None) -> Ranged:
+    """Range, footprint interval, bearing and 1-σ of waterline pixels of one frame.
+
+    ARGUMENTS
+        cam: calibrated camera; (u, v): (N,) waterline pixels; sigma_u_px, sigma_v_px: their 1-σ,
+        scalars or (N,); pitch_rad, roll_rad: the frame's ship attitude; attitude_cov: its 2×2
+        covariance (rad², pitch then roll) or None; covariance: the camera file's parameter
+        covariance {"parameters", "matrix"} or None (then calibration σ is left out).
+    RETURNED VALUE
+        ``Ranged``. NaN range (and interval, σ) for pixels at or above the horizon; the bearing is
+        defined wherever the lens is.
+    """
+    u = np.atleast_1d(np.asarray(u, float))
+    v = np.atleast_1d(np.asarray(v, float))
+    n = len(u)
+    m = _bucket(n)
+
+    def pad(a, fill):
+        a = np.broadcast_to(np.asarray(a, float), (n,))
+        return jnp.asarray(np.concatenate([a, np.full(m - n, fill)]))
+
+    names, p_cov = (), jnp.zeros((0, 0))
+    if covariance is not None:
+        names = tuple(covariance["parameters"])
+        check_names(list(names), cam.lensmodel)
+        p_cov = jnp.asarray(covariance["matrix"], float)
+    att = jnp.zeros((2, 2)) if attitude_cov is None else jnp.asarray(attitude_cov, float)
+    out = _range_points(cam, pad(u, 0.0), pad(v, cam.imagersize[1] - 1.0), pad(sigma_u_px, 0.0),
+                        pad(sigma_v_px, 0.0), jnp.asarray(float(pitch_rad)), jnp.asarray(float(roll_rad)),
+                        att, names, p_cov)
+    return Ranged(*(np.asarray(a)[:n] for a in out))

@@ -1,0 +1,185 @@
+"""The per-frame loop of ``seaeye estimate``: horizon → attitude → detector → waterline → ranging.
+
+``Runner.process(image)`` does one frame and returns its records (plain dicts in the
+detections.jsonl layout, INTERFACES.md) and what it used; ``run`` streams frames through it and
+feeds the outputs (JSON lines, annotated frames, NMEA TTM over UDP). Nothing here keeps more than
+one frame in memory.
+
+Attitude per frame (``attitude`` key of each record):
+* ``"horizon"`` — pitch and roll fitted to this frame's detected horizon (estimate/attitude.py);
+* ``"last-horizon"`` — no trustworthy horizon in this frame: the last good frame's attitude;
+* ``"nominal"`` — no horizon yet (or ``horizon_correction=False``): the calibrated mount, zero ship
+  pitch and roll.
+``pitch_deg`` / ``roll_deg`` are the ship's attitude about its own axes on top of the mount, as in
+truth.json (docs/conventions.md).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from seaeye_calib.camera_file import CameraFile
+from seaeye_calib.estimate.attitude import attitude_from_horizon
+from seaeye_calib.estimate.ranging import range_points
+from seaeye_calib.estimate.scene import frame_scene
+from seaeye_calib.vision.detection import Detection, Detector
+
+
+@dataclass(frozen=True)
+class RunnerSettings:
+    """horizon_correction: fit each frame's pitch/roll to its horizon (else the nominal mount).
+    sigma_u_px: 1-σ of the waterline column (the hull's middle is not exactly the AIS reference).
+    max_attitude_deg: a fitted |pitch| or |roll| beyond this is treated as a wrong horizon.
+    max_horizon_rms_px: a horizon fitting the camera's dip cone worse than this is not used."""
+
+    horizon_correction: bool = True
+    sigma_u_px: float = 0.5
+    max_attitude_deg: float = 20.0
+    max_horizon_rms_px: float = 2.0
+
+
+@dataclass
+class Timings:
+    """Seconds spent per stage, summed over the frames processed."""
+
+    horizon: float = 0.0
+    detector: float = 0.0
+    waterline: float = 0.0
+    ranging: float = 0.0
+    frames: int = 0
+
+    def per_frame_ms(self) -> dict[str, float]:
+        n = max(self.frames, 1)
+        return {k: 1000.0 * getattr(self, k) / n for k in ("horizon", "detector", "waterline", "ranging")}
+
+
+@dataclass
+class FrameResult:
+    records: list[dict]
+    horizon: object | None  # vision.HorizonResult, or None when not run
+    attitude: str
+    pitch_rad: float
+    roll_rad: float
+    waterlines: list = field(default_factory=list)
+
+
+def _finite(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _default_waterline():
+    from seaeye_calib.vision.waterline import refine_waterline
+    return refine_waterline
+
+
+class Runner:
+    """One camera, one detector, the state carried from frame to frame (last attitude, last horizon).
+
+    The state only speeds up and stabilises the next frame (the horizon search band, the attitude
+    used when a frame has no horizon); it never changes a frame's detections.
+    """
+
+    def __init__(self, camera_file: CameraFile, detector: Detector, settings: RunnerSettings | None = None,
+                 *, refine_waterline=None, detect_horizon=None):
+        self.cf = camera_file
+        self.cam = camera_file.camera
+        self.detector = detector
+        self.settings = settings or RunnerSettings()
+        self.refine_waterline = refine_waterline or _default_waterline()
+        if detect_horizon is None:
+            from seaeye_calib.vision.horizon import detect_horizon
+        self.detect_horizon = detect_horizon
+        self.timings = Timings()
+        self._last = None  # (pitch, roll, cov) of the last frame with a good horizon
+        self._prior = None  # last found HorizonResult (narrows the next search)
+        self.counts = {"horizon": 0, "last-horizon": 0, "nominal": 0}
+
+    # -- attitude -----------------------------------------------------------------------------
+    def _attitude(self, image):
+        s = self.settings
+        if not s.horizon_correction:
+            return None, "nominal", 0.0, 0.0, None
+        t0 = time.perf_counter()
+        res = self.detect_horizon(image, camera=self.cam, prior=self._prior)
+        att = None
+        if res.found and len(res.points) >= 3:
+            p0, r0 = (self._last[0], self._last[1]) if self._last else (0.0, 0.0)
+            pitch, roll, cov, rms = attitude_from_horizon(self.cam, res.points, res.sigma_px,
+                                                          pitch0_rad=p0, roll0_rad=r0)
+            lim = math.radians(s.max_attitude_deg)
+            if abs(pitch) <= lim and abs(roll) <= lim and rms <= s.max_horizon_rms_px:
+                att = (pitch, roll, cov)
+            else:
+                res.found = False
+                res.reason = (f"horizon does not fit the camera (attitude {math.degrees(pitch):.1f}°, "
+                              f"{math.degrees(roll):.1f}°, RMS {rms:.2f} px)")
+        self.timings.horizon += time.perf_counter() - t0
+        if att is not None:
+            self._last, self._prior = att, res
+            return res, "horizon", att[0], att[1], att[2]
+        self._prior = None
+        if self._last is not None:
+            return res, "last-horizon", self._last[0], self._last[1], self._last[2]
+        return res, "nominal", 0.0, 0.0, None
+
+    # -- one frame ----------------------------------------------------------------------------
+    def process(self, image: np.ndarray, *, frame: str = "", time_utc: str | None = None) -> FrameResult:
+        """Detect, refine, range one frame; returns its detections.jsonl records."""
+        hres, source, pitch, roll, att_cov = self._attitude(image)
+        self.counts[source] += 1
+        w = self.cam.imagersize[0]
+        horizon_v = None
+        if source == "horizon":
+            horizon_v = np.asarray(hres.v_at(np.arange(w, dtype=float)), float)
+        scene = frame_scene(self.cam, pitch, roll, horizon_v=horizon_v)
+
+        t0 = time.perf_counter()
+        dets: list[Detection] = list(self.detector.detect(image, scene))
+        t1 = time.perf_counter()
+        wls = [self.refine_waterline(image, d.box, horizon_v=scene.horizon_v, scene=scene) for d in dets]
+        t2 = time.perf_counter()
+        records = []
+        if dets:
+            u = np.array([wl.u for wl in wls], float)
+            v = np.array([wl.v for wl in wls], float)
+            sv = np.array([wl.sigma_px for wl in wls], float)
+            rg = range_points(self.cam, u, v, sigma_u_px=self.settings.sigma_u_px, sigma_v_px=sv,
+                              pitch_rad=pitch, roll_rad=roll, attitude_cov=att_cov, covariance=self.cf.covariance)
+            p_deg, r_deg = math.degrees(pitch), math.degrees(roll)
+            p_sig = r_sig = None
+            if att_cov is not None:
+                p_sig, r_sig = (math.degrees(math.sqrt(max(att_cov[i, i], 0.0))) for i in (0, 1))
+            for i, (d, wl) in enumerate(zip(dets, wls)):
+                rec = {"frame": frame}
+                if time_utc is not None:
+                    rec["time_utc"] = time_utc
+                rec.update({
+                    "target": i + 1,
+                    "box": [round(float(b), 2) for b in d.box],
+                    "score": round(float(d.score), 4),
+                    "class": d.label,
+                    "u": round(float(wl.u), 3), "v": round(float(wl.v), 3),
+                    "waterline": wl.method, "waterline_sigma_px": round(float(wl.sigma_px), 3),
+                    "range_m": _finite(rg.range_m[i]),
+                    "range_near_m": _finite(rg.range_near_m[i]),
+                    "range_far_m": _finite(rg.range_far_m[i]),
+                    "range_sigma_m": _finite(rg.range_sigma_m[i]),
+                    "rel_bearing_deg": _finite(rg.rel_bearing_deg[i]),
+                    "bearing_sigma_deg": _finite(rg.bearing_sigma_deg[i]),
+                    "pitch_deg": round(p_deg, 5), "roll_deg": round(r_deg, 5),
+                    "pitch_sigma_deg": p_sig, "roll_sigma_deg": r_sig,
+                    "attitude": source,
+                })
+                records.append(rec)
+        t3 = time.perf_counter()
+        tm = self.timings
+        tm.detector += t1 - t0
+        tm.waterline += t2 - t1
+        tm.ranging += t3 - t2
+        tm.frames += 1
+        return FrameResult(records, hres, source, pitch, roll, wls)

@@ -1,0 +1,199 @@
+"""estimate: per-frame attitude, ranging, and the runner's plumbing, against known truth.
+
+The detector and the waterline finder are replaced here by oracles reading truth.json, so that these
+tests check the runner's own arithmetic: with the true boxes, waterline pixels and horizon, the
+ranges and bearings it writes must be the simulator's truth to float precision. The real detector
+and waterline are tested in test_detector_classical.py / test_waterline.py, and the whole command
+in test_estimate_cli.py.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from types import SimpleNamespace
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from seaeye_calib.camera_file import camera_from_dict
+from seaeye_calib.estimate.attitude import attitude_from_horizon
+from seaeye_calib.estimate.ranging import range_points
+from seaeye_calib.estimate.scene import frame_scene, range_and_scale
+from seaeye_calib.geometry import camera as camgeom
+from seaeye_calib.vision.detection import Detection
+
+
+def _horizon_points(cam, pitch, roll, n=40):
+    w, _ = cam.imagersize
+    u = np.linspace(5, w - 6, n)
+    v = np.asarray(camgeom.horizon_v_at_u(cam, jnp.asarray(u), pitch, roll))
+    return np.stack([u, v], -1)
+
+
+@pytest.mark.parametrize("cam_name", ["thesis_camera", "fullhd_camera"])
+def test_attitude_from_exact_horizon(cam_name, request):
+    cam = request.getfixturevalue(cam_name)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        pitch, roll = np.deg2rad(rng.uniform(-2, 2)), np.deg2rad(rng.uniform(-8, 8))
+        q = _horizon_points(cam, pitch, roll)
+        p, r, cov, rms = attitude_from_horizon(cam, q, np.full(len(q), 0.1))
+        assert abs(p - pitch) < 1e-9 and abs(r - roll) < 1e-9, (p - pitch, r - roll)
+        assert rms < 1e-6
+        # σ of a noise-free fit: the points' own 0.1 px mapped through the geometry (χ²/dof floored at 1)
+        assert 0 < cov[0, 0] and 0 < cov[1, 1]
+
+
+def test_attitude_sigma_is_honest(thesis_camera):
+    """Over noisy horizons, the stated σ of pitch and roll matches the scatter (within 25%)."""
+    cam = thesis_camera
+    rng = np.random.default_rng(0)
+    pe, re, ps, rs = [], [], [], []
+    for _ in range(200):
+        q = _horizon_points(cam, 0.01, -0.03)
+        q[:, 1] += rng.normal(0, 0.3, len(q))
+        p, r, cov, _ = attitude_from_horizon(cam, q, np.full(len(q), 0.3))
+        pe.append(p - 0.01), re.append(r + 0.03), ps.append(math.sqrt(cov[0, 0])), rs.append(math.sqrt(cov[1, 1]))
+    for err, sig in ((pe, ps), (re, rs)):
+        ratio = np.std(err) / np.median(sig)
+        assert 0.75 < ratio < 1.25, ratio
+
+
+def test_range_points_interval_and_sigma(thesis_camera):
+    cam = thesis_camera
+    u = np.array([352.0, 120.0, 600.0, 352.0])
+    v = np.array([420.0, 300.0, 500.0, 5.0])  # the last is in the sky
+    r = range_points(cam, u, v, sigma_u_px=0.0, sigma_v_px=0.5, pitch_rad=0.004, roll_rad=-0.01)
+    s, b = camgeom.uv_to_range_bearing(cam, jnp.asarray(u), jnp.asarray(v), 0.004, -0.01)
+    np.testing.assert_allclose(r.range_m[:3], np.asarray(s)[:3], rtol=1e-12)
+    np.testing.assert_allclose(r.rel_bearing_deg, np.rad2deg(np.asarray(b)), atol=1e-12)
+    assert np.isnan(r.range_m[3]) and np.isnan(r.range_sigma_m[3]) and np.isfinite(r.rel_bearing_deg[3])
+    assert np.all(r.range_near_m[:3] < r.range_m[:3]) and np.all(r.range_m[:3] < r.range_far_m[:3])
+    # σ from a 0.5 px row σ alone ≈ half the one-row footprint (the range is smooth over one row)
+    np.testing.assert_allclose(r.range_sigma_m[:3], 0.5 * (r.range_far_m - r.range_near_m)[:3], rtol=0.02)
+
+
+def test_range_points_attitude_sigma(thesis_camera):
+    """Attitude σ enters as ∂s/∂θ: compare with a central difference."""
+    cam = thesis_camera
+    u, v = np.array([300.0]), np.array([350.0])
+    sp = 1e-3
+    r = range_points(cam, u, v, sigma_u_px=0.0, sigma_v_px=0.0, attitude_cov=np.diag([sp**2, 0.0]))
+    h = 1e-6
+    s1, _ = camgeom.uv_to_range_bearing(cam, u, v, h, 0.0)
+    s0, _ = camgeom.uv_to_range_bearing(cam, u, v, -h, 0.0)
+    np.testing.assert_allclose(r.range_sigma_m, np.abs(np.asarray(s1 - s0)) / (2 * h) * sp, rtol=1e-5)
+
+
+def test_px_per_m_matches_projection(fullhd_camera):
+    """An upright 10 m segment on the sea: its projected height vs 10 · px_per_m at its foot."""
+    cam = fullhd_camera
+    from seaeye_calib.geometry import lens
+    for s_m, b in ((400.0, 0.1), (2000.0, -0.2), (6000.0, 0.3)):
+        q0 = np.asarray(camgeom.range_bearing_to_pixel(cam, s_m, b))
+        # the sea point in the camera's level frame (x bow, y starboard, z down), the sphere's drop
+        # included; the top of the segment 10 m above it (local vertical ≈ level z at these ranges)
+        drop = float(cam.height_m) + s_m**2 / (2 * float(cam.r_eff_m))
+        p_sea = np.array([s_m * math.cos(b), s_m * math.sin(b), drop])
+        p_top = p_sea - np.array([0, 0, 10.0])
+        R = np.asarray(camgeom.R_level_cam(cam))
+        q1 = np.asarray(lens.project(jnp.asarray(R.T @ p_top), cam.lensmodel, cam.intrinsics))
+        _, ppm = range_and_scale(cam, q0[0], q0[1])
+        assert abs((q0[1] - q1[1]) / (10 * ppm) - 1) < 0.03, (s_m, q0[1] - q1[1], 10 * ppm)
+
+
+def test_frame_scene_horizon_rows(thesis_camera):
+    sc = frame_scene(thesis_camera, 0.002, 0.01)
+    u = np.arange(0, 704, 50)
+    np.testing.assert_allclose(sc.horizon_v[u], np.asarray(camgeom.horizon_v_at_u(thesis_camera, u.astype(float), 0.002, 0.01)))
+    assert np.isnan(sc.range_m(np.array([300.0]), np.array([sc.horizon_v[300] - 2.0])))[0]
+
+
+# ------------------------------------------------------------------------ the runner, with oracles
+
+@pytest.fixture(scope="module")
+def sim_sd(tmp_path_factory):
+    sim = pytest.importorskip("seaeye_calib.sim")
+    out = tmp_path_factory.mktemp("est") / "sd"
+    sim.simulate_dataset(out, "thesis-sd", frames=4, targets=10, seed=21)
+    return out
+
+
+class _Oracle:
+    """Truth boxes as detections, truth waterline pixels, truth horizon points."""
+
+    name = "truth"
+
+    def __init__(self, truth):
+        self.truth = truth
+        self.cur = None
+
+    def targets(self):
+        return [t for t in self.cur["targets"] if t["visible"] and t["box"] is not None]
+
+    def detect(self, image, scene):
+        return [Detection(tuple(t["box"]), 1.0) for t in self.targets()]
+
+    def waterline(self, image, box, horizon_v=None, scene=None):
+        t = next(t for t in self.targets() if tuple(t["box"]) == tuple(box))
+        return SimpleNamespace(u=t["u"], v=t["v"], sigma_px=0.2, found=True, method="edge")
+
+    def horizon(self, image, camera=None, prior=None):
+        q = np.asarray(self.cur["horizon"], float)
+        return SimpleNamespace(found=True, points=q, sigma_px=np.full(len(q), 0.1), reason="",
+                               v_at=lambda u: np.interp(u, q[:, 0], q[:, 1]), curve=None)
+
+
+def test_runner_reproduces_truth(sim_sd):
+    from seaeye_calib.estimate.runner import Runner
+    from seaeye_calib.vision.horizon_io import iter_frames, list_frames
+    truth = json.loads((sim_sd / "truth.json").read_text())
+    cf = camera_from_dict(truth["camera"])
+    oracle = _Oracle(truth)
+    runner = Runner(cf, oracle, refine_waterline=oracle.waterline, detect_horizon=oracle.horizon)
+    by_file = {f["file"]: f for f in truth["frames"]}
+    n = 0
+    for fr in iter_frames(list_frames([sim_sd])):
+        oracle.cur = by_file[fr.ref.name]
+        res = runner.process(fr.image, frame=fr.ref.name, time_utc=fr.ref.time_utc)
+        assert res.attitude == "horizon"
+        assert abs(math.degrees(res.pitch_rad) - oracle.cur["pitch_deg"]) < 1e-6
+        assert abs(math.degrees(res.roll_rad) - oracle.cur["roll_deg"]) < 1e-6
+        for rec, t in zip(res.records, oracle.targets()):
+            assert rec["frame"] == fr.ref.name and rec["time_utc"] == oracle.cur["time_utc"]
+            assert rec["range_m"] == pytest.approx(t["range_m"], rel=1e-6)
+            assert rec["rel_bearing_deg"] == pytest.approx(t["rel_bearing_deg"], abs=1e-5)
+            assert rec["range_near_m"] <= rec["range_m"] and (rec["range_far_m"] is None or rec["range_far_m"] >= rec["range_m"])
+            assert rec["range_sigma_m"] > 0 and rec["bearing_sigma_deg"] > 0
+            n += 1
+    assert n >= 10
+
+
+def test_runner_falls_back_to_last_attitude(sim_sd, thesis_camera):
+    from seaeye_calib.camera_file import CameraFile
+    from seaeye_calib.estimate.runner import Runner
+    answers = iter([
+        SimpleNamespace(found=True, points=_horizon_points(thesis_camera, 0.01, 0.02), sigma_px=np.full(40, 0.1),
+                        reason="", v_at=lambda u: u * np.nan, curve=None),
+        SimpleNamespace(found=False, points=np.zeros((0, 2)), sigma_px=np.zeros(0), reason="fog", curve=None),
+    ])
+
+    class NoDet:
+        name = "none"
+
+        def detect(self, image, scene):
+            return []
+
+    r = Runner(CameraFile(thesis_camera), NoDet(), detect_horizon=lambda *a, **k: next(answers),
+               refine_waterline=lambda *a, **k: None)
+    img = np.zeros((576, 704), np.uint8)
+    a = r.process(img)
+    b = r.process(img)
+    assert a.attitude == "horizon" and b.attitude == "last-horizon"
+    assert b.pitch_rad == pytest.approx(0.01, abs=1e-9) and b.roll_rad == pytest.approx(0.02, abs=1e-9)
+    r2 = Runner(CameraFile(thesis_camera), NoDet(), detect_horizon=lambda *a, **k: SimpleNamespace(
+        found=False, points=np.zeros((0, 2)), sigma_px=np.zeros(0), reason="fog", curve=None),
+        refine_waterline=lambda *a, **k: None)
+    assert r2.process(img).attitude == "nominal"
