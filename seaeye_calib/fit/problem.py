@@ -78,6 +78,13 @@ class Problem(eqx.Module):
     cauchy_c: jnp.ndarray        # robust-loss scale in σ (traced: graduated without recompiling)
     fit_frames: bool = eqx.field(static=True)
 
+    def _replace_obs_empty(self) -> "Problem":
+        """This problem without observations (for the prior and gauge residuals alone)."""
+        z2, z1, zi = jnp.zeros((0, 2)), jnp.zeros(0), jnp.zeros(0, jnp.int32)
+        return eqx.tree_at(lambda p: (p.h_frame, p.h_q, p.h_sigma_px, p.a_frame, p.a_q, p.a_range_m,
+                                      p.a_bearing_rad, p.a_white, p.a_weight),
+                           self, (zi, z2, z1, zi, z2, z1, z1, jnp.zeros((0, 2, 2)), z1))
+
     @property
     def n_globals(self) -> int:
         return len(self.names)
@@ -192,6 +199,58 @@ def residual_parts(x, problem: Problem, robust: bool = True):
     return out
 
 
+def _obs_parts(x, problem: Problem):
+    parts = residual_parts(x, problem)
+    return jnp.concatenate([parts[k] for k in ("horizon", "ais") if k in parts] or [jnp.zeros(0)])
+
+
+def _other_parts(x, problem: Problem):
+    parts = residual_parts(x, problem._replace_obs_empty())
+    return jnp.concatenate([parts[k] for k in ("prior", "frames") if k in parts])
+
+
+@jax.custom_jvp
 def residuals(x, problem: Problem):
-    """All normalised, robustified residuals as one vector (the function LM minimises)."""
-    return jnp.concatenate(list(residual_parts(x, problem).values()))
+    """All normalised, robustified residuals as one vector (the function LM minimises).
+
+    Order: horizon, AIS (u, v per point), priors, frame attitude priors and gauge.
+    """
+    return jnp.concatenate([_obs_parts(x, problem), _other_parts(x, problem)])
+
+
+@residuals.defjvp
+def _residuals_jvp(primals, tangents):
+    """J·t that knows the Jacobian's structure: an observation depends on the globals and on its own
+    frame's attitude only.
+
+    jacfwd pushes one tangent per unknown (G globals + 2F frame angles) through the whole model —
+    with 100 frames that is 200 passes through the lens unprojection that would give zeros but for
+    one frame each. Here the observation block is built from G + 2 passes (the globals, then every
+    frame's pitch and roll at once: each residual sees only its own frame, so a tangent of ones over
+    all frames yields each residual's own derivative), and the cheap prior/gauge part is
+    differentiated directly. Under jacfwd (vmap over t) these blocks do not depend on t, so they are
+    computed once, not once per tangent.
+    """
+    x, problem = primals
+    t, _ = tangents
+    y = residuals(x, problem)
+    g_n = problem.n_globals
+    _, dy_other = jax.jvp(lambda xx: _other_parts(xx, problem), (x,), (t,))
+    if not problem.fit_frames:
+        _, dy_obs = jax.jvp(lambda xx: _obs_parts(xx, problem), (x,), (t,))
+        return y, jnp.concatenate([dy_obs, dy_other])
+    g, a = x[:g_n], x[g_n:]
+
+    def f_obs(gg, aa):
+        return _obs_parts(jnp.concatenate([gg, aa]), problem)
+
+    J_g = jax.jacfwd(f_obs, argnums=0)(g, a) if g_n else jnp.zeros((y.shape[0] - dy_other.shape[0], 0))
+    ones_p = jnp.zeros((problem.n_frames, 2)).at[:, 0].set(1.0).reshape(-1)
+    ones_r = jnp.zeros((problem.n_frames, 2)).at[:, 1].set(1.0).reshape(-1)
+    _, col_p = jax.jvp(lambda aa: f_obs(g, aa), (a,), (ones_p,))
+    _, col_r = jax.jvp(lambda aa: f_obs(g, aa), (a,), (ones_r,))
+    frame_of = jnp.concatenate([problem.h_frame if problem.h_q.shape[0] else jnp.zeros(0, jnp.int32),
+                                jnp.repeat(problem.a_frame, 2) if problem.a_q.shape[0] else jnp.zeros(0, jnp.int32)])
+    t_a = t[g_n:].reshape(problem.n_frames, 2)
+    dy_obs = J_g @ t[:g_n] + col_p * t_a[frame_of, 0] + col_r * t_a[frame_of, 1]
+    return y, jnp.concatenate([dy_obs, dy_other])

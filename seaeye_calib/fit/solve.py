@@ -69,10 +69,15 @@ def _lm_solve(problem: Problem, x0, max_steps: int):
     LM damps with λI, so it is only as good as the scaling of the unknowns: with columns of J that
     differ by orders of magnitude it stalls far from the minimum (seen: χ² 21 000 against 1 350).
     Solving for z = D x, D the column norms of J at the start, gives it MINPACK's scale invariance.
+
+    The damped step is solved by Cholesky on the normal equations, not QR: XLA's CPU QR of a
+    3 000 × 200 Jacobian took 0.46 s a step (Cholesky of the 200 × 200 normal matrix: a few ms), and
+    in Jacobi-scaled unknowns the condition number is ~10³, so squaring it costs nothing that
+    float64 cannot carry (problems above 10¹⁰ are refused anyway).
     """
     d = jnp.linalg.norm(jax.jacfwd(residuals)(x0, problem), axis=0)
     d = jnp.maximum(d, 1e-8 * jnp.max(d))
-    solver = optx.LevenbergMarquardt(rtol=1e-7, atol=1e-7, linear_solver=lx.QR())
+    solver = optx.LevenbergMarquardt(rtol=1e-7, atol=1e-7, linear_solver=lx.Normal(lx.Cholesky()))
     sol = optx.least_squares(lambda z, args: residuals(z / d, args), solver, x0 * d, args=problem,
                              max_steps=max_steps, throw=False)
     return sol.value / d, sol.result, sol.stats["num_steps"]
