@@ -1,0 +1,241 @@
+"""NMEA 0183 ``$--TTM`` (tracked target message) sentences, and a UDP sender for them.
+
+SYNOPSIS
+    from seaeye_calib.nav.ttm import ttm_sentence, TtmSender
+
+    s = ttm_sentence(3, 2500.0, -12.34, time_utc="2020-06-01T10:00:00.04Z", name="CAM3")
+    # '$RATTM,03,1.350,347.7,R,,,,,,N,CAM3,T,,100000.04,A*2F'   (no line ending: see below)
+    with TtmSender("192.168.1.255:10110") as tx:       # IPv4, hostname, or [IPv6]
+        tx.send([s])                                    # one UDP datagram per sentence
+        tx.sent, tx.errors, tx.last_error               # counts; sending never raises
+
+Fields (NMEA 0183 v4, TTM)::
+
+    $--TTM,nn,d.ddd,b.b,R,s.s,c.c,T,p.ppp,t.t,N,name,T,R,hhmmss.ss,A*hh
+            1   2    3  4  5   6  7   8    9 10  11 12 13    14    15
+
+1 target number 00–99; 2 target distance (NM); 3 bearing from own ship (degrees, [0, 360));
+4 bearing reference T (true) / R (relative: clockwise from the bow, docs/conventions.md);
+5 target speed (knots); 6 target course (degrees); 7 course reference T / R; 8 distance of CPA (NM);
+9 time to CPA (minutes, negative once past); 10 speed/distance units, always N (knots, nautical
+miles: metres are converted at 1852 m/NM); 11 target name; 12 status L (lost) / Q (query, being
+acquired) / T (tracking); 13 reference target R, else empty; 14 UTC time of the data; 15 acquisition
+A (automatic) / M (manual) / R (reported). Unknown optional values are empty fields.
+
+Printed precision: distances 3 decimals of NM (1.85 m), bearing and course 1 decimal (0.1°, what
+radar ARPA prints; finer than the camera's bearing σ is not needed by chart plotters), speed and
+TCPA 1 decimal, time 0.01 s. Bearings are normalised to [0, 360) *after* rounding, so −0.01° is
+"0.0", never "360.0".
+
+Line endings: ``ttm_sentence`` returns the sentence without CR LF (for logs, printing and parsers);
+``TtmSender`` sends each sentence as one datagram ending in exactly one CR LF (adding it unless the
+string already ends with it), as NMEA 0183 frames every sentence and UDP listeners such as OpenCPN
+expect. No IEC 61162-450 "UdPbC" header is added.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import socket
+from typing import Iterable
+
+from seaeye_calib.errors import SeaeyeError
+
+M_PER_NM = 1852.0
+MAX_SENTENCE_CHARS = 80  # NMEA 0183: at most 82 characters including "$" and CR LF
+_RESERVED = set("$*,!\\^~\r\n")
+
+
+def nmea_checksum(body: str) -> str:
+    """Two upper-case hex digits: XOR of the characters between "$" and "*" (``body`` excludes both)."""
+    x = 0
+    for ch in body.encode("ascii"):
+        x ^= ch
+    return f"{x:02X}"
+
+
+def _number(value: float | None, decimals: int, what: str, *, nonneg: bool = True) -> str:
+    if value is None:
+        return ""
+    v = float(value)
+    if not math.isfinite(v) or (nonneg and v < 0):
+        raise ValueError(f"{what} must be a finite{' non-negative' if nonneg else ''} number, got {value!r}")
+    text = f"{v:.{decimals}f}"
+    return text[1:] if text.startswith("-") and float(text) == 0 else text  # never "-0.0"
+
+
+def _angle(value_deg: float | None, what: str) -> str:
+    """Degrees → "ddd.d" in [0, 360)."""
+    if value_deg is None:
+        return ""
+    v = float(value_deg)
+    if not math.isfinite(v):
+        raise ValueError(f"{what} must be finite, got {value_deg!r}")
+    text = f"{v % 360.0:.1f}"
+    return "0.0" if text == "360.0" else text  # 359.96 rounds up to a full turn
+
+
+def utc_hhmmss(time_utc) -> str:
+    """UTC time of day "hhmmss.ss" of a datetime (naive = UTC), UNIX seconds, or ISO 8601 string."""
+    if isinstance(time_utc, str):
+        time_utc = _dt.datetime.fromisoformat(time_utc.strip())
+    if isinstance(time_utc, _dt.datetime):
+        if time_utc.tzinfo is not None:
+            time_utc = time_utc.astimezone(_dt.timezone.utc).replace(tzinfo=None)
+        seconds = (time_utc - time_utc.replace(hour=0, minute=0, second=0, microsecond=0)).total_seconds()
+    else:
+        t = float(time_utc)
+        if not math.isfinite(t):
+            raise ValueError(f"time_utc must be finite, got {time_utc!r}")
+        seconds = t % 86400.0
+    # Round once, in whole centiseconds, so 59.996 s carries into the minute instead of printing 60.00.
+    cs = int(round(seconds * 100.0)) % 8_640_000
+    h, rem = divmod(cs, 360_000)
+    m, rem = divmod(rem, 6_000)
+    return f"{h:02d}{m:02d}{rem // 100:02d}.{rem % 100:02d}"
+
+
+def _name_field(name: str) -> str:
+    # NMEA reserves these characters and allows printable ASCII only; a name is free text, so
+    # anything else becomes "_" rather than breaking the sentence.
+    return "".join(ch if " " <= ch <= "~" and ch not in _RESERVED else "_" for ch in str(name))
+
+
+def ttm_sentence(number: int, range_m: float, bearing_deg: float, *, reference: str = "R",
+                 time_utc=None, name: str = "", status: str = "T", speed_kn: float | None = None,
+                 course_deg: float | None = None, course_reference: str = "T",
+                 cpa_m: float | None = None, tcpa_min: float | None = None,
+                 reference_target: bool = False, acquisition: str = "A", talker: str = "RA") -> str:
+    """One ``$--TTM`` sentence, checksummed, without CR LF.
+
+    ARGUMENTS
+        number: target number 0–99 (printed "00"–"99").
+        range_m: distance from own ship, metres ≥ 0 (printed in NM).
+        bearing_deg: bearing from own ship, degrees, any value (normalised to [0, 360)). With
+            ``reference="R"`` a relative bearing (clockwise from the bow: the runner's (−180, 180]
+            values are fine as they are); with "T" a true bearing (heading + relative).
+        time_utc: datetime (naive means UTC), UNIX seconds, ISO 8601 string, or None (empty field).
+        name: target name; characters NMEA reserves or that are not printable ASCII become "_",
+            and it is shortened so that the sentence fits NMEA's 82 characters.
+        status: "L" lost, "Q" query (being acquired), "T" tracking.
+        speed_kn, course_deg, course_reference: target speed (knots) and course (degrees, "T" true
+            or "R" relative), None for unknown.
+        cpa_m, tcpa_min: distance (metres, printed in NM) and time (minutes) of closest approach.
+        reference_target: True marks it the reference target ("R" in field 13).
+        acquisition: "A" automatic, "M" manual, "R" reported.
+        talker: two-character talker id ("RA" radar, what plotters accept ARPA targets from).
+    RAISES ValueError for values out of range or not finite.
+    """
+    if isinstance(number, bool) or int(number) != number or not 0 <= int(number) <= 99:
+        raise ValueError(f"target number must be an integer 0–99, got {number!r}")
+    for what, value, allowed in (("reference", reference, "TR"), ("course_reference", course_reference, "TR"),
+                                 ("status", status, "LQT"), ("acquisition", acquisition, "AMR")):
+        if len(value) != 1 or value not in allowed:
+            raise ValueError(f"{what} must be one of {', '.join(allowed)}, got {value!r}")
+    if len(talker) != 2 or not all("A" <= ch <= "Z" or "0" <= ch <= "9" for ch in talker):
+        raise ValueError(f"talker must be two upper-case letters or digits, got {talker!r}")
+    if range_m is None:
+        raise ValueError("range_m is required")
+    course = _angle(course_deg, "course_deg")
+    head = [f"{talker}TTM", f"{int(number):02d}", _number(float(range_m) / M_PER_NM, 3, "range_m"),
+            _angle(bearing_deg, "bearing_deg"), reference,
+            _number(speed_kn, 1, "speed_kn"), course, course_reference if course else "",
+            _number(None if cpa_m is None else cpa_m / M_PER_NM, 3, "cpa_m"),
+            _number(tcpa_min, 1, "tcpa_min", nonneg=False), "N"]
+    tail = [status, "R" if reference_target else "", "" if time_utc is None else utc_hhmmss(time_utc),
+            acquisition]
+    name_text = _name_field(name)
+    fixed = len(",".join(head + [""] + tail)) + 4  # "$" + "*hh"
+    if fixed > MAX_SENTENCE_CHARS:
+        raise ValueError(f"TTM sentence would be {fixed} characters, more than NMEA's {MAX_SENTENCE_CHARS}")
+    body = ",".join(head + [name_text[:MAX_SENTENCE_CHARS - fixed]] + tail)
+    return f"${body}*{nmea_checksum(body)}"
+
+
+def parse_udp_target(spec: str) -> tuple[str, int]:
+    """ "HOST:PORT" → (host, port). HOST: IPv4 address, hostname, or [IPv6]; PORT 1–65535.
+
+    Raises SeaeyeError with what was expected and what was given.
+    """
+    text = str(spec).strip()
+    host, sep, port_text = text.rpartition(":")
+    if not sep or not host:
+        raise SeaeyeError(f"UDP target {spec!r}: expected HOST:PORT, e.g. 127.0.0.1:10110")
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1]
+    elif ":" in host:
+        raise SeaeyeError(f"UDP target {spec!r}: write an IPv6 address in brackets, e.g. [::1]:10110")
+    if not host or any(ch.isspace() for ch in host):
+        raise SeaeyeError(f"UDP target {spec!r}: bad host {host!r}")
+    if not port_text.isdigit() or not 1 <= int(port_text) <= 65535:
+        raise SeaeyeError(f"UDP target {spec!r}: port must be an integer 1–65535, got {port_text!r}")
+    return host, int(port_text)
+
+
+class TtmSender:
+    """Sends NMEA sentences to one UDP destination, one datagram per sentence.
+
+    ``TtmSender("HOST:PORT")`` resolves HOST once, here (SeaeyeError when the spec is bad or the
+    host cannot be resolved), so that sending does no name look-up. The socket is non-blocking
+    and broadcast-enabled (NMEA over UDP is often sent to a subnet's broadcast address). ``send``
+    never blocks and never raises for network trouble: a datagram that cannot be sent (buffer full,
+    network unreachable, …) is counted in ``errors`` and the exception kept in ``last_error``.
+    Use as a context manager, or call ``close()``.
+    """
+
+    def __init__(self, spec: str):
+        self.spec = str(spec)
+        host, port = parse_udp_target(spec)
+        try:
+            infos = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM, proto=socket.IPPROTO_UDP)
+        except (socket.gaierror, UnicodeError) as e:
+            raise SeaeyeError(f"UDP target {spec!r}: cannot resolve host {host!r} ({e})") from None
+        # Prefer IPv4 when a name resolves to both (most chart plotters listen on IPv4).
+        family, _, _, _, address = sorted(infos, key=lambda i: i[0] != socket.AF_INET)[0]
+        self.address = address
+        self._sock = socket.socket(family, socket.SOCK_DGRAM)
+        self._sock.setblocking(False)
+        if family == socket.AF_INET:
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+        self.sent = 0
+        self.errors = 0
+        self.last_error: OSError | None = None
+        self._closed = False
+
+    def send(self, sentences: str | Iterable[str]) -> int:
+        """Send each sentence (a str is one sentence) as one datagram; returns how many went out.
+
+        Each datagram is the sentence's ASCII bytes ending in one CR LF. Raises ValueError only for
+        misuse: a closed sender, or a sentence that is not ASCII.
+        """
+        if self._closed:
+            raise ValueError("TtmSender is closed")
+        if isinstance(sentences, str):
+            sentences = [sentences]
+        n = 0
+        for s in sentences:
+            data = (s if s.endswith("\r\n") else s.rstrip("\r\n") + "\r\n").encode("ascii")
+            try:
+                self._sock.sendto(data, self.address)
+            except OSError as e:  # BlockingIOError (buffer full), unreachable, refused, …
+                self.errors += 1
+                self.last_error = e
+            else:
+                n += 1
+        self.sent += n
+        return n
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._sock.close()
+
+    def __enter__(self) -> TtmSender:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"TtmSender({self.spec!r}, sent={self.sent}, errors={self.errors})"

@@ -1,0 +1,214 @@
+"""$--TTM sentences against pynmea2 (an independent parser and checksum check) and a UDP loopback."""
+
+from __future__ import annotations
+
+import datetime as dt
+import socket
+from decimal import Decimal
+from functools import reduce
+
+import pynmea2
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from seaeye_calib.errors import SeaeyeError
+from seaeye_calib.nav.ttm import M_PER_NM, TtmSender, nmea_checksum, parse_udp_target, ttm_sentence, utc_hhmmss
+
+
+def parse(sentence: str) -> pynmea2.TTM:
+    """pynmea2 with check=True raises on a missing or wrong checksum."""
+    msg = pynmea2.parse(sentence, check=True)
+    assert isinstance(msg, pynmea2.TTM)
+    return msg
+
+
+def independent_checksum(sentence: str) -> str:
+    body = sentence[1:sentence.index("*")]
+    return "%02X" % reduce(lambda a, b: a ^ b, body.encode("ascii"), 0)
+
+
+def test_known_sentence_field_by_field():
+    s = ttm_sentence(7, 1852.0 * 2.5, -30.0, time_utc=dt.datetime(2020, 6, 1, 10, 0, 0, 40000),
+                     name="CAM7", speed_kn=8.25, course_deg=95.04)
+    # 2.5 NM; −30° relative = 330.0; speed 8.25 → "8.2" (binary 8.25 is exact, round half even)
+    body = "RATTM,07,2.500,330.0,R,8.2,95.0,T,,,N,CAM7,T,,100000.04,A"
+    assert s == f"${body}*{independent_checksum('$' + body + '*')}"
+    m = parse(s)
+    assert (m.target_number, m.distance, m.bearing, m.brg_ref) == (7, Decimal("2.500"), Decimal("330.0"), "R")
+    assert (m.dist_unit, m.name, m.status, m.acquisition, m.reference) == ("N", "CAM7", "T", "A", "")
+    assert m.timestamp == dt.time(10, 0, 0, 40000, tzinfo=dt.timezone.utc)
+    assert m.talker == "RA" and m.sentence_type == "TTM"
+
+
+def test_all_fields():
+    s = ttm_sentence(0, 926.0, 12.0, reference="T", time_utc=0.0, name="X", status="Q", speed_kn=0.0,
+                     course_deg=359.99, course_reference="R", cpa_m=1852.0, tcpa_min=-3.25,
+                     reference_target=True, acquisition="M", talker="II")
+    m = parse(s)
+    assert s.startswith("$IITTM,00,0.500,12.0,T,0.0,0.0,R,1.000,-3.2,N,X,Q,R,000000.00,M*")
+    assert (m.cog_unit, m.reference, m.acquisition, float(m.time_cpa)) == ("R", "R", "M", -3.2)
+
+
+@settings(max_examples=300, deadline=None)
+@given(number=st.integers(0, 99),
+       range_m=st.floats(0.0, 150_000.0),
+       bearing_deg=st.floats(-720.0, 720.0),
+       reference=st.sampled_from("RT"),
+       speed_kn=st.none() | st.floats(0.0, 60.0),
+       course_deg=st.none() | st.floats(-360.0, 720.0),
+       time_s=st.none() | st.floats(1.5e9, 1.9e9))
+def test_round_trip_through_pynmea2(number, range_m, bearing_deg, reference, speed_kn, course_deg, time_s):
+    s = ttm_sentence(number, range_m, bearing_deg, reference=reference, speed_kn=speed_kn,
+                     course_deg=course_deg, time_utc=time_s, name="CAM")
+    assert len(s) + 2 <= 82  # NMEA's limit includes CR LF
+    assert s[-2:] == independent_checksum(s)
+    m = parse(s)
+    assert m.target_number == number and m.brg_ref == reference and m.dist_unit == "N"
+    # to the printed precision: half a unit of the last printed digit (+ float slack)
+    assert abs(float(m.distance) * M_PER_NM - range_m) <= 0.0005 * M_PER_NM + 1e-9
+    b = float(m.bearing)
+    assert 0.0 <= b < 360.0
+    assert abs((b - bearing_deg + 180.0) % 360.0 - 180.0) <= 0.05 + 1e-9
+    if speed_kn is None:
+        assert m.speed is None
+    else:
+        assert abs(float(m.speed) - speed_kn) <= 0.05 + 1e-9
+    if course_deg is None:
+        assert m.cog is None and m.cog_unit == ""
+    else:
+        assert 0.0 <= float(m.cog) < 360.0
+        assert abs((float(m.cog) - course_deg + 180.0) % 360.0 - 180.0) <= 0.05 + 1e-9
+    if time_s is None:
+        assert m.timestamp is None
+    else:
+        t = m.timestamp
+        got = t.hour * 3600 + t.minute * 60 + t.second + t.microsecond * 1e-6
+        assert abs((got - time_s % 86400 + 43200) % 86400 - 43200) <= 0.005 + 1e-6
+
+
+@pytest.mark.parametrize("rel_deg, printed", [
+    (-0.01, "0.0"), (-0.04, "0.0"), (-0.06, "359.9"), (-12.34, "347.7"), (-90.0, "270.0"),
+    (-179.99, "180.0"), (180.0, "180.0"), (0.0, "0.0"), (-0.0, "0.0"), (359.96, "0.0"), (45.55, "45.5"),
+])
+def test_negative_relative_bearings(rel_deg, printed):
+    m = parse(ttm_sentence(1, 1000.0, rel_deg))
+    assert str(m.bearing) == printed and m.brg_ref == "R"
+
+
+@pytest.mark.parametrize("time_utc, text", [
+    (dt.datetime(2020, 6, 1, 23, 59, 59, 996000), "000000.00"),  # carries through the day
+    (dt.datetime(2020, 6, 1, 9, 59, 59, 994000), "095959.99"),
+    (dt.datetime(2020, 6, 1, 12, 0, 0, tzinfo=dt.timezone(dt.timedelta(hours=2))), "100000.00"),
+    ("2020-06-01T10:00:00.040Z", "100000.04"),
+    (1591005600.04, "100000.04"),  # 2020-06-01T10:00:00.04Z
+    (1591005599.999, "100000.00"),
+])
+def test_time_field(time_utc, text):
+    assert utc_hhmmss(time_utc) == text
+    assert ttm_sentence(1, 1.0, 0.0, time_utc=time_utc).split(",")[14] == text
+
+
+def test_name_is_sanitised_and_fits():
+    long_name = "NORDIC, *STAR* $ ~ über a name far too long for one NMEA sentence"
+    # every field at its widest: only 8 characters of name fit in 80
+    s = ttm_sentence(99, 99_000.0, 359.9, reference="T", speed_kn=35.5, course_deg=359.9, cpa_m=99_000.0,
+                     tcpa_min=-99.9, time_utc=0.0, reference_target=True, name=long_name)
+    assert len(s) == 80 and parse(s).name == "NORDIC_ "
+    # the runner's usual sentence (no speed/course/CPA) keeps much more of it
+    s = ttm_sentence(5, 3000.0, -20.0, time_utc=0.0, name=long_name)
+    name = parse(s).name
+    assert len(s) == 80 and name.startswith("NORDIC_ _STAR_ _ _ _ber a name")
+    assert not set(name) & set("$*,!\\^~") and name.isascii()
+
+
+@pytest.mark.parametrize("kwargs", [
+    dict(number=100), dict(number=-1), dict(number=1.5), dict(number=True), dict(range_m=-1.0),
+    dict(range_m=float("nan")), dict(range_m=float("inf")), dict(bearing_deg=float("nan")),
+    dict(reference="M"), dict(status="X"), dict(acquisition="Z"), dict(talker="R"), dict(talker="ra"),
+    dict(speed_kn=-1.0), dict(course_reference="X"), dict(time_utc=float("nan")),
+])
+def test_bad_values_are_refused(kwargs):
+    args = dict(number=1, range_m=1000.0, bearing_deg=10.0) | kwargs
+    with pytest.raises(ValueError):
+        ttm_sentence(args.pop("number"), args.pop("range_m"), args.pop("bearing_deg"), **args)
+
+
+def test_checksum_helper():
+    assert nmea_checksum("GPGLL,5300.97914,N,00259.98174,E,125926,A") == "%02X" % reduce(
+        lambda a, b: a ^ b, b"GPGLL,5300.97914,N,00259.98174,E,125926,A", 0)
+
+
+@pytest.mark.parametrize("spec, expected", [
+    ("127.0.0.1:10110", ("127.0.0.1", 10110)), (" localhost:2000 ", ("localhost", 2000)),
+    ("chartplotter.local:65535", ("chartplotter.local", 65535)), ("[::1]:10110", ("::1", 10110)),
+])
+def test_udp_target_ok(spec, expected):
+    assert parse_udp_target(spec) == expected
+
+
+@pytest.mark.parametrize("spec", ["", "127.0.0.1", ":10110", "127.0.0.1:", "127.0.0.1:0", "127.0.0.1:65536",
+                                  "127.0.0.1:port", "host:-1", "::1:10110", "my host:10110", "[]:10110"])
+def test_udp_target_bad(spec):
+    with pytest.raises(SeaeyeError):
+        parse_udp_target(spec)
+
+
+def test_unresolvable_host():
+    with pytest.raises(SeaeyeError, match="cannot resolve"):
+        TtmSender("no-such-host.invalid:10110")
+
+
+@pytest.fixture
+def receiver():
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(5.0)
+    yield sock
+    sock.close()
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "localhost"])
+def test_udp_loopback_byte_identical(receiver, host):
+    port = receiver.getsockname()[1]
+    sentences = [ttm_sentence(i, 500.0 + 37.0 * i, -175.0 + 7.3 * i, time_utc=1591005600.0 + i, name=f"CAM{i}")
+                 for i in range(25)]
+    with TtmSender(f"{host}:{port}") as tx:
+        assert tx.send(sentences) == 25
+        assert tx.send(sentences[0] + "\r\n") == 1  # a str is one sentence; CR LF not doubled
+        assert (tx.sent, tx.errors) == (26, 0)
+    got = [receiver.recv(2048) for _ in range(26)]
+    assert got == [(s + "\r\n").encode("ascii") for s in sentences + sentences[:1]]
+    for data in got:
+        parse(data.decode("ascii"))
+
+
+class _FailingSocket:
+    def __init__(self, exc):
+        self.exc = exc
+
+    def sendto(self, data, address):
+        raise self.exc
+
+    def close(self):
+        pass
+
+
+@pytest.mark.parametrize("exc", [BlockingIOError(11, "Resource temporarily unavailable"),
+                                 OSError(101, "Network is unreachable")])
+def test_send_errors_are_counted_not_raised(exc):
+    tx = TtmSender("127.0.0.1:9")
+    real, tx._sock = tx._sock, _FailingSocket(exc)
+    try:
+        assert tx.send([ttm_sentence(1, 100.0, 0.0)] * 3) == 0
+        assert (tx.sent, tx.errors, tx.last_error) == (0, 3, exc)
+    finally:
+        real.close()
+        tx.close()
+    with pytest.raises(ValueError, match="closed"):
+        tx.send("$RATTM")
+
+
+def test_sender_socket_is_non_blocking():
+    with TtmSender("127.0.0.1:9") as tx:
+        assert tx._sock.getblocking() is False
