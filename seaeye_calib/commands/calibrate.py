@@ -9,7 +9,13 @@ rejected AIS points, per-frame attitude and conditioning. An ill-posed problem (
 observations, all AIS points on one image row without a horizon, too few points for the free
 parameters, a rank-deficient Jacobian) is refused with the reason, and nothing is written.
 
+With only DATASET (no --matches, no --horizon) it runs the chain itself: horizon points of every
+frame, vessel detections (DATASET/detections.jsonl, or the built-in classical detector with the
+INIT camera), match AIS with INIT, fit, re-match with the fitted camera, refit — until the matches
+stop changing. Its intermediate files are kept in --work (default OUTPUT.auto/).
+
 Examples:
+    seaeye calibrate DATASET --init DATASET/camera_init.json -o camera.json
     seaeye calibrate DATASET --init DATASET/camera_init.json --horizon horizon.csv --matches matches.csv -o camera.json
     seaeye calibrate shore/ --init init.json --matches matches.csv --free f,height,pitch,roll,yaw -o camera.json
     seaeye calibrate DATASET --init init.json --matches m.csv --horizon h.csv --prior height=29.5±0.1 -o camera.json
@@ -69,6 +75,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-frame-attitude", action="store_true",
                    help="do not fit a ship attitude per frame (a fixed shore camera)")
     p.add_argument("--report", metavar="DIR", help="write an HTML report with plots into DIR")
+    p.add_argument("--work", metavar="DIR", help="automatic mode: folder for its intermediate files "
+                   "(default: OUTPUT stem + .auto beside the output)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress messages")
 
 
@@ -108,14 +116,7 @@ def run(args) -> int:
         raise InputFileError(dataset, "not a folder (expected a commissioning DATASET)")
     init_cf = read_init(args.init)
     init = init_cf.camera
-    if not args.matches and not args.horizon:
-        raise RefusedError("give --matches and/or --horizon: the automatic chain (horizon → match → fit → "
-                           "re-match) needs the built-in vessel detector of `seaeye estimate`, which this "
-                           "version does not have")
     say = (lambda m: None) if args.quiet else (lambda m: print(f"calibrate: {m}", file=sys.stderr, flush=True))
-    obs = observations_from_files(args.horizon, args.matches, frame_order=_frame_order(dataset),
-                                  horizon_sigma_px=args.horizon_sigma_px)
-    say(f"{obs.n_frames} frames, {len(obs.h_frame)} horizon points, {len(obs.a_frame)} AIS points")
     priors = dict(args.prior)
     if args.prior_intrinsics:
         ip, pcam = _intrinsic_priors(args.prior_intrinsics, args.free, args.prior_intrinsics_sigma_px)
@@ -128,14 +129,34 @@ def run(args) -> int:
         say(f"note: priors on parameters that are not free are ignored: {', '.join(unknown)}")
         priors = {k: v for k, v in priors.items() if k in args.free}
     settings = Settings(detection_sigma_px=args.detection_sigma_px, cauchy_c=args.robust_scale)
-    try:
-        result = fit_camera(init, obs, args.free, priors=priors, settings=settings,
-                            fit_frames=False if args.no_frame_attitude else None, progress=say)
-    except ValueError as e:
-        raise RefusedError(str(e)) from None
-    fit = fit_block(result, init, result.obs, priors=priors)
-    cf = CameraFile(camera=result.camera, covariance=covariance_block(result), fit=fit,
-                    valid_intrinsics_region=init_cf.valid_intrinsics_region)
+    order = _frame_order(dataset)
+
+    def one_fit(horizon_csv, matches_csv):
+        obs = observations_from_files(horizon_csv, matches_csv, frame_order=order,
+                                      horizon_sigma_px=args.horizon_sigma_px)
+        say(f"{obs.n_frames} frames, {len(obs.h_frame)} horizon points, {len(obs.a_frame)} AIS points")
+        try:
+            res = fit_camera(init, obs, args.free, priors=priors, settings=settings,
+                             fit_frames=False if args.no_frame_attitude else None, progress=say)
+        except ValueError as e:
+            raise RefusedError(str(e)) from None
+        return res, CameraFile(camera=res.camera, covariance=covariance_block(res),
+                               fit=fit_block(res, init, res.obs, priors=priors),
+                               valid_intrinsics_region=init_cf.valid_intrinsics_region)
+
+    auto_info = None
+    if not args.matches and not args.horizon:
+        from seaeye_calib.fit.auto import auto_calibrate
+        out = Path(args.output)
+        work = Path(args.work) if args.work else out.with_name(out.stem + ".auto")
+        say(f"no --matches/--horizon: automatic chain (horizon → detect → match → fit → re-match), files in {work}")
+        result, cf, auto_info = auto_calibrate(dataset, Path(args.init), init_cf, work, one_fit, say=say,
+                                               progress=not args.quiet)
+    else:
+        result, cf = one_fit(args.horizon, args.matches)
+    fit = cf.fit
+    if auto_info is not None:
+        fit["automatic"] = auto_info
     if args.report:
         from seaeye_calib.fit.report import write_report
         write_report(args.report, cf, result, dataset=dataset)

@@ -36,10 +36,13 @@ HELP = "detector runner: vessels → waterline → range and bearing per frame (
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="image files, a folder of images, a video, or a DATASET")
-    p.add_argument("--camera", required=True, metavar="CAM.json", help="calibrated camera (seaeye-camera/1)")
+    p.add_argument("--camera", required=True, metavar="CAM.json",
+                   help="calibrated camera (seaeye-camera/1; an INIT with hfov_deg is accepted as a first guess)")
     p.add_argument("-o", "--output", required=True, metavar="D.jsonl", help="detections (JSON lines); - for stdout")
     p.add_argument("--detector", default="classical", metavar="classical|onnx:PATH",
                    help="vessel detector (default: classical)")
+    p.add_argument("--classes", default="boat", metavar="NAMES",
+                   help="with onnx: comma-separated class names to keep (default: boat; 'all' keeps every class)")
     p.add_argument("--annotate", metavar="DIR", help="write annotated frames (PNG) into DIR")
     p.add_argument("--nmea-udp", metavar="HOST:PORT", help="send NMEA 0183 TTM target sentences over UDP")
     p.add_argument("--no-horizon-correction", action="store_true",
@@ -50,12 +53,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from seaeye_calib.camera_file import read_camera
+    from seaeye_calib.camera_file import read_init
     from seaeye_calib.estimate.job import make_detector, run_estimate
     from seaeye_calib.estimate.runner import RunnerSettings
 
-    cf = read_camera(args.camera)
-    detector = make_detector(args.detector)
+    cf = read_init(args.camera)  # a datasheet INIT (hfov_deg) is accepted: ranges are then a first guess
+    if cf.covariance is None:
+        print(f"seaeye estimate: note: {args.camera} has no covariance (not from calibrate): "
+              "range σ covers only the waterline and attitude", file=sys.stderr)
+    classes = None if args.classes.strip().lower() == "all" else tuple(
+        c.strip() for c in args.classes.split(",") if c.strip())
+    detector = make_detector(args.detector, classes=classes)
     settings = RunnerSettings(horizon_correction=not args.no_horizon_correction)
     s = run_estimate(args.inputs, cf, output=args.output, detector=detector, settings=settings,
                      annotate_dir=args.annotate, nmea_udp=args.nmea_udp, start_time=args.start_time,

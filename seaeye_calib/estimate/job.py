@@ -40,19 +40,15 @@ class EstimateSummary:
         return dict(self.__dict__)
 
 
-def make_detector(spec: str):
-    """Detector for a ``--detector`` value: ``classical`` or ``onnx:PATH``."""
-    spec = (spec or "classical").strip()
-    if spec == "classical":
+def make_detector(spec: str, *, classes: tuple[str, ...] | None = ("boat",)):
+    """Detector for a ``--detector`` value: ``classical`` or ``onnx:PATH`` (a bad model fails here,
+    before any frame is read). ``classes``: class names an ONNX model's detections are kept for."""
+    from seaeye_calib.vision.detector_onnx import parse_detector_spec
+    det = parse_detector_spec(spec or "classical", classes=classes)
+    if det is None:
         from seaeye_calib.vision.detector_classical import ClassicalDetector
-        return ClassicalDetector()
-    if spec.startswith("onnx:"):
-        path = spec[len("onnx:"):]
-        if not path:
-            raise SeaeyeError("--detector onnx:PATH needs the model's path after 'onnx:'")
-        from seaeye_calib.vision.detector_onnx import OnnxDetector
-        return OnnxDetector(path)
-    raise SeaeyeError(f"unknown detector {spec!r}: use 'classical' or 'onnx:PATH' (a YOLO ONNX model)")
+        det = ClassicalDetector()
+    return det
 
 
 def _video_times(refs, start_time: str | None, fps: float | None):

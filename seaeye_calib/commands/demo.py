@@ -1,0 +1,37 @@
+"""The whole commissioning chain on the embedded default (simulated) data, with a summary table.
+
+For thesis-sd (704×576, strong barrel lens, 30 m) and fullhd (1920×1080): simulate → estimate with
+the INIT camera → horizon → match → calibrate → export → estimate with the fitted camera → evaluate.
+Each step is printed as the `seaeye` command it runs. Then, per range band, the median |range
+error| of this toolkit, of the thesis's flat-sea model on the same detections, and the ±0.3 px and
+±1 px floors of the camera, side by side; bearing error; and the fitted vs true camera.
+
+OUT (default demo_out/) keeps everything for a person to open: per preset the dataset, horizon.csv,
+matches.csv, camera.json, report/index.html, products/ (range.npz, TIFFs, range_rings.png),
+annotated/ frames, evaluation/ and evaluation_thesis/ (metrics.json and plots), summary.txt.
+A dataset already in OUT is reused (delete OUT to start afresh).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "the whole chain on simulated data: simulate → … → evaluate, with a comparison table"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("out", nargs="?", default="demo_out", metavar="OUT", help="output folder (default: demo_out)")
+    p.add_argument("--presets", default="thesis-sd,fullhd", help="comma-separated presets (default: thesis-sd,fullhd)")
+    p.add_argument("--frames", type=int, help="frames per dataset (default: 60 thesis-sd, 30 fullhd)")
+    p.add_argument("--seed", type=int, default=7, help="simulation seed (default: 7)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def run(args) -> int:
+    from seaeye_calib.demo import run_demo
+    from seaeye_calib.errors import SeaeyeError
+    presets = tuple(p.strip() for p in args.presets.split(",") if p.strip())
+    if args.frames is not None and args.frames < 5:
+        raise SeaeyeError(f"--frames must be at least 5, got {args.frames}")
+    run_demo(args.out, presets=presets, frames=args.frames, seed=args.seed, progress=not args.no_progress)
+    return 0

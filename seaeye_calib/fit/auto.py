@@ -1,0 +1,100 @@
+"""``calibrate DATASET`` with nothing else: horizon → detections → match → fit → re-match → refit.
+
+The loop (DESIGN §6, "refit and re-associate"):
+
+1. horizon points of every frame (vision/horizon.py) → WORK/horizon.csv;
+2. vessel detections: DATASET/detections.jsonl when present, else the runner's built-in classical
+   detector with the INIT camera (estimate/job.py) → WORK/detections.jsonl;
+3. match AIS to the detections with the INIT camera → WORK/matches_0.csv; fit;
+4. re-match with the fitted camera (a tighter prediction, so more and surer pairs) → matches_k.csv;
+   refit; stop when the set of (frame, MMSI) pairs no longer changes, or after ``max_rounds``.
+
+WORK (default: beside the output, ``<output stem>.auto/``) keeps every intermediate file, so a
+person can see what the fit was given and rerun any step by hand.
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+from pathlib import Path
+from typing import Callable
+
+from seaeye_calib.camera_file import CameraFile, write_camera
+from seaeye_calib.errors import RefusedError
+
+
+def detect_horizons(dataset: Path, out_csv: Path, camera=None, progress: bool = True) -> tuple[int, int]:
+    """horizon.csv for every frame of DATASET; returns (frames with a horizon, frames)."""
+    from tqdm import tqdm
+
+    from seaeye_calib.vision import horizon_io as hio
+    from seaeye_calib.vision.horizon import detect_horizon
+
+    refs = hio.list_frames([dataset])
+    rows, found = [], 0
+    for fr in tqdm(hio.iter_frames(refs), total=len(refs), unit="frame", desc="horizon", file=sys.stderr,
+                   disable=(not progress) or None, leave=False):
+        if fr.image is None:
+            continue
+        res = detect_horizon(fr.image, camera=camera)
+        if res.found:
+            found += 1
+            rows += [(fr.ref.name, u, v, w, s, res.confidence)
+                     for (u, v), w, s in zip(res.points, res.weights, res.sigma_px)]
+    hio.write_csv(out_csv, rows)
+    return found, len(refs)
+
+
+def _pairs(matches_csv: Path) -> set[tuple[str, str]]:
+    with open(matches_csv, newline="", encoding="utf-8") as f:
+        return {(r["frame"], r["mmsi"]) for r in csv.DictReader(f)}
+
+
+def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Path,
+                   fit: Callable[[Path, Path], tuple[object, CameraFile]], *, max_rounds: int = 4,
+                   say=lambda m: None, progress: bool = True):
+    """Run the loop; ``fit(horizon_csv, matches_csv) -> (FitResult, CameraFile)`` does one fit.
+
+    Returns (FitResult, CameraFile, info dict: files and per-round match counts).
+    """
+    from seaeye_calib.nav.job import run_match_job
+
+    work.mkdir(parents=True, exist_ok=True)
+    if not (dataset / "frames.csv").exists():
+        raise RefusedError(f"{dataset}: no frames.csv — the automatic chain needs the DATASET's frames; "
+                           "give --matches (and --horizon) to fit from files alone")
+    hcsv = work / "horizon.csv"
+    n_h, n_f = detect_horizons(dataset, hcsv, progress=progress)
+    say(f"auto: horizon found in {n_h} of {n_f} frames → {hcsv}")
+    dets = dataset / "detections.jsonl"
+    if dets.exists():
+        say(f"auto: using the DATASET's detections {dets}")
+    else:
+        from seaeye_calib.estimate.job import make_detector, run_estimate
+        from seaeye_calib.estimate.runner import RunnerSettings
+        dets = work / "detections.jsonl"
+        s = run_estimate([str(dataset)], init_cf, output=str(dets), detector=make_detector("classical"),
+                         settings=RunnerSettings(), progress=progress)
+        say(f"auto: {s.detections} vessel detections in {s.frames} frames (classical detector, INIT camera) → {dets}")
+    cam_path, rounds = init_path, []
+    result = cf = None
+    prev = None
+    for k in range(max_rounds):
+        mcsv = work / f"matches_{k}.csv"
+        job = run_match_job(dataset, cam_path, mcsv, detections=dets)
+        pairs = _pairs(mcsv)
+        rounds.append({"round": k, "camera": str(cam_path), "matches": len(pairs), "file": str(mcsv)})
+        say(f"auto: round {k}: {len(pairs)} AIS matches with {'INIT' if k == 0 else cam_path.name} → {mcsv}")
+        if not pairs and k == 0:
+            raise RefusedError("no AIS target could be matched to a detection with the INIT camera: check INIT's "
+                               "mount (yaw, pitch), the logs' time base and the detections (see " + str(work) + ")")
+        if pairs == prev:
+            say(f"auto: the matches did not change: converged after {k} refits")
+            break
+        result, cf = fit(hcsv, mcsv)
+        cam_path = work / f"camera_{k + 1}.json"
+        write_camera(cam_path, cf)
+        prev = pairs
+        del job
+    return result, cf, {"work": str(work), "horizon": str(hcsv), "detections": str(dets), "rounds": rounds}

@@ -1,0 +1,59 @@
+"""`seaeye calibrate DATASET --init INIT` alone: the automatic horizon → match → fit → re-match chain.
+
+The DATASET's detections.jsonl holds the simulator's true vessel boxes and waterline pixels (an
+oracle detector), so this checks the loop itself — horizon detection, AIS matching with INIT, the fit,
+re-matching with the fitted camera — against the true camera.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from seaeye_calib.cli import main
+
+
+@pytest.fixture(scope="module")
+def sd_with_detections(tmp_path_factory):
+    sim = pytest.importorskip("seaeye_calib.sim")
+    out = tmp_path_factory.mktemp("auto") / "sd"
+    sim.simulate_dataset(out, "thesis-sd", frames=16, targets=14, seed=12)
+    truth = json.loads((out / "truth.json").read_text())
+    with open(out / "detections.jsonl", "w") as f:
+        for fr in truth["frames"]:
+            for t in fr["targets"]:
+                if t["visible"] and t["box"] is not None:
+                    f.write(json.dumps({"frame": fr["file"], "time_utc": fr["time_utc"], "box": t["box"],
+                                        "score": 1.0, "class": "boat", "u": t["u"], "v": t["v"]}) + "\n")
+    init = json.loads((out / "camera_init.json").read_text())
+    c = truth["camera"]["intrinsics"]
+    init["pixel_aspect"] = c[1] / c[0]  # the sensor datasheet's fy/fx (see docs/model.md)
+    (out / "init.json").write_text(json.dumps(init))
+    return out, truth
+
+
+def test_automatic_chain(sd_with_detections, tmp_path):
+    ds, truth = sd_with_detections
+    out = tmp_path / "camera.json"
+    assert main(["calibrate", str(ds), "--init", str(ds / "init.json"), "-o", str(out), "-q"]) == 0
+    cam = json.loads(out.read_text())
+    auto = cam["fit"]["automatic"]
+    work = tmp_path / "camera.auto"
+    assert auto["work"] == str(work) and (work / "horizon.csv").exists() and (work / "matches_0.csv").exists()
+    assert len(auto["rounds"]) >= 2 and auto["rounds"][0]["matches"] > 50
+    t = truth["camera"]
+    assert abs(cam["mount"]["height_m"] - t["mount"]["height_m"]) < 1.0
+    assert abs(cam["mount"]["pitch_deg"] - t["mount"]["pitch_deg"]) < 0.5
+    assert abs(cam["intrinsics"][0] / t["intrinsics"][0] - 1) < 0.01
+
+
+def test_automatic_chain_needs_frames(tmp_path, capsys):
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    init = tmp_path / "init.json"
+    init.write_text(json.dumps({"format": "seaeye-camera/1", "imagersize": [704, 576], "lensmodel": "LENSMODEL_OPENCV5",
+                                "hfov_deg": 82, "mount": {"height_m": 30, "pitch_deg": -15, "roll_deg": 0, "yaw_deg": 0}}))
+    assert main(["calibrate", str(ds), "--init", str(init), "-o", str(tmp_path / "c.json")]) == 1
+    assert "frames.csv" in capsys.readouterr().err
+    assert not (tmp_path / "c.json").exists()

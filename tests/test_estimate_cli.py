@@ -1,0 +1,130 @@
+"""`seaeye estimate` end to end: DATASET and folder inputs, ONNX detector, annotate, TTM over UDP,
+corrupt frames, bad arguments.
+
+The ONNX model is a constant graph (tests/test_detector_onnx.py builds it) whose one box encloses a
+truth vessel of the simulated frame, so the whole path — decoding, waterline, horizon attitude,
+ranging, JSON lines, NMEA — is checked against the simulator's truth range and bearing.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import socket
+
+import numpy as np
+import pytest
+
+pytest.importorskip("onnx")
+pynmea2 = pytest.importorskip("pynmea2")
+
+from seaeye_calib.cli import main  # noqa: E402
+from test_detector_onnx import BOAT, make_model, v8_output  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def sd(tmp_path_factory):
+    sim = pytest.importorskip("seaeye_calib.sim")
+    out = tmp_path_factory.mktemp("estcli") / "sd"
+    sim.simulate_dataset(out, "thesis-sd", frames=2, targets=10, seed=4)
+    truth = json.loads((out / "truth.json").read_text())
+    return out, truth
+
+
+def _target(truth):
+    """A well-visible truth vessel of frame 0 (largest box between 300 m and 3 km)."""
+    cands = [t for t in truth["frames"][0]["targets"] if t["visible"] and t["box"] and 300 < t["range_m"] < 3000]
+    return max(cands, key=lambda t: (t["box"][2] - t["box"][0]) * (t["box"][3] - t["box"][1]))
+
+
+def _model_for_box(path, box, w, h, size=640):
+    """A YOLOv8 ONNX model that outputs ``box`` (frame pixels) as a boat, through the letterbox."""
+    s = min(size / w, size / h)
+    pad_x, pad_y = (size - w * s) / 2, (size - h * s) / 2
+    x0, y0, x1, y1 = box
+    # frame pixel edge coordinates (-0.5 … W-0.5) → letterbox input pixel edges
+    lx0, lx1 = (x0 + 0.5) * s + pad_x, (x1 + 0.5) * s + pad_x
+    ly0, ly1 = (y0 + 0.5) * s + pad_y, (y1 + 0.5) * s + pad_y
+    return make_model(path, v8_output([(0.5 * (lx0 + lx1), 0.5 * (ly0 + ly1), lx1 - lx0, ly1 - ly0, BOAT, 0.9)]))
+
+
+def test_dataset_onnx_ttm_annotate(sd, tmp_path):
+    out, truth = sd
+    t = _target(truth)
+    x0, y0, x1, y1 = t["box"]
+    model = _model_for_box(tmp_path / "m.onnx", (x0 - 1, y0 - 1, x1 + 1, y1 + 1), 704, 576)
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(5.0)
+    port = rx.getsockname()[1]
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(truth["camera"]))
+    det = tmp_path / "d.jsonl"
+    rc = main(["estimate", "--camera", str(cam), str(out), "-o", str(det), "--detector", f"onnx:{model}",
+               "--annotate", str(tmp_path / "ann"), "--nmea-udp", f"127.0.0.1:{port}", "--no-progress"])
+    assert rc == 0
+    recs = [json.loads(line) for line in det.read_text().splitlines()]
+    assert len(recs) == 2  # the constant model finds the same box in both frames
+    r = recs[0]
+    for key in ("frame", "time_utc", "box", "score", "class", "u", "v", "range_m", "range_near_m", "range_far_m",
+                "range_sigma_m", "rel_bearing_deg", "bearing_sigma_deg", "pitch_deg", "roll_deg"):
+        assert key in r, key
+    assert r["frame"] == truth["frames"][0]["file"] and r["time_utc"] == truth["frames"][0]["time_utc"]
+    assert r["class"] == "boat" and r["attitude"] == "horizon"
+    # the waterline found in the real frame; range within 3 % and bearing within 0.3° of truth
+    assert abs(r["range_m"] / t["range_m"] - 1) < 0.03, (r["range_m"], t["range_m"], r["waterline"])
+    assert abs(r["rel_bearing_deg"] - t["rel_bearing_deg"]) < 0.3
+    assert abs(r["pitch_deg"] - truth["frames"][0]["pitch_deg"]) < 0.1
+    assert abs(r["roll_deg"] - truth["frames"][0]["roll_deg"]) < 0.1
+    assert r["range_near_m"] < r["range_m"] < r["range_far_m"]
+    # one TTM per target per frame, parsed by pynmea2, range in NM, relative bearing in [0, 360)
+    got = [rx.recv(4096).decode("ascii") for _ in range(2)]
+    rx.close()
+    for line, rec in zip(got, recs):
+        msg = pynmea2.parse(line.strip())
+        assert msg.sentence_type == "TTM"
+        fields = msg.data
+        assert float(fields[1]) == pytest.approx(rec["range_m"] / 1852.0, abs=6e-4)
+        assert float(fields[2]) == pytest.approx(rec["rel_bearing_deg"] % 360.0, abs=0.06)
+        assert fields[3] == "R"
+    assert len(list((tmp_path / "ann").glob("*.png"))) == 2
+
+
+def test_folder_with_corrupt_frame_goes_on(sd, tmp_path, capsys):
+    out, truth = sd
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    shutil.copy(out / truth["frames"][0]["file"], folder / "a.jpg")
+    (folder / "b.jpg").write_bytes(b"not a jpeg")
+    shutil.copy(out / truth["frames"][1]["file"], folder / "c.jpg")
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(truth["camera"]))
+    t = _target(truth)
+    model = _model_for_box(tmp_path / "m.onnx", t["box"], 704, 576)
+    det = tmp_path / "d.jsonl"
+    rc = main(["estimate", "--camera", str(cam), str(folder), "-o", str(det), "--detector", f"onnx:{model}",
+               "--no-progress", "--no-horizon-correction"])
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert "b.jpg: skipped:" in err and "2 frames" in err
+    recs = [json.loads(line) for line in det.read_text().splitlines()]
+    assert [r["frame"] for r in recs] == ["a.jpg", "c.jpg"]
+    assert all(r["attitude"] == "nominal" and "time_utc" not in r for r in recs)
+
+
+def test_bad_arguments(sd, tmp_path, capsys):
+    out, truth = sd
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(truth["camera"]))
+    assert main(["estimate", "--camera", str(cam), str(out), "-o", str(tmp_path / "d.jsonl"),
+                 "--detector", "yolo"]) == 1
+    assert "unknown detector" in capsys.readouterr().err
+    assert main(["estimate", "--camera", str(cam), str(out), "-o", str(tmp_path / "d.jsonl"),
+                 "--detector", f"onnx:{tmp_path / 'missing.onnx'}"]) == 1
+    assert "missing.onnx" in capsys.readouterr().err
+    assert main(["estimate", "--camera", str(cam), str(out), "-o", str(tmp_path / "d.jsonl"),
+                 "--detector", "classical", "--nmea-udp", "nohost"]) == 1
+    assert not (tmp_path / "d.jsonl").exists()
+    with pytest.raises(SystemExit) as e:
+        main(["estimate", str(out), "-o", "x.jsonl"])  # --camera missing
+    assert e.value.code == 2
