@@ -4,7 +4,12 @@ Unknowns, all as one normalised vector x (LM damps every component alike, so eac
 typical scale):
 
 * the free global parameters (``--free`` names, geometry/parameters.py file units), x_g = (p − p0) / scale;
-* per frame with observations: the ship's pitch and roll offset from level (rad), x_f = Δ / 0.1°.
+* per frame with observations: the ship's pitch and roll offset from level (rad), x_f = Δ / 0.1°;
+* per AIS vessel (MMSI): a constant offset of its reported point along and across the line of sight
+  (m), x_v = Δ / 5 m, with a prior σ (``Settings.vessel_offset_sigma_m``). A vessel's GNSS error and
+  the AIS reference point's place on its hull hold for minutes, so its ~100 reports over a
+  commissioning run share one error; treated as independent they would pull the fit by √100 times
+  their weight (seen: one near boat's +7 m moved the fitted height along the fy·h valley).
 
 Residuals (every one normalised by its σ, so that an honest model gives χ²/dof ≈ 1):
 
@@ -42,6 +47,7 @@ SCALES = {"f": 5.0, "fx": 5.0, "fy": 5.0, "cx": 2.0, "cy": 2.0, "k1": 0.01, "k2"
           "k4": 0.01, "k5": 0.005, "k6": 0.002, "p1": 5e-4, "p2": 5e-4, "height": 0.5, "pitch": 0.05,
           "roll": 0.05, "yaw": 0.05, "refraction": 0.02}
 FRAME_SCALE_RAD = np.radians(0.1)
+VESSEL_SCALE_M = 5.0
 FRAME_PRIOR_SIGMA_RAD = np.radians(5.0)
 GAUGE_SIGMA_RAD = np.radians(1e-3)
 INVALID_RESIDUAL = 100.0  # normalised residual of an observation the model cannot project
@@ -54,6 +60,8 @@ class Settings:
     detection_sigma_px: float = 0.5     # waterline pixel noise of a matched detection
     cauchy_c: float = 3.0               # robust-loss scale, in σ
     horizon_points_per_frame: int = 16  # horizon points kept per frame for the fit
+    vessel_offset_sigma_m: float = 10.0  # prior σ of each vessel's constant offset; 0: no offsets
+    vessel_offset_min_points: int = 5    # a vessel with fewer AIS points gets no offset (its error is white)
 
 
 class Problem(eqx.Module):
@@ -76,6 +84,9 @@ class Problem(eqx.Module):
     a_weight: jnp.ndarray        # (M,) 1 for a used point, 0 for one excluded from the fit
     f_scale_px: jnp.ndarray      # focal length that converts the horizon angle residual to pixels
     cauchy_c: jnp.ndarray        # robust-loss scale in σ (traced: graduated without recompiling)
+    a_vessel: jnp.ndarray        # (M,) index of each AIS point's vessel offset, 0 … V−1; −1: none
+    vessel_sigma_m: jnp.ndarray  # prior σ of the vessel offsets (m)
+    n_vessels: int = eqx.field(static=True)
     fit_frames: bool = eqx.field(static=True)
 
     def _replace_obs_empty(self) -> "Problem":
@@ -90,8 +101,12 @@ class Problem(eqx.Module):
         return len(self.names)
 
     @property
+    def n_frame_unknowns(self) -> int:
+        return 2 * self.n_frames if self.fit_frames else 0
+
+    @property
     def n_unknowns(self) -> int:
-        return self.n_globals + (2 * self.n_frames if self.fit_frames else 0)
+        return self.n_globals + self.n_frame_unknowns + 2 * self.n_vessels
 
 
 def make_problem(base: Camera, names, obs: Observations, *, priors: dict | None = None,
@@ -112,6 +127,7 @@ def make_problem(base: Camera, names, obs: Observations, *, priors: dict | None 
     wc = white_camera if white_camera is not None else base
     att = np.zeros((obs.n_frames, 2)) if white_attitude is None else np.asarray(white_attitude)
     white = ais_whitening(wc, obs, att, settings.detection_sigma_px)
+    vessel, n_vessels = vessel_index(obs.a_mmsi, settings)
     return Problem(base=base, names=names, scales=jnp.array([SCALES[n] for n in names], float),
                    prior_mean=jnp.asarray(pm), prior_sigma=jnp.asarray(ps), n_frames=obs.n_frames,
                    h_frame=jnp.asarray(obs.h_frame, jnp.int32), h_q=jnp.asarray(obs.h_q, float),
@@ -120,7 +136,21 @@ def make_problem(base: Camera, names, obs: Observations, *, priors: dict | None 
                    a_bearing_rad=jnp.asarray(obs.a_bearing_rad, float), a_white=jnp.asarray(white),
                    a_weight=jnp.asarray(np.ones(len(obs.a_frame)) if a_weight is None else a_weight, float),
                    f_scale_px=jnp.asarray(float(base.intrinsics[1])), cauchy_c=jnp.asarray(float(cauchy_c or settings.cauchy_c)),
-                   fit_frames=fit_frames)
+                   a_vessel=jnp.asarray(vessel, jnp.int32), vessel_sigma_m=jnp.asarray(float(settings.vessel_offset_sigma_m)),
+                   n_vessels=n_vessels, fit_frames=fit_frames)
+
+
+def vessel_index(mmsi: np.ndarray, settings: Settings) -> tuple[np.ndarray, int]:
+    """(M,) index 0 … V−1 of each AIS point's offset (V vessels with ≥ min points), and V.
+
+    Points of vessels with too few points get index 0 and are masked out by ``has_offset``.
+    """
+    if settings.vessel_offset_sigma_m <= 0 or len(mmsi) == 0:
+        return np.full(len(mmsi), -1), 0
+    ids, inv, counts = np.unique(mmsi, return_inverse=True, return_counts=True)
+    many = counts >= settings.vessel_offset_min_points
+    new = np.cumsum(many) - 1
+    return np.where(many[inv], new[inv], -1), int(many.sum())
 
 
 def ais_whitening(cam: Camera, obs: Observations, attitude_rad: np.ndarray, detection_sigma_px: float):
@@ -150,10 +180,16 @@ def unpack(problem: Problem, x):
     p0 = get_params(problem.base, problem.names)
     cam = with_params(problem.base, problem.names, p0 + problem.scales * g)
     if problem.fit_frames:
-        att = x[problem.n_globals:].reshape(problem.n_frames, 2) * FRAME_SCALE_RAD
+        att = x[problem.n_globals:problem.n_globals + problem.n_frame_unknowns].reshape(problem.n_frames, 2) * FRAME_SCALE_RAD
     else:
         att = jnp.zeros((problem.n_frames, 2))
     return cam, att
+
+
+def vessel_offsets_m(problem: Problem, x):
+    """(V, 2) offsets of each vessel's AIS point along / across the line of sight (m)."""
+    k = problem.n_globals + problem.n_frame_unknowns
+    return x[k:k + 2 * problem.n_vessels].reshape(problem.n_vessels, 2) * VESSEL_SCALE_M
 
 
 def _cauchy(r, c):
@@ -179,7 +215,13 @@ def residual_parts(x, problem: Problem, robust: bool = True):
         out["horizon"] = _cauchy(e, problem.cauchy_c) if robust else e
     if problem.a_q.shape[0]:
         p, r = att[problem.a_frame, 0], att[problem.a_frame, 1]
-        q = camgeom.range_bearing_to_pixel(cam, problem.a_range_m, problem.a_bearing_rad, p, r)
+        s_m, b_rad = problem.a_range_m, problem.a_bearing_rad
+        if problem.n_vessels:
+            has = problem.a_vessel >= 0
+            off = jnp.where(has[:, None], vessel_offsets_m(problem, x)[jnp.maximum(problem.a_vessel, 0)], 0.0)
+            s_m = s_m + off[:, 0]
+            b_rad = b_rad + off[:, 1] / problem.a_range_m
+        q = camgeom.range_bearing_to_pixel(cam, s_m, b_rad, p, r)
         d = jnp.einsum("mij,mj->mi", problem.a_white, q - problem.a_q)
         d = jnp.where(jnp.isfinite(d), d, INVALID_RESIDUAL) * problem.a_weight[:, None]
         if robust:
@@ -196,6 +238,8 @@ def residual_parts(x, problem: Problem, robust: bool = True):
     if problem.fit_frames:
         out["frames"] = jnp.concatenate([att.reshape(-1) / FRAME_PRIOR_SIGMA_RAD,
                                          jnp.mean(att, axis=0) / GAUGE_SIGMA_RAD])
+    if problem.n_vessels:
+        out["vessels"] = vessel_offsets_m(problem, x).reshape(-1) / problem.vessel_sigma_m
     return out
 
 
@@ -206,14 +250,14 @@ def _obs_parts(x, problem: Problem):
 
 def _other_parts(x, problem: Problem):
     parts = residual_parts(x, problem._replace_obs_empty())
-    return jnp.concatenate([parts[k] for k in ("prior", "frames") if k in parts])
+    return jnp.concatenate([parts[k] for k in ("prior", "frames", "vessels") if k in parts])
 
 
 @jax.custom_jvp
 def residuals(x, problem: Problem):
     """All normalised, robustified residuals as one vector (the function LM minimises).
 
-    Order: horizon, AIS (u, v per point), priors, frame attitude priors and gauge.
+    Order: horizon, AIS (u, v per point), priors, frame attitude priors and gauge, vessel offsets.
     """
     return jnp.concatenate([_obs_parts(x, problem), _other_parts(x, problem)])
 
@@ -234,23 +278,34 @@ def _residuals_jvp(primals, tangents):
     x, problem = primals
     t, _ = tangents
     y = residuals(x, problem)
-    g_n = problem.n_globals
+    g_n, f_n, v_n = problem.n_globals, problem.n_frame_unknowns, 2 * problem.n_vessels
     _, dy_other = jax.jvp(lambda xx: _other_parts(xx, problem), (x,), (t,))
-    if not problem.fit_frames:
-        _, dy_obs = jax.jvp(lambda xx: _obs_parts(xx, problem), (x,), (t,))
-        return y, jnp.concatenate([dy_obs, dy_other])
-    g, a = x[:g_n], x[g_n:]
+    g, a, o = x[:g_n], x[g_n:g_n + f_n], x[g_n + f_n:]
 
-    def f_obs(gg, aa):
-        return _obs_parts(jnp.concatenate([gg, aa]), problem)
+    def f_obs(gg, aa, oo):
+        return _obs_parts(jnp.concatenate([gg, aa, oo]), problem)
 
-    J_g = jax.jacfwd(f_obs, argnums=0)(g, a) if g_n else jnp.zeros((y.shape[0] - dy_other.shape[0], 0))
-    ones_p = jnp.zeros((problem.n_frames, 2)).at[:, 0].set(1.0).reshape(-1)
-    ones_r = jnp.zeros((problem.n_frames, 2)).at[:, 1].set(1.0).reshape(-1)
-    _, col_p = jax.jvp(lambda aa: f_obs(g, aa), (a,), (ones_p,))
-    _, col_r = jax.jvp(lambda aa: f_obs(g, aa), (a,), (ones_r,))
-    frame_of = jnp.concatenate([problem.h_frame if problem.h_q.shape[0] else jnp.zeros(0, jnp.int32),
-                                jnp.repeat(problem.a_frame, 2) if problem.a_q.shape[0] else jnp.zeros(0, jnp.int32)])
-    t_a = t[g_n:].reshape(problem.n_frames, 2)
-    dy_obs = J_g @ t[:g_n] + col_p * t_a[frame_of, 0] + col_r * t_a[frame_of, 1]
+    n_obs = y.shape[0] - dy_other.shape[0]
+    J_g = jax.jacfwd(f_obs, argnums=0)(g, a, o) if g_n else jnp.zeros((n_obs, 0))
+    dy_obs = J_g @ t[:g_n]
+    if f_n:
+        ones_p = jnp.zeros((problem.n_frames, 2)).at[:, 0].set(1.0).reshape(-1)
+        ones_r = jnp.zeros((problem.n_frames, 2)).at[:, 1].set(1.0).reshape(-1)
+        _, col_p = jax.jvp(lambda aa: f_obs(g, aa, o), (a,), (ones_p,))
+        _, col_r = jax.jvp(lambda aa: f_obs(g, aa, o), (a,), (ones_r,))
+        frame_of = jnp.concatenate([problem.h_frame if problem.h_q.shape[0] else jnp.zeros(0, jnp.int32),
+                                    jnp.repeat(problem.a_frame, 2) if problem.a_q.shape[0] else jnp.zeros(0, jnp.int32)])
+        t_a = t[g_n:g_n + f_n].reshape(problem.n_frames, 2)
+        dy_obs = dy_obs + col_p * t_a[frame_of, 0] + col_r * t_a[frame_of, 1]
+    if v_n:
+        # each AIS residual sees only its own vessel's offsets; horizon residuals none
+        ones_s = jnp.zeros((problem.n_vessels, 2)).at[:, 0].set(1.0).reshape(-1)
+        ones_c = jnp.zeros((problem.n_vessels, 2)).at[:, 1].set(1.0).reshape(-1)
+        _, col_s = jax.jvp(lambda oo: f_obs(g, a, oo), (o,), (ones_s,))
+        _, col_c = jax.jvp(lambda oo: f_obs(g, a, oo), (o,), (ones_c,))
+        n_h = problem.h_q.shape[0]
+        vessel_of = jnp.concatenate([jnp.zeros(n_h, jnp.int32), jnp.repeat(jnp.maximum(problem.a_vessel, 0), 2)])
+        t_o = t[g_n + f_n:].reshape(problem.n_vessels, 2)
+        in_ais = jnp.arange(n_obs) >= n_h
+        dy_obs = dy_obs + jnp.where(in_ais, col_s * t_o[vessel_of, 0] + col_c * t_o[vessel_of, 1], 0.0)
     return y, jnp.concatenate([dy_obs, dy_other])

@@ -153,7 +153,9 @@ def fit_camera(init: Camera, obs: Observations, names, *, priors: dict | None = 
         x0 = np.zeros(prob.n_unknowns)
         x0[:len(names)] = (np.asarray(get_params(cam, names)) - p_init) / np.asarray(prob.scales)
         if fit_frames:
-            x0[len(names):] = (att / FRAME_SCALE_RAD).reshape(-1)
+            x0[len(names):len(names) + prob.n_frame_unknowns] = (att / FRAME_SCALE_RAD).reshape(-1)
+        if x is not None and prob.n_vessels:  # the vessels' offsets carry over between stages
+            x0[-2 * prob.n_vessels:] = np.asarray(x)[-2 * prob.n_vessels:]
         x, res, n = _lm_solve_jit(prob, jnp.asarray(x0), max_steps)
         if not np.all(np.isfinite(np.asarray(x))):
             raise RefusedError("the fit diverged (non-finite parameters); check INIT and the observations")
@@ -193,7 +195,7 @@ def _finish(prob: Problem, x, obs: Observations, steps) -> FitResult:
     cam, att = unpack(prob, x)
     att = np.asarray(att)
     if prob.fit_frames:
-        fs = np.sqrt(np.diag(JtJ_inv)[G:] * s2) * FRAME_SCALE_RAD
+        fs = np.sqrt(np.diag(JtJ_inv)[G:G + prob.n_frame_unknowns] * s2) * FRAME_SCALE_RAD
         att_sig = fs.reshape(prob.n_frames, 2)
     else:
         att_sig = np.zeros((prob.n_frames, 2))
@@ -233,4 +235,7 @@ def _unknown_name(prob: Problem, i: int) -> str:
         n = prob.names[i]
         return f"{n} [{UNITS[n]}]" if UNITS[n] else n
     j = i - prob.n_globals
-    return f"frame {j // 2} ship {'pitch' if j % 2 == 0 else 'roll'}"
+    if j < prob.n_frame_unknowns:
+        return f"frame {j // 2} ship {'pitch' if j % 2 == 0 else 'roll'}"
+    j -= prob.n_frame_unknowns
+    return f"vessel {j // 2} offset {'along' if j % 2 == 0 else 'across'} the line of sight"
