@@ -83,6 +83,8 @@ def _lm_solve(problem: Problem, x0, max_steps: int):
     return sol.value / d, sol.result, sol.stats["num_steps"]
 
 
+LATE_NAMES = frozenset({"k3", "k4", "k5", "k6", "p1", "p2"})
+
 _lm_solve_jit = jax.jit(_lm_solve, static_argnames=("max_steps",))
 _jac = jax.jit(jax.jacfwd(residuals))
 
@@ -145,15 +147,21 @@ def fit_camera(init: Camera, obs: Observations, names, *, priors: dict | None = 
 
     # 2–4. full problem, robust scale graduated from wide to final; the AIS whitening is refreshed
     # at each stage's solution (the pixel σ of a range σ depends on where the point lands)
+    # The higher-order lens terms (k3…, p1, p2) are freed only after the first full stage: from a
+    # datasheet INIT they let LM wander off (seen: stuck at residual scale 4 with half the points
+    # rejected), while from the core fit they are small corrections.
     x = None
-    p_init = np.asarray(get_params(init, names))
-    for it, c in enumerate((30.0, 10.0, settings.cauchy_c)):
-        prob = make_problem(init, names, obs, priors=priors, settings=settings, fit_frames=fit_frames,
-                            white_camera=cam, white_attitude=att, cauchy_c=c)
+    core = tuple(n for n in names if n not in LATE_NAMES)
+    stages = [(30.0, core or names), (10.0, names), (settings.cauchy_c, names)]
+    for it, (c, stage_names) in enumerate(stages):
+        prob = make_problem(init, stage_names, obs, priors={k: v for k, v in priors.items() if k in stage_names},
+                            settings=settings, fit_frames=fit_frames, white_camera=cam, white_attitude=att,
+                            cauchy_c=c)
+        p_init = np.asarray(get_params(init, stage_names))
         x0 = np.zeros(prob.n_unknowns)
-        x0[:len(names)] = (np.asarray(get_params(cam, names)) - p_init) / np.asarray(prob.scales)
+        x0[:len(stage_names)] = (np.asarray(get_params(cam, stage_names)) - p_init) / np.asarray(prob.scales)
         if fit_frames:
-            x0[len(names):len(names) + prob.n_frame_unknowns] = (att / FRAME_SCALE_RAD).reshape(-1)
+            x0[len(stage_names):len(stage_names) + prob.n_frame_unknowns] = (att / FRAME_SCALE_RAD).reshape(-1)
         if x is not None and prob.n_vessels:  # the vessels' offsets carry over between stages
             x0[-2 * prob.n_vessels:] = np.asarray(x)[-2 * prob.n_vessels:]
         x, res, n = _lm_solve_jit(prob, jnp.asarray(x0), max_steps)
@@ -161,9 +169,9 @@ def fit_camera(init: Camera, obs: Observations, names, *, priors: dict | None = 
             raise RefusedError("the fit diverged (non-finite parameters); check INIT and the observations")
         cam, att_j = unpack(prob, x)
         att = np.asarray(att_j)
-        steps.append({"stage": f"full fit, robust scale {c:g} sigma", "free": list(names), "lm_steps": int(n),
+        steps.append({"stage": f"full fit, robust scale {c:g} sigma", "free": list(stage_names), "lm_steps": int(n),
                       "result": _result_text(res)})
-        say(f"stage {it + 2}: full fit, robust scale {c:g} σ ({int(n)} LM steps)")
+        say(f"stage {it + 2}: {'core ' if stage_names != names else ''}fit, robust scale {c:g} σ ({int(n)} LM steps)")
     return _finish(prob, x, obs, steps)
 
 
