@@ -1,0 +1,126 @@
+"""The detector runner: per-frame time by stage at 1920×1080, and memory over a 10 000-frame video.
+
+Stages (estimate/runner.py): horizon (+ this frame's attitude fit), detector (classical), waterline,
+ranging. Goal: everything but the detector < 10 ms per 1080p frame. Frames are simulated fullhd
+frames rendered in memory (the truth camera is the runner's camera); the first frames warm up JIT.
+
+Memory: a synthetic video (a few simulated 352×288 frames cycled, written with OpenCV's MJPG
+writer in the benchmark) of ``SEAEYE_BENCH_VIDEO_FRAMES`` (default 10 000) frames streamed through
+the runner; resident memory is sampled every 500 frames and its growth after the first 1 000 frames
+reported (goal: flat, < 20 MB). The peer is the same loop with the runner replaced by only decoding
+the frame (what the video reader itself costs).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def _frames(preset, n, seed):
+    from seaeye_calib import sim
+    opt = sim.SimOptions.from_kwargs(frames=n, targets=12, seed=seed)
+    sc = sim.build_scenario(sim.get_preset(preset), opt)
+    fr = sim.FrameRenderer(sc)
+    return [fr.render(i).image_bgr for i in range(n)], sc
+
+
+def _stage_rows():
+    from seaeye_calib.estimate.runner import Runner
+    from seaeye_calib.vision.detector_classical import ClassicalDetector
+
+    from seaeye_calib.camera_file import CameraFile
+    frames, sc = _frames("fullhd", 8, 3)
+    cf = CameraFile(sc.camera)
+    runner = Runner(cf, ClassicalDetector())
+    for img in frames[:3]:  # JIT and caches
+        runner.process(img)
+    runner.timings.__init__()
+    n_det = 0
+    t0 = time.perf_counter()
+    for _ in range(2):
+        for img in frames:
+            n_det += len(runner.process(img).records)
+    wall = (time.perf_counter() - t0) / runner.timings.frames
+    ms = runner.timings.per_frame_ms()
+    rest = ms["horizon"] + ms["waterline"] + ms["ranging"]
+    rows = [{"figure": f"1080p per frame: {k}", "value": v, "unit": "ms", "goal": None, "ok": None}
+            for k, v in ms.items()]
+    rows.append({"figure": "1080p per frame: all but the detector", "value": rest, "unit": "ms",
+                 "goal": "< 10 ms", "ok": rest < 10.0})
+    rows.append({"figure": f"1080p frame, whole runner ({n_det / runner.timings.frames:.1f} targets/frame)",
+                 "value": 1000 * wall, "unit": "ms", "goal": None, "ok": None})
+    return rows
+
+
+def _memory_rows():
+    from seaeye_calib.camera_file import CameraFile
+    from seaeye_calib.estimate.runner import Runner
+    from seaeye_calib.vision import horizon_io as hio
+    from seaeye_calib.vision.detector_classical import ClassicalDetector
+
+    n = int(os.environ.get("SEAEYE_BENCH_VIDEO_FRAMES", "10000"))
+    frames, sc = _frames("thesis-sd", 4, 5)
+    cam = sc.camera
+    # half-size camera: intrinsics scale with the image (pixel centres at integers: c' = (c + 0.5)/2 − 0.5)
+    intr = np.asarray(cam.intrinsics, float).copy()
+    intr[:2] /= 2
+    intr[2:4] = (intr[2:4] + 0.5) / 2 - 0.5
+    from seaeye_calib.geometry import Camera
+    small = Camera.make(cam.lensmodel, intr, (352, 288), height_m=float(cam.height_m),
+                        pitch_deg=float(np.degrees(cam.pitch_rad)), roll_deg=float(np.degrees(cam.roll_rad)),
+                        yaw_deg=float(np.degrees(cam.yaw_rad)))
+    frames = [cv2.resize(f, (352, 288), interpolation=cv2.INTER_AREA) for f in frames]
+    with tempfile.TemporaryDirectory() as d:
+        video = Path(d) / "run.avi"
+        w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (352, 288))
+        for i in range(n):
+            w.write(frames[i % len(frames)])
+        w.release()
+        refs = hio.list_frames([str(video)])
+
+        def loop(process):
+            samples = []
+            t0 = time.perf_counter()
+            for k, fr in enumerate(hio.iter_frames(refs)):
+                if fr.image is not None:
+                    process(fr.image)
+                if k % 500 == 0:
+                    samples.append((k, _rss_mb()))
+            return samples, time.perf_counter() - t0
+
+        runner = Runner(CameraFile(small), ClassicalDetector())
+        s_run, t_run = loop(lambda img: runner.process(img))
+        s_dec, t_dec = loop(lambda img: None)
+    after = [m for k, m in s_run if k >= 1000]
+    growth = max(after) - after[0] if after else float("nan")
+    peak = max(m for _, m in s_run)
+    return [
+        {"figure": f"memory growth over {n} video frames (after the first 1000)", "value": growth, "unit": "MB",
+         "goal": "< 20 MB (flat)", "ok": growth < 20.0, "peer": "resident memory at frame 1000",
+         "peer_value": after[0] if after else None, "peer_unit": "MB"},
+        {"figure": f"runner on a 352×288 video ({n} frames)", "value": n / t_run, "unit": "frames/s",
+         "goal": None, "ok": None, "peer": "decoding the video alone", "peer_value": n / t_dec,
+         "peer_unit": "frames/s"},
+        {"figure": "peak resident memory of the run", "value": peak, "unit": "MB", "goal": None, "ok": None},
+    ]
+
+
+def run() -> list[dict]:
+    cv2.setNumThreads(1)
+    return _stage_rows() + _memory_rows()
+
+
+if __name__ == "__main__":
+    for r in run():
+        print(r)
