@@ -3,13 +3,12 @@
 For each preset (thesis-sd, fullhd):
 
 1. ``simulate`` a commissioning recording (frames, NMEA log, INIT, truth);
-2. ``estimate`` with the INIT camera: vessel boxes and waterline pixels (their ranges are not used);
-3. ``horizon``: sub-pixel horizon points per frame;
-4. ``match`` the AIS log to those detections with the INIT camera → matches.csv;
-5. ``calibrate`` from INIT, matches and horizon → camera.json (+ HTML report);
-6. ``export`` the products of the fitted camera (+ range rings on a frame);
-7. ``estimate`` with the fitted camera → detections.jsonl;
-8. ``evaluate`` against truth.json; and the same detections ranged by the thesis's flat-sea model
+2. ``calibrate DATASET --init INIT`` in its automatic mode (fit/auto.py): horizon points, vessel
+   detections with the INIT camera, AIS matching, a bootstrap fit, re-matching with the fitted
+   camera and refits until the matches stop changing (intermediate files in OUT/<preset>/calibrate/);
+3. ``export`` the products of the fitted camera (+ range rings on a frame);
+4. ``estimate`` with the fitted camera → detections.jsonl;
+5. ``evaluate`` against truth.json; and the same detections ranged by the thesis's flat-sea model
    (seed §3.4.3: FOV pinhole rectified by the lens, d = h / tan β, per-frame horizon correction of
    the pitch, INIT height) → a side-by-side table per range band with the ±0.3 / ±1 px floors.
 
@@ -129,12 +128,9 @@ def run_preset(out: Path, preset: str, *, frames: int, targets: int, seed: int, 
     with atomic_open(init_path, "w") as f:
         json.dump(init, f, indent=1)
 
-    _run(["estimate", "--camera", str(init_path), str(data), "-o", str(out / "detections_init.jsonl")] + quiet, log)
-    _run(["horizon", str(data), "-o", str(out / "horizon.csv")] + quiet, log)
-    _run(["match", str(data), "--camera", str(init_path), "--detections", str(out / "detections_init.jsonl"),
-          "-o", str(out / "matches.csv")], log)
-    _run(["calibrate", str(data), "--init", str(init_path), "--matches", str(out / "matches.csv"),
-          "--horizon", str(out / "horizon.csv"), "-o", str(out / "camera.json"), "--report", str(out / "report")], log)
+    # the automatic chain: horizon → detect (INIT) → match → bootstrap fit → re-match → fit … (fit/auto.py)
+    _run(["calibrate", str(data), "--init", str(init_path), "-o", str(out / "camera.json"),
+          "--work", str(out / "calibrate"), "--report", str(out / "report")], log)
     first = data / truth["frames"][0]["file"]
     _run(["export", str(out / "camera.json"), "-o", str(out / "products"), "--frame", str(first)], log)
     _run(["estimate", "--camera", str(out / "camera.json"), str(data), "-o", str(out / "detections.jsonl"),
@@ -145,7 +141,7 @@ def run_preset(out: Path, preset: str, *, frames: int, targets: int, seed: int, 
     fitted = json.loads((out / "camera.json").read_text())
     dets = ev.read_detections(out / "detections.jsonl")
     ours = ev.evaluate(dets, truth)
-    th_recs = thesis_ranges(dets.records, init, (fitted["lensmodel"], fitted["intrinsics"]), out / "horizon.csv")
+    th_recs = thesis_ranges(dets.records, init, (fitted["lensmodel"], fitted["intrinsics"]), out / "calibrate" / "horizon.csv")
     with atomic_open(out / "detections_thesis.jsonl", "w") as f:
         for r in th_recs:
             f.write(json.dumps(r, allow_nan=False) + "\n")

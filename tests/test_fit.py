@@ -107,3 +107,15 @@ def test_degenerate_parameters_are_refused():
     obs.a_range_m[:] = 2000.0
     with pytest.raises(RefusedError, match="degenerate|one image row|cannot"):
         fit_camera(scene.init, obs, ("fx", "fy", "cy", "height", "pitch"))
+
+
+def test_ais_from_too_few_vessels_is_refused():
+    """Lens and height from one vessel seen from one place: refused, with what to do instead."""
+    scene = make_scene(frames=6, ais_points=40, seed=2)
+    obs = scene.obs
+    obs.a_mmsi[:] = 123456789
+    with pytest.raises(RefusedError, match="only 1 vessel"):
+        fit_camera(scene.init, obs, ("f", "k1", "height", "pitch", "roll", "yaw"))
+    # the attitude alone is still a well-posed question (from a camera whose lens is right)
+    res = fit_camera(scene.truth, obs, ("pitch", "roll", "yaw"))
+    assert np.isfinite(res.covariance).all()

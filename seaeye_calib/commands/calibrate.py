@@ -131,12 +131,13 @@ def run(args) -> int:
     settings = Settings(detection_sigma_px=args.detection_sigma_px, cauchy_c=args.robust_scale)
     order = _frame_order(dataset)
 
-    def one_fit(horizon_csv, matches_csv):
+    def one_fit(horizon_csv, matches_csv, names=None):
+        names = tuple(names or args.free)
         obs = observations_from_files(horizon_csv, matches_csv, frame_order=order,
                                       horizon_sigma_px=args.horizon_sigma_px)
         say(f"{obs.n_frames} frames, {len(obs.h_frame)} horizon points, {len(obs.a_frame)} AIS points")
         try:
-            res = fit_camera(init, obs, args.free, priors=priors, settings=settings,
+            res = fit_camera(init, obs, names, priors={k: v for k, v in priors.items() if k in names}, settings=settings,
                              fit_frames=False if args.no_frame_attitude else None, progress=say)
         except ValueError as e:
             raise RefusedError(str(e)) from None
@@ -150,7 +151,7 @@ def run(args) -> int:
         out = Path(args.output)
         work = Path(args.work) if args.work else out.with_name(out.stem + ".auto")
         say(f"no --matches/--horizon: automatic chain (horizon → detect → match → fit → re-match), files in {work}")
-        result, cf, auto_info = auto_calibrate(dataset, Path(args.init), init_cf, work, one_fit, say=say,
+        result, cf, auto_info = auto_calibrate(dataset, Path(args.init), init_cf, work, one_fit, free=tuple(args.free), say=say,
                                                progress=not args.quiet)
     else:
         result, cf = one_fit(args.horizon, args.matches)

@@ -1,13 +1,14 @@
 """The whole commissioning chain on the embedded default (simulated) data, with a summary table.
 
-For thesis-sd (704×576, strong barrel lens, 30 m) and fullhd (1920×1080): simulate → estimate with
-the INIT camera → horizon → match → calibrate → export → estimate with the fitted camera → evaluate.
+For thesis-sd (704×576, strong barrel lens, 30 m) and fullhd (1920×1080): simulate → calibrate in
+its automatic mode (horizon → detect with INIT → match → fit → re-match → refit) → export →
+estimate with the fitted camera → evaluate.
 Each step is printed as the `seaeye` command it runs. Then, per range band, the median |range
 error| of this toolkit, of the thesis's flat-sea model on the same detections, and the ±0.3 px and
 ±1 px floors of the camera, side by side; bearing error; and the fitted vs true camera.
 
-OUT (default demo_out/) keeps everything for a person to open: per preset the dataset, horizon.csv,
-matches.csv, camera.json, report/index.html, products/ (range.npz, TIFFs, range_rings.png),
+OUT (default demo_out/) keeps everything for a person to open: per preset the dataset,
+calibrate/ (horizon.csv, detections, matches per round), camera.json, report/index.html, products/ (range.npz, TIFFs, range_rings.png),
 annotated/ frames, evaluation/ and evaluation_thesis/ (metrics.json and plots), summary.txt.
 A dataset already in OUT is reused (delete OUT to start afresh).
 """

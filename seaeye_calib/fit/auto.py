@@ -5,7 +5,9 @@ The loop (DESIGN §6, "refit and re-associate"):
 1. horizon points of every frame (vision/horizon.py) → WORK/horizon.csv;
 2. vessel detections: DATASET/detections.jsonl when present, else the runner's built-in classical
    detector with the INIT camera (estimate/job.py) → WORK/detections.jsonl;
-3. match AIS to the detections with the INIT camera → WORK/matches_0.csv; fit;
+3. match AIS to the detections with the INIT camera → WORK/matches_0.csv; a bootstrap fit of the
+   few parameters a datasheet INIT gets most wrong and the first matches can carry (f, k1, pitch,
+   roll, yaw — or only the attitude when the first matches come from too few vessels);
 4. re-match with the fitted camera (a tighter prediction, so more and surer pairs) → matches_k.csv;
    refit; stop when the set of (frame, MMSI) pairs no longer changes, or after ``max_rounds``.
 
@@ -52,9 +54,9 @@ def _pairs(matches_csv: Path) -> set[tuple[str, str]]:
 
 
 def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Path,
-                   fit: Callable[[Path, Path], tuple[object, CameraFile]], *, max_rounds: int = 4,
+                   fit: Callable[..., tuple[object, CameraFile]], *, free: tuple[str, ...], max_rounds: int = 5,
                    say=lambda m: None, progress: bool = True):
-    """Run the loop; ``fit(horizon_csv, matches_csv) -> (FitResult, CameraFile)`` does one fit.
+    """Run the loop; ``fit(horizon_csv, matches_csv, names) -> (FitResult, CameraFile)`` does one fit.
 
     Returns (FitResult, CameraFile, info dict: files and per-round match counts).
     """
@@ -92,9 +94,26 @@ def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Pa
         if pairs == prev:
             say(f"auto: the matches did not change: converged after {k} refits")
             break
-        result, cf = fit(hcsv, mcsv)
+        if k == 0:
+            result, cf = _bootstrap(fit, hcsv, mcsv, free, say)
+            prev = None  # the bootstrap camera is not the answer: always re-match and fit everything
+        else:
+            result, cf = fit(hcsv, mcsv, free)
+            prev = pairs
         cam_path = work / f"camera_{k + 1}.json"
         write_camera(cam_path, cf)
-        prev = pairs
         del job
     return result, cf, {"work": str(work), "horizon": str(hcsv), "detections": str(dets), "rounds": rounds}
+
+
+def _bootstrap(fit, hcsv, mcsv, free, say):
+    """First fit from INIT's matches: only what they can carry."""
+    for names in (("f", "k1", "pitch", "roll", "yaw"), ("pitch", "roll", "yaw")):
+        names = tuple(n for n in names if n in free) or ("pitch", "roll", "yaw")
+        try:
+            out = fit(hcsv, mcsv, names)
+            say(f"auto: bootstrap fit of {','.join(names)} done")
+            return out
+        except RefusedError as e:
+            say(f"auto: bootstrap fit of {','.join(names)} refused ({e}); trying fewer")
+    raise RefusedError("even the attitude could not be fitted from the first matches: check INIT and the detections")

@@ -104,6 +104,12 @@ def _check_posed(obs: Observations, names, priors, fit_frames: bool):
             raise RefusedError(f"all {n_a} AIS points lie within {np.ptp(v):.1f} px of one image row and there is "
                                f"no horizon: {', '.join(sorted(intrinsic - set(priors)))} cannot be told apart "
                                "from pitch; spread the points over the image, add the horizon, or fix them")
+    shape_free = sorted(({"f", "fx", "fy", "cx", "cy", "k1", "k2", "k3", "p1", "p2", "height"} & set(names)) - set(priors))
+    n_vessels = len(np.unique(obs.a_mmsi)) if n_a else 0
+    if n_a and n_vessels < 3 and shape_free:
+        raise RefusedError(f"the AIS points come from only {n_vessels} vessel(s): one or two vessels seen from one "
+                           f"place cannot fix {', '.join(shape_free)}; fit only the attitude "
+                           "(--free pitch,roll,yaw), add priors, or record more traffic")
     n_res = n_h + 2 * n_a + len(priors)
     n_unk = len(names) + (2 * obs.n_frames if fit_frames else 0)
     n_unk_global = len(names)
@@ -172,7 +178,34 @@ def fit_camera(init: Camera, obs: Observations, names, *, priors: dict | None = 
         steps.append({"stage": f"full fit, robust scale {c:g} sigma", "free": list(stage_names), "lm_steps": int(n),
                       "result": _result_text(res)})
         say(f"stage {it + 2}: {'core ' if stage_names != names else ''}fit, robust scale {c:g} σ ({int(n)} LM steps)")
-    return _finish(prob, x, obs, steps)
+    result = _finish(prob, x, obs, steps)
+    _check_plausible(result, init)
+    return result
+
+
+MAX_AIS_REJECTED = 1 / 3
+
+
+def _check_plausible(result: "FitResult", init: Camera) -> None:
+    """Refuse a fit that converged to a camera no engineer could use, instead of writing it.
+
+    The optimiser can always return numbers; these checks say when they are not a camera: the
+    fitted lens must pass the same checks as a camera file (principal point in the image, a
+    monotonic lens over the image), and the AIS points must mostly agree with it.
+    """
+    from seaeye_calib.camera_file import camera_from_dict, camera_to_dict
+    from seaeye_calib.errors import CameraFileError
+    try:
+        camera_from_dict(camera_to_dict(result.camera), source="the fitted camera")
+    except CameraFileError as e:
+        raise RefusedError(f"the fit went to an implausible camera ({str(e).split(': ', 1)[-1]}); the observations "
+                           "do not determine the free parameters: free fewer (--free), add priors, or check the "
+                           "matches") from None
+    n = len(result.ais_outlier)
+    k = int(np.sum(result.ais_outlier))
+    if n >= 6 and k > MAX_AIS_REJECTED * n:
+        raise RefusedError(f"{k} of {n} AIS points disagree with the fitted camera (rejected as outliers): the "
+                           "matches are mostly wrong or INIT is far off; check matches.csv (pred_u/pred_v) and INIT")
 
 
 def _finish(prob: Problem, x, obs: Observations, steps) -> FitResult:
