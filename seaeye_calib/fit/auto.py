@@ -84,7 +84,10 @@ def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Pa
     prev = None
     for k in range(max_rounds):
         mcsv = work / f"matches_{k}.csv"
-        job = run_match_job(dataset, cam_path, mcsv, detections=dets)
+        # round 0 predicts with a datasheet lens: tens of px off towards the edges (a wide lens's FOV
+        # read as a pinhole), so its gate is wider; later rounds use match's own model σ
+        sigma = 0.03 * init_cf.camera.imagersize[0] if k == 0 else None
+        job = run_match_job(dataset, cam_path, mcsv, detections=dets, model_sigma_px=sigma)
         pairs = _pairs(mcsv)
         rounds.append({"round": k, "camera": str(cam_path), "matches": len(pairs), "file": str(mcsv)})
         say(f"auto: round {k}: {len(pairs)} AIS matches with {'INIT' if k == 0 else cam_path.name} → {mcsv}")
