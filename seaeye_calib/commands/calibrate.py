@@ -71,6 +71,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="σ of the --prior-intrinsics focal length and principal point (default 1 px)")
     p.add_argument("--horizon-sigma-px", type=float, default=0.3, help="σ of a horizon point of weight 1 (px)")
     p.add_argument("--detection-sigma-px", type=float, default=0.5, help="σ of a detected waterline pixel (px)")
+    p.add_argument("--vessel-offset-sigma-m", type=float, default=10.0,
+                   help="prior σ of each AIS vessel's constant position offset (m; 0: no offsets)")
     p.add_argument("--robust-scale", type=float, default=3.0, help="Cauchy loss scale, in σ (default 3)")
     p.add_argument("--no-frame-attitude", action="store_true",
                    help="do not fit a ship attitude per frame (a fixed shore camera)")
@@ -128,7 +130,8 @@ def run(args) -> int:
     if unknown:
         say(f"note: priors on parameters that are not free are ignored: {', '.join(unknown)}")
         priors = {k: v for k, v in priors.items() if k in args.free}
-    settings = Settings(detection_sigma_px=args.detection_sigma_px, cauchy_c=args.robust_scale)
+    settings = Settings(detection_sigma_px=args.detection_sigma_px, cauchy_c=args.robust_scale,
+                        vessel_offset_sigma_m=args.vessel_offset_sigma_m)
     order = _frame_order(dataset)
 
     def one_fit(horizon_csv, matches_csv, names=None):

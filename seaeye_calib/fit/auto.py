@@ -9,7 +9,8 @@ The loop (DESIGN §6, "refit and re-associate"):
    few parameters a datasheet INIT gets most wrong and the first matches can carry (f, k1, pitch,
    roll, yaw — or only the attitude when the first matches come from too few vessels);
 4. re-match with the fitted camera (a tighter prediction, so more and surer pairs) → matches_k.csv;
-   refit; stop when the set of (frame, MMSI) pairs no longer changes, or after ``max_rounds``.
+   refit; stop when the set of (frame, MMSI) pairs changes by at most 1% (pairs at the gate's
+   edge flip), or after ``max_rounds``.
 
 WORK (default: beside the output, ``<output stem>.auto/``) keeps every intermediate file, so a
 person can see what the fit was given and rerun any step by hand.
@@ -94,8 +95,9 @@ def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Pa
         if not pairs and k == 0:
             raise RefusedError("no AIS target could be matched to a detection with the INIT camera: check INIT's "
                                "mount (yaw, pitch), the logs' time base and the detections (see " + str(work) + ")")
-        if pairs == prev:
-            say(f"auto: the matches did not change: converged after {k} refits")
+        if prev is not None and len(pairs ^ prev) <= max(2, 0.01 * len(pairs)):
+            # a pair or two at the gate's edge may flip each round; that does not move the fit
+            say(f"auto: the matches changed by {len(pairs ^ prev)} pairs (≤ 1%): converged after {k} refits")
             break
         if k == 0:
             result, cf = _bootstrap(fit, hcsv, mcsv, free, say)
