@@ -1,0 +1,739 @@
+"""Classical vessel detector: sea-surface anomalies in a band around the horizon (no weights).
+
+The thesis's saliency idea (§2.3.1, §5.2: image regions "which stand out relatively to their
+neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has the measured figures.
+
+1. **Band.** Only rows from ``above_frac``·H over the horizon (superstructures seen against the
+   sky) down to the row where the sea is ``min_range_m`` away (``FrameScene.range_m``; else
+   ``below_frac``·H) are searched. The band is cut out, turned grey and downscaled by an integer
+   factor to at most ``max_work_width`` columns (INTER_AREA).
+2. **Horizon-rectified rows.** Each work column is resampled at rows d = −A … B relative to the
+   horizon (``FrameScene.horizon_v``, cv2.remap). The sea's brightness depends on the depression,
+   i.e. on d, and only slowly on the column (sun azimuth, vignetting), so in these coordinates a row
+   is one statistical population even when the ship rolls or the lens bends the horizon.
+3. **Background (two passes).** Per row, medians of blocks of W/``blocks`` columns and a running
+   median over ``bg_blocks`` blocks × 3 rows. Pass 1 also uses a wide running median
+   (``wide_blocks``) so that a big near hull, wider than the local window, is found; pass 2 repeats
+   the block statistics without the pixels of pass 1's dark objects (blocks mostly covered are
+   interpolated along the row), so a hull does not darken its own background.
+4. **Noise.** σ = mean |residual| × √(π/2) over blocks of ``noise_rows`` rows (without the objects),
+   running-median smoothed over ``noise_blocks`` blocks × 5 rows, floored at ``noise_floor`` grey
+   levels; z = residual / σ. A coherent noise σ_c (spread of the block-level residuals) is kept too.
+5. **Components.** Dark (z < −``k_low``) and bright (z > ``k_low_bright``) pixels form separate
+   8-connected components (3×3 closing), trimmed to the pixels with ≥ ``rel_peak`` of their own
+   peak contrast (a faint swell trough touching a hull falls away). A component is kept when it is
+   *strong* (a pixel past ``k_high``, or ``k_high_bright`` for bright ones, × the roughness factor
+   e = max(1, σ/σ_ref)^``rough_exponent``, σ_ref the frame's smoothest σ: rough sea is heavy
+   tailed), *coherent* (|mean residual| ≥ ``k_coherent``·σ_c) and *sharp* (median |∇I|/|r| on its
+   outline ≥ ``min_sharpness`` per px: a blurred step gives ≈ 1/blur, a soft patch of sea far less).
+6. **One box per vessel.** Parts are linked pairwise (single linkage on their own boxes): boxes
+   that overlap or touch corner to corner, parts stacked vertically (columns overlapping by half
+   the narrower, gap ≤ max(1, 0.35·taller)), side by side (rows overlapping by half, gap ≤
+   ``merge_gap_px``), and a part standing on a group's top within its columns (a superstructure
+   over a low-contrast hull). A group whose bottom outline jumps by more than ``split_step`` of its
+   height is cut there (a far vessel behind a near one: different waterline rows).
+7. **Plausibility** of each group: the bottom below the horizon (or ≤ ``hull_down_px`` above: a
+   hull-down ship is cut by it); ``min_aspect`` ≤ width/height ≤ ``max_aspect``; in metres from
+   ``FrameScene.px_per_m`` at the bottom centre: height in [``min_height_m``, ``max_height_m``],
+   width ≤ ``max_length_m``; nearer than ``near_range_m`` a Weber contrast ≥ ``near_min_contrast``
+   (no haze there to excuse a faint blob); not touching the band's bottom edge (own ship's bow and
+   rails, the nearest sea); matched-filter SNR = Σ|r| / (σ √n) ≥ ``snr_min``·e.
+8. **Score** = 1 − exp(−SNR / (e · ``snr_scale``)), halved for a box touching the frame's left or
+   right edge (own-ship structure, cut vessels); kept when ≥ ``min_score``.
+
+Pixel convention: docs/conventions.md ((0, 0) is the centre of the top-left pixel). Boxes are the
+extents (pixel edges, ±0.5) of the group's pixels.
+
+SYNOPSIS
+    det = ClassicalDetector()                                     # or ClassicalDetector(k_high=6.0)
+    scene = frame_scene(cam, pitch_rad, roll_rad)                 # seaeye_calib.estimate.scene
+    dets = det.detect(image_bgr, scene)                           # list[Detection], label "boat"
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from seaeye_calib.vision.detection import Detection, FrameScene
+from seaeye_calib.vision.horizon import to_grey
+
+
+@dataclass(frozen=True)
+class ClassicalSettings:
+    """Parameters of ``ClassicalDetector`` (module docstring; defaults as measured in docs/detector.md).
+
+    Lengths in work pixels unless the name says otherwise; grey levels on the 0–255 scale.
+    """
+
+    # band and scale
+    max_work_width: int = 1024  # integer downscale until the band is at most this wide
+    above_frac: float = 0.07  # band rows above the horizon, share of the frame height
+    below_frac: float = 0.30  # band rows below the horizon when the range is not known
+    max_below_frac: float = 0.6  # cap on the band below the horizon (share of the frame height)
+    min_range_m: float = 150.0  # nearest waterline searched (sets the band's bottom row)
+    # background and noise
+    blocks: int = 64  # block width = work width / blocks
+    bg_blocks: int = 7  # running-median window of the local background, in blocks (× 3 rows)
+    wide_blocks: int = 33  # … of pass 1's wide (dark-only) background
+    noise_blocks: int = 15  # … of the noise (× 5 rows)
+    noise_rows: int = 3  # rows per noise block (swell bands vary from row to row)
+    noise_floor: float = 0.8  # σ never below this (JPEG, quantisation)
+    smooth_px: float = 0.7  # Gaussian σ on the band before the residual
+    mask_fraction: float = 0.3  # pass 2 interpolates blocks with less than this share of sea pixels
+    # components
+    k_low: float = 2.5  # dark region threshold on |z|
+    k_high: float = 5.0  # dark seed threshold (× roughness)
+    k_low_bright: float = 3.5  # bright region threshold
+    k_high_bright: float = 8.0  # bright seed threshold (× roughness; glitter is bright)
+    k_low_wide: float = 3.0  # pass 1, wide channel: region …
+    k_high_wide: float = 5.0  # … and seed thresholds
+    rel_peak: float = 0.25  # a component keeps its pixels with ≥ this share of its peak contrast
+    rough_exponent: float = 0.5  # roughness factor e = max(1, σ / σ_ref)^this
+    k_coherent: float = 4.0  # |mean residual| ≥ this × the coherent (block-level) noise
+    min_sharpness: float = 0.3  # median |∇I| / |r| on the outline, per px
+    # grouping
+    merge_gap_px: float = 2.0  # side-by-side parts merge across at most this gap
+    split_step: float = 0.25  # cut a group where its bottom outline jumps by this share of its height
+    # plausibility (full-res px and metres)
+    hull_down_px: float = 2.0  # the bottom may lie this far above the horizon
+    min_aspect: float = 0.25  # width ≥ min_aspect · height
+    max_aspect: float = 16.0  # width ≤ max_aspect · height (long thin streaks are swell and sheen)
+    min_height_m: float = 1.5
+    max_height_m: float = 80.0
+    max_length_m: float = 420.0
+    near_range_m: float = 1500.0  # nearer than this a vessel needs …
+    near_min_contrast: float = 0.15  # … a Weber contrast (mean |residual| / background) ≥ this
+    snr_min: float = 10.0  # matched-filter SNR a group needs (× roughness)
+    # output
+    snr_scale: float = 20.0  # score = 1 − exp(−SNR / (roughness · snr_scale))
+    min_score: float = 0.3
+    max_detections: int = 50
+
+
+@dataclass
+class _Blob:
+    d0: int  # rectified rows (work px), inclusive
+    d1: int
+    u0: int  # work columns, inclusive
+    u1: int
+    labels: list = field(default_factory=list)
+    dark: bool = True
+
+
+def _fill_nan(hv: np.ndarray) -> np.ndarray:
+    """Horizon rows with NaN columns filled by linear extrapolation from the valid ones."""
+    hv = np.asarray(hv, float)
+    ok = np.isfinite(hv)
+    if ok.all():
+        return hv
+    u = np.arange(hv.size, dtype=float)
+    if ok.sum() >= 2:
+        iu = np.flatnonzero(ok)
+        out = np.interp(u, iu, hv[ok])
+        # linear extrapolation at the ends (np.interp holds them constant)
+        lo, hi = iu[0], iu[-1]
+        s_lo = (hv[iu[min(10, iu.size - 1)]] - hv[lo]) / max(iu[min(10, iu.size - 1)] - lo, 1)
+        s_hi = (hv[hi] - hv[iu[max(iu.size - 11, 0)]]) / max(hi - iu[max(iu.size - 11, 0)], 1)
+        out[:lo] = hv[lo] + s_lo * (u[:lo] - lo)
+        out[hi + 1:] = hv[hi] + s_hi * (u[hi + 1:] - hi)
+        return out
+    return np.full_like(hv, np.nan)
+
+
+class ClassicalDetector:
+    """Sea-surface anomaly detector (module docstring). ``name`` = "classical"; needs no weights.
+
+    ``detect(image, scene)`` is stateless between frames. ``scene.horizon_v`` should be given (from
+    the frame's horizon or the camera at the frame's attitude); without it the whole frame is
+    searched against a row-wise background and only pixel-size filters apply.
+    """
+
+    name = "classical"
+
+    def __init__(self, settings: ClassicalSettings | None = None, **overrides):
+        s = settings or ClassicalSettings()
+        if overrides:
+            from dataclasses import replace
+            s = replace(s, **overrides)
+        self.settings = s
+        self.last_debug: dict | None = None  # filled when detect(..., debug=True)
+
+    # ------------------------------------------------------------------------------------ band
+    def _band(self, h: int, w: int, scene: FrameScene):
+        """Full-res horizon rows (W,), rows above / below the horizon, whether a horizon is known."""
+        s = self.settings
+        hv = None if scene is None or scene.horizon_v is None else np.asarray(scene.horizon_v, float)
+        if hv is not None and (hv.shape != (w,) or not np.any(np.isfinite(hv))):
+            hv = None
+        if hv is None:
+            return np.full(w, -0.5), 0.0, float(h), False
+        hv = _fill_nan(hv)
+        above = s.above_frac * h
+        below = s.below_frac * h
+        if scene.range_m is not None:
+            uc = np.array([0.25, 0.5, 0.75]) * (w - 1)
+            off = np.geomspace(1.0, s.max_below_frac * h, 24)
+            vv = np.interp(uc, np.arange(w), hv)[:, None] + off[None, :]
+            rng = np.asarray(scene.range_m(np.broadcast_to(uc[:, None], vv.shape), vv), float)
+            near = ~(rng > s.min_range_m)  # NaN (outside the lens) counts as near
+            idx = np.where(near.any(1), near.argmax(1), off.size - 1)
+            below = float(np.max(off[idx])) + 4.0
+        below = min(below, s.max_below_frac * h)
+        return hv, above, below, True
+
+    # ---------------------------------------------------------------------------------- detect
+    def detect(self, image: np.ndarray, scene: FrameScene | None = None, *, debug: bool = False) -> list[Detection]:
+        """Vessel detections in ``image`` ((H, W) grey or (H, W, 3) BGR, uint8/uint16)."""
+        s = self.settings
+        scene = scene if scene is not None else FrameScene()
+        img = np.asarray(image)
+        if img.ndim not in (2, 3):
+            raise ValueError(f"expected an (H, W) or (H, W, 3) image, got shape {img.shape}")
+        h, w = img.shape[:2]
+        hv, above, below, has_h = self._band(h, w, scene)
+        f = max(1, math.ceil(w / s.max_work_width))
+        if has_h:
+            top = int(max(0, math.floor(np.min(hv) - above)))
+            bot = int(min(h, math.ceil(np.max(hv) + below) + 1))
+        else:
+            top, bot = 0, h
+        if bot - top < 4 * f:
+            return []
+        top -= top % f  # keep the work grid aligned with the full-res grid
+        crop = img[top:bot]
+        grey = to_grey(crop)
+        if f > 1:
+            hh = (grey.shape[0] // f) * f
+            ww = (w // f) * f
+            grey = cv2.resize(grey[:hh, :ww], (ww // f, hh // f), interpolation=cv2.INTER_AREA)
+        gh, gw = grey.shape
+        # horizon in work coordinates (pixel centres: x_work = (x + 0.5) / f − 0.5)
+        uw = np.arange(gw, dtype=float)
+        u_full = (uw + 0.5) * f - 0.5
+        hv_w = (np.interp(u_full, np.arange(w), hv) - top + 0.5) / f - 0.5
+        A = int(math.ceil(above / f)) if has_h else 0
+        B = int(math.ceil(below / f)) if has_h else gh - 1
+        d = np.arange(-A, B + 1, dtype=np.float32)
+        map_y = (hv_w[None, :] + d[:, None]).astype(np.float32)
+        map_x = np.broadcast_to(uw[None, :].astype(np.float32), map_y.shape).copy()
+        R = cv2.remap(grey, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        inside = (map_y >= -0.5) & (map_y <= gh - 0.5)
+        nr = R.shape[0]
+
+        # ---- background and noise on blocks
+        nb = max(4, min(s.blocks, gw // 4))
+        bw = int(math.ceil(gw / nb))
+        pad = nb * bw - gw
+        Rp = np.pad(R, ((0, 0), (0, pad)), mode="edge") if pad else R
+        Rs = cv2.GaussianBlur(Rp, (0, 0), s.smooth_px) if s.smooth_px > 0 else Rp
+        win = min(s.bg_blocks, _odd(nb))
+        M = _block_median(Rs, bw)
+        up = lambda a: cv2.resize(a.astype(np.float32), (nb * bw, nr), interpolation=cv2.INTER_LINEAR)[:, :gw]
+        Rs = Rs[:, :gw]
+
+        def local(Mb, excl=None, masked=None):
+            Bl = _running_median(_running_median(Mb, win, 1), 3, 0)
+            r = Rs - up(Bl)
+            # noise: mean absolute residual (× √(π/2) = σ for Gaussian noise) over blocks of
+            # ``noise_rows`` rows (horizontal swell bands vary from row to row), without the pixels
+            # of the objects found in pass 1
+            ar = np.pad(np.abs(r), ((0, 0), (0, pad)), mode="edge") if pad else np.abs(r)
+            ok = np.ones_like(ar) if excl is None else (~excl).astype(np.float32)
+            num = _block_sum(ar * ok, bw)
+            den = _block_sum(ok, bw)
+            if s.noise_rows > 1:
+                num, den = _running_sum(num, s.noise_rows), _running_sum(den, s.noise_rows)
+            S = 1.2533 * num / np.maximum(den, 1.0)
+            if excl is not None:
+                masked = masked | (den < 0.3 * bw * s.noise_rows)
+            if masked is not None:
+                S = _interp_masked(S, masked)
+            S = _running_median(_running_median(S, min(s.noise_blocks, _odd(nb)), 1), 5, 0)
+            S = np.maximum(S, s.noise_floor)
+            sig = up(S)
+            z = r / sig
+            z[~inside] = 0.0
+            return Bl, S, r, sig, z
+
+        # pass 1: local background, and a wide one (robust to objects up to half the frame wide)
+        Bl, S, r, sig, z = local(M)
+        Mb = M
+        Mw = 0.5 * (M[:, 0::2] + M[:, 1::2]) if nb % 2 == 0 else M
+        Bw = _running_median(_running_median(Mw, min(_odd(s.wide_blocks // (2 if nb % 2 == 0 else 1)), _odd(Mw.shape[1])), 1), 3, 0)
+        Sw = 1.4826 * np.median(np.abs(Mw - Bw), axis=1, keepdims=True)
+        if nb % 2 == 0:
+            Bw = np.repeat(Bw, 2, axis=1)
+        Sw = np.maximum(_running_median(Sw, 5, 0), S)
+        rw = Rs - up(Bw)
+        zw = rw / up(Sw)
+        zw[~inside] = 0.0
+        _, lab1, _, seeded1 = _components((z < -s.k_low) | (zw < -s.k_low_wide), (z < -s.k_high) | (zw < -s.k_high_wide),
+                                          -np.minimum(r, rw), s.rel_peak)
+        dark = np.isin(lab1, seeded1)
+        if dark.any():
+            # pass 2: block statistics without the pixels of the dark objects; blocks mostly covered by
+            # them are interpolated along the row from their neighbours
+            excl = cv2.dilate(dark.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+            excl = np.pad(excl, ((0, 0), (0, pad))) if pad else excl
+            masked = excl.reshape(nr, nb, bw).mean(axis=2) > 1.0 - s.mask_fraction
+            M2 = _interp_masked(_block_median_masked(Rs if not pad else np.pad(Rs, ((0, 0), (0, pad)), mode="edge"),
+                                                     excl, bw, plain=M), masked)
+            Bl, S, r, sig, z = local(M2, excl, masked)
+            Mb = M2
+        # coherent noise: the spread of block-level residuals (swell bands, cloud reflections: texture
+        # larger than a block, which the pixel σ does not see and a big faint blob would exploit)
+        Sc = 1.4826 * _running_median(_running_median(np.abs(Mb - Bl), min(s.noise_blocks, _odd(nb)), 1), 3, 0)
+        Sc = np.maximum(Sc, 0.25 * s.noise_floor)
+        sig_c = up(Sc)
+        if debug:
+            self.last_debug = dict(R=R, Bg=up(Bl), Bw=up(Bw), sig=sig, z=z, zw=zw, f=f, top=top, A=A, hv_w=hv_w,
+                                   dark1=dark)
+
+        # ---- hysteresis components, one polarity at a time
+        n_d, lab_d, st_d, keep_d = _components(z < -s.k_low, z < -s.k_high, -r, s.rel_peak)
+        n_b, lab_b, st_b, keep_b = _components(z > s.k_low_bright, z > s.k_high_bright, r, s.rel_peak)
+        lab = np.where(lab_d > 0, lab_d, np.where(lab_b > 0, lab_b + n_d, 0))
+        stats = np.concatenate([st_d, st_b])
+        cand = np.concatenate([keep_d, keep_b + n_d]).astype(np.int64)
+        cand = cand[cand > 0]
+        if cand.size == 0:
+            return []
+        is_dark = cand < n_d
+        # thresholds grow with the sea's roughness: rough sea (waves, glitter) is heavy-tailed, its
+        # troughs and crests reach further in σ units than sensor noise does
+        ref = max(s.noise_floor, float(np.percentile(S, 10)))
+        grad = _gradient(Rs)
+        bgi = up(Bl)
+        f_c = _features(cand, lab, r, z, sig, sig_c, grad, bgi)
+        e_c = np.maximum(1.0, f_c["sigma"] / ref) ** s.rough_exponent
+        strong = np.where(is_dark, f_c["z_min"] <= -s.k_high * e_c, f_c["z_max"] >= s.k_high_bright * e_c)
+        coherent = np.abs(f_c["mean_r"]) >= s.k_coherent * f_c["sigma_c"]
+        sharp_ok = f_c["sharp"] >= s.min_sharpness
+        comp_ok = strong & coherent & sharp_ok
+        if debug:
+            self.last_debug["components"] = [
+                dict(box=_box_of(stats[k]), dark=bool(is_dark[i]), strong=bool(strong[i]), coherent=bool(coherent[i]),
+                     sharp=float(f_c["sharp"][i]), z_min=float(f_c["z_min"][i]), z_max=float(f_c["z_max"][i]),
+                     sigma=float(f_c["sigma"][i]))
+                for i, k in enumerate(cand)]
+        cand = cand[comp_ok]
+        if cand.size == 0:
+            return []
+
+        # ---- one box per vessel: merge the parts (hull, superstructure, sunlit faces)
+        blobs = []
+        for k in cand:
+            x, y, bwid, bh, _ = stats[k]
+            blobs.append(_Blob(int(y), int(y + bh - 1), int(x), int(x + bwid - 1), [int(k)], dark=bool(k < n_d)))
+        blobs = _merge(blobs, s.merge_gap_px)
+        lut = np.zeros(n_d + n_b, np.int64)
+        for i, bl in enumerate(blobs):
+            lut[bl.labels] = i + 1
+        group = lut[lab]
+        if s.split_step > 0:
+            group, blobs = _split_by_bottom(group, blobs, s.split_step)
+        gidx = np.arange(1, len(blobs) + 1)
+        f_g = _features(gidx, group, r, z, sig, sig_c, grad, bgi)
+        vv, uu = np.nonzero(group)
+        gi = group[vv, uu]
+        v_centre = hv_w[uu] + (vv - A)  # work rows in the crop
+        # a work pixel at row v_w covers full-res rows v_w·f − ½ … (v_w + 1)·f − ½ (edges)
+        y0 = np.asarray(ndimage.minimum(v_centre, gi, gidx)) * f + top - 0.5
+        y1 = (np.asarray(ndimage.maximum(v_centre, gi, gidx)) + 1.0) * f + top - 0.5
+        x0 = np.array([b.u0 * f - 0.5 for b in blobs])
+        x1 = np.array([(b.u1 + 1) * f - 0.5 for b in blobs])
+        uc = 0.5 * (x0 + x1)
+        hv_c = np.interp(uc, np.arange(w), hv) if has_h else np.full(len(blobs), -np.inf)
+        y_bot_px = y1 - 0.5  # centre row of the lowest pixel
+        height, width = y1 - y0, x1 - x0
+        reason = np.full(len(blobs), "", dtype=object)
+        if has_h:
+            reason[~(y_bot_px >= hv_c - s.hull_down_px)] = "above horizon"
+        reason[np.array([b.d1 >= nr - 1 for b in blobs]) & (nr > 2)] = "band bottom"
+        reason[~(width >= s.min_aspect * height)] = "narrow"
+        reason[~(width <= s.max_aspect * np.maximum(height, f))] = "streak"
+        ok = reason == ""
+        if has_h and scene.px_per_m is not None and ok.any():
+            vq = np.maximum(y_bot_px, hv_c + 0.5)
+            ppm = np.asarray(scene.px_per_m(uc, vq), float)
+            ppm = np.where(np.isfinite(ppm) & (ppm > 0), ppm, np.nan)
+            with np.errstate(invalid="ignore"):
+                h_lo = np.maximum(height - 2.0 * f, 0) / ppm
+                h_hi = (height + 1.0 * f) / ppm
+                w_lo = np.maximum(width - 2.0 * f, 0) / ppm
+                good = (h_hi >= s.min_height_m) & (h_lo <= s.max_height_m) & (w_lo <= 1.3 * s.max_length_m)
+            bad = ok & ~np.where(np.isfinite(ppm), good, True)
+            reason[bad] = "size"
+            ok &= ~bad
+            if scene.range_m is not None and s.near_min_contrast > 0 and ok.any():
+                # near the camera there is no haze to speak of: a vessel there stands out clearly
+                # (Weber contrast of its mean |residual|); swell bands and cloud reflections do not
+                rng = np.asarray(scene.range_m(uc, vq), float)
+                weber = f_g["mean_abs_r"] / np.maximum(f_g["bg"], 1.0)
+                faint = ok & (rng < s.near_range_m) & (weber < s.near_min_contrast)
+                reason[faint] = "faint near"
+                ok &= ~faint
+        e = np.maximum(1.0, f_g["sigma"] / ref) ** s.rough_exponent
+        snr = f_g["snr"]
+        reason[ok & (snr < s.snr_min * e)] = "snr"
+        ok &= snr >= s.snr_min * e
+        score = 1.0 - np.exp(-snr / (e * s.snr_scale))
+        at_side = (x0 <= 0.0) | (x1 >= w - 1.0)
+        score = np.where(at_side, 0.5 * score, score)
+        reason[ok & (score < s.min_score)] = "score"
+        ok &= score >= s.min_score
+        if debug:
+            self.last_debug["candidates"] = [
+                dict(box=(x0[i], y0[i], x1[i], y1[i]), reason=reason[i], score=float(score[i]),
+                     depth=float(y_bot_px[i] - hv_c[i]),
+                     **{k: float(v[i]) for k, v in f_g.items()}) for i in range(len(blobs))]
+        out = [Detection(box=(float(x0[i]), float(max(y0[i], -0.5)), float(x1[i]), float(min(y1[i], h - 0.5))),
+                         score=float(score[i]), label="boat") for i in np.flatnonzero(ok)]
+        out.sort(key=lambda d: -d.score)
+        return out[: s.max_detections]
+
+
+def _odd(n: int) -> int:
+    return n if n % 2 else n - 1
+
+
+def _block_sum(a: np.ndarray, bw: int) -> np.ndarray:
+    """Sum of each row's consecutive blocks of ``bw`` columns: (R, nb·bw) → (R, nb)."""
+    r, c = a.shape
+    return a.reshape(r, c // bw, bw).sum(axis=2, dtype=np.float32)
+
+
+def _running_sum(a: np.ndarray, k: int) -> np.ndarray:
+    """Sum over ``k`` (odd) consecutive rows, centred, edges replicated."""
+    p = k // 2
+    ap = np.pad(a, ((p, p), (0, 0)), mode="edge")
+    c = np.cumsum(ap, axis=0, dtype=np.float64)
+    c = np.vstack([np.zeros((1, a.shape[1])), c])
+    return (c[k:] - c[:-k]).astype(np.float32)
+
+
+def _block_median(a: np.ndarray, bw: int) -> np.ndarray:
+    """Median of each row's consecutive blocks of ``bw`` columns: (R, nb·bw) → (R, nb)."""
+    r, c = a.shape
+    return np.median(a.reshape(r, c // bw, bw), axis=2)
+
+
+def _block_median_masked(a: np.ndarray, excl: np.ndarray, bw: int, plain: np.ndarray | None = None) -> np.ndarray:
+    """Block medians (as ``_block_median``) over the pixels not in ``excl``; a block with no such
+    pixel gives its plain median (callers interpolate those blocks). Only the blocks holding an
+    excluded pixel are sorted."""
+    r, c = a.shape
+    v = a.reshape(r, c // bw, bw)
+    e = excl.reshape(r, c // bw, bw)
+    out = np.median(v, axis=2) if plain is None else plain.copy()
+    touched = e.any(axis=2)
+    if touched.any():
+        vt = np.where(e[touched], np.inf, v[touched]).astype(np.float32)
+        n = bw - e[touched].sum(axis=1)
+        vt.sort(axis=1)
+        lo = np.clip((n - 1) // 2, 0, bw - 1)
+        hi = np.clip(n // 2, 0, bw - 1)
+        med = 0.5 * (np.take_along_axis(vt, lo[:, None], 1)[:, 0] + np.take_along_axis(vt, hi[:, None], 1)[:, 0])
+        out[touched] = np.where(n > 0, med, out[touched])
+    return out
+
+
+def _running_median(a: np.ndarray, k: int, axis: int) -> np.ndarray:
+    """Running median of odd length ``k`` along ``axis`` (edges replicated)."""
+    if k <= 1 or a.shape[axis] == 1:
+        return a
+    p = k // 2
+    pad = [(0, 0), (0, 0)]
+    pad[axis] = (p, p)
+    ap = np.pad(a, pad, mode="edge")
+    if k in (3, 5):  # small windows: an elementwise sorting network is much cheaper than partitioning
+        n = a.shape[axis]
+        v = [np.take(ap, np.arange(i, i + n), axis=axis) for i in range(k)]
+        return _median3(*v) if k == 3 else _median5(*v)
+    w = np.ascontiguousarray(np.lib.stride_tricks.sliding_window_view(ap, k, axis=axis))
+    return np.partition(w, p, axis=-1)[..., p]
+
+
+def _median3(a, b, c):
+    return np.maximum(np.minimum(a, b), np.minimum(np.maximum(a, b), c))
+
+
+def _median5(a, b, c, d, e):
+    # median of five by a selection network
+    f, g = np.minimum(a, b), np.maximum(a, b)
+    h, i = np.minimum(c, d), np.maximum(c, d)
+    lo = np.maximum(f, h)  # the larger of the two pair minima: not the minimum of the five
+    hi = np.minimum(g, i)  # the smaller of the two pair maxima: not the maximum
+    return _median3(lo, hi, e)
+
+
+def _box_of(st) -> tuple[int, int, int, int]:
+    x, y, bw, bh = (int(v) for v in st[:4])
+    return x, y, x + bw - 1, y + bh - 1
+
+
+def _gradient(a: np.ndarray) -> np.ndarray:
+    """|∇a| per pixel (Sobel, normalised to grey levels per pixel)."""
+    gx = cv2.Sobel(a, cv2.CV_32F, 1, 0, ksize=3) * 0.125
+    gy = cv2.Sobel(a, cv2.CV_32F, 0, 1, ksize=3) * 0.125
+    return np.sqrt(gx * gx + gy * gy)
+
+
+def _features(index: np.ndarray, lab: np.ndarray, r, z, sig, sig_c, grad, bg) -> dict:
+    """Per-label statistics of the labelled pixels (arrays in the order of ``index``).
+
+    z_min, z_max: extreme z; mean_r: mean residual; sigma, sigma_c: mean pixel and coherent noise;
+    bg: mean background;
+    snr: Σ|r| / (σ √n) (a matched filter's signal-to-noise); sharp: median of |∇I| / |r| over the
+    outline pixels (≈ 1/blur for a step edge; small for a soft patch of sea); n: pixel count.
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return _features_(index, lab, r, z, sig, sig_c, grad, bg)
+
+
+def _features_(index, lab, r, z, sig, sig_c, grad, bg) -> dict:
+    sel = np.zeros(int(lab.max()) + 1, bool)
+    sel[index] = True
+    m = sel[lab] & (lab > 0)
+    vv, uu = np.nonzero(m)
+    li = lab[vv, uu]
+    rr = r[vv, uu]
+    n = np.asarray(ndimage.sum(np.ones_like(rr), li, index))
+    out = dict(
+        z_min=np.asarray(ndimage.minimum(z[vv, uu], li, index)),
+        z_max=np.asarray(ndimage.maximum(z[vv, uu], li, index)),
+        mean_r=np.asarray(ndimage.mean(rr, li, index)),
+        sigma=np.asarray(ndimage.mean(sig[vv, uu], li, index)),
+        sigma_c=np.asarray(ndimage.mean(sig_c[vv, uu], li, index)),
+        bg=np.asarray(ndimage.mean(bg[vv, uu], li, index)),
+        n=n,
+    )
+    out["mean_abs_r"] = np.asarray(ndimage.sum(np.abs(rr), li, index)) / np.maximum(n, 1)
+    out["snr"] = out["mean_abs_r"] * np.sqrt(np.maximum(n, 1)) / out["sigma"]
+    inner = cv2.erode(m.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    bnd = m & ~inner
+    ratio = grad[bnd] / np.maximum(np.abs(r[bnd]), 1e-3)
+    out["sharp"] = np.asarray(ndimage.median(ratio, lab[bnd], index))
+    return out
+
+
+def _components(low: np.ndarray, seeds: np.ndarray, contrast: np.ndarray, alpha: float):
+    """Hysteresis components of ``low`` (after a 3×3 closing) trimmed to the pixels whose
+    ``contrast`` is at least ``alpha`` × their component's peak, relabelled.
+
+    A faint appendix of a strong object (a swell trough touching a hull) then falls away and a
+    box follows the object's half-contrast outline rather than the noise level. Returns
+    (n_labels, labels, stats, labels holding a ``seeds`` pixel).
+    """
+    ker = np.ones((3, 3), np.uint8)
+    n, lab = cv2.connectedComponents(cv2.morphologyEx(low.astype(np.uint8), cv2.MORPH_CLOSE, ker), connectivity=8)
+    if n > 1:
+        # only seeded components matter; their peak contrast sets each one's own threshold
+        sel = np.zeros(n, bool)
+        sel[lab[seeds & (lab > 0)]] = True
+        sel[0] = False
+        m = sel[lab]
+        peak = np.full(n, np.inf, np.float32)
+        if alpha > 0 and m.any():
+            li = lab[m]
+            peak[sel] = 0.0
+            np.maximum.at(peak, li, contrast[m].astype(np.float32))
+            low = m & (contrast >= alpha * peak[lab])
+        else:
+            low = m
+        low = cv2.morphologyEx(low.astype(np.uint8), cv2.MORPH_CLOSE, ker)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(low.astype(np.uint8), connectivity=8)
+    seeded = np.unique(lab[seeds & (lab > 0)])
+    return n, lab, stats, seeded
+
+
+def _interp_masked(M: np.ndarray, masked: np.ndarray) -> np.ndarray:
+    """``M`` with the masked entries of each row replaced by linear interpolation along the row."""
+    out = M.copy()
+    x = np.arange(M.shape[1])
+    for i in np.flatnonzero(masked.any(axis=1)):
+        ok = ~masked[i]
+        if ok.sum() >= 2:
+            out[i, ~ok] = np.interp(x[~ok], x[ok], M[i, ok])
+    return out
+
+
+def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_part: float = 0.25):
+    """Split merged blobs where their bottom outline jumps: two vessels overlapping in the image
+    (a far one behind a near one) have waterlines on different rows, while one hull's bottom edge
+    is continuous. A jump of more than max(2, ``step`` × blob height) rows between neighbouring
+    columns, with at least max(4, ``min_part`` × width) columns on either side, cuts a blob at least
+    12 columns wide there
+    (narrower pieces are more often a superstructure standing on a low-contrast hull)."""
+    out = []
+    for gi, b in enumerate(blobs, start=1):
+        sub = group[b.d0:b.d1 + 1, b.u0:b.u1 + 1] == gi
+        has = sub.any(axis=0)
+        if sub.shape[1] < 12 or has.sum() < 8:
+            out.append((gi, b.u0, b.u1))
+            continue
+        bottom = np.where(has, sub.shape[0] - 1 - np.argmax(sub[::-1], axis=0), -1).astype(float)
+        cols = np.flatnonzero(has)
+        bottom = np.interp(np.arange(sub.shape[1]), cols, bottom[cols])
+        thr = max(2.0, step * sub.shape[0])
+        cuts = [int(c) + 1 for c in np.flatnonzero(np.abs(np.diff(bottom)) > thr)]
+        edges = [0]
+        wmin = max(4, int(np.ceil(min_part * sub.shape[1])))
+        for c in cuts:
+            if c - edges[-1] >= wmin and sub.shape[1] - c >= wmin:
+                edges.append(c)
+        edges.append(sub.shape[1])
+        for a, z in zip(edges[:-1], edges[1:]):
+            out.append((gi, b.u0 + a, b.u0 + z - 1))
+    if len(out) == len(blobs):
+        return group, blobs
+    new = np.zeros_like(group)
+    nblobs = []
+    for k, (gi, ua, ub) in enumerate(out, start=1):
+        b = blobs[gi - 1]
+        sub = group[b.d0:b.d1 + 1, ua:ub + 1] == gi
+        rows = np.flatnonzero(sub.any(axis=1))
+        if rows.size == 0:
+            continue
+        new[b.d0:b.d1 + 1, ua:ub + 1][sub] = len(nblobs) + 1
+        cols = np.flatnonzero(sub.any(axis=0))
+        nblobs.append(_Blob(b.d0 + int(rows[0]), b.d0 + int(rows[-1]), ua + int(cols[0]), ua + int(cols[-1]),
+                            list(b.labels), b.dark))
+    return new, nblobs
+
+
+def _merge(blobs: list[_Blob], gap: float) -> list[_Blob]:
+    """Single-linkage merge of blob parts, pair by pair on the parts' own boxes (so that a merged
+    box does not swallow a vessel behind it): boxes that overlap, parts stacked vertically
+    (superstructure on hull: columns overlapping by half the narrower, vertical gap ≤
+    max(1, 0.35·taller)), side by side (rows overlapping by half the lower, gap ≤ ``gap``), or
+    touching corner to corner."""
+    n = len(blobs)
+    parent = list(range(n))
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    if n > 1:
+        d0 = np.array([b.d0 for b in blobs]); d1 = np.array([b.d1 for b in blobs])
+        u0 = np.array([b.u0 for b in blobs]); u1 = np.array([b.u1 for b in blobs])
+        hh, ww = d1 - d0 + 1, u1 - u0 + 1
+        ov_u = np.minimum(u1[:, None], u1[None]) - np.maximum(u0[:, None], u0[None]) + 1
+        ov_d = np.minimum(d1[:, None], d1[None]) - np.maximum(d0[:, None], d0[None]) + 1
+        crossing = (ov_u > 0) & (ov_d > 0)
+        stacked = (ov_u >= 0.5 * np.minimum(ww[:, None], ww[None])) & (
+            -ov_d <= np.maximum(1.0, 0.35 * np.maximum(hh[:, None], hh[None])))
+        side = (ov_d >= 0.5 * np.minimum(hh[:, None], hh[None])) & (-ov_u <= gap)
+        touching = (-ov_u <= 1) & (-ov_d <= 1)  # corner to corner
+        link = np.triu(crossing | stacked | side | touching, 1)
+        for i, j in zip(*np.nonzero(link)):
+            ri, rj = find(int(i)), find(int(j))
+            if ri != rj:
+                parent[rj] = ri
+    # second pass: a part standing on a group (its columns inside the group's, touching its top) is
+    # that group's superstructure, even when the hull below it has too little contrast to show
+    for _ in range(2):
+        gb = {}
+        for i, b in enumerate(blobs):
+            r = find(i)
+            g = gb.get(r)
+            gb[r] = (b.d0, b.d1, b.u0, b.u1) if g is None else (min(g[0], b.d0), max(g[1], b.d1), min(g[2], b.u0),
+                                                                max(g[3], b.u1))
+        changed = False
+        for ra, A in gb.items():
+            for rb, B in gb.items():
+                if ra == rb or find(ra) == find(rb):
+                    continue
+                if B[2] >= A[2] and B[3] <= A[3] and B[1] < A[0] and A[0] - B[1] - 1 <= 1 and (B[3] - B[2]) < (A[3] - A[2]):
+                    parent[find(rb)] = find(ra)
+                    changed = True
+        if not changed:
+            break
+    groups: dict[int, _Blob] = {}
+    for i, b in enumerate(blobs):
+        r = find(i)
+        g = groups.get(r)
+        if g is None:
+            groups[r] = _Blob(b.d0, b.d1, b.u0, b.u1, list(b.labels), b.dark)
+        else:
+            g.d0, g.d1, g.u0, g.u1 = min(g.d0, b.d0), max(g.d1, b.d1), min(g.u0, b.u0), max(g.u1, b.u1)
+            g.labels.extend(b.labels)
+            g.dark = g.dark or b.dark
+    return list(groups.values())
+
+
+# ------------------------------------------------------------------------------- evaluation
+
+def box_iou(a, b) -> float:
+    """Intersection over union of two (x0, y0, x1, y1) boxes."""
+    iw = min(a[2], b[2]) - max(a[0], b[0])
+    ih = min(a[3], b[3]) - max(a[1], b[1])
+    if iw <= 0 or ih <= 0:
+        return 0.0
+    inter = iw * ih
+    return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
+
+
+def match_truth(boxes, targets, *, iou_min: float = 0.3, max_range_m: float = 5000.0,
+                min_box_px: float = 0.0, min_transmittance: float = 0.0) -> dict:
+    """Score one frame's detection boxes against its truth targets (truth.json ``targets``).
+
+    A detection and a target *match* when IoU ≥ ``iou_min``, or when the target's waterline point
+    (u, v) (the middle of its box's bottom when (u, v) is null, hull-down) lies inside the detection
+    box grown by 1 px, the boxes overlap and the detection box is
+    at most 3 px + 3× the target's box in width and height (tiny far boxes, where one pixel changes
+    the IoU a lot). Pairs are assigned one-to-one, best IoU first, over every target
+    that has a box (also far or occluded ones). The *evaluated* targets are those with
+    ``visible`` true, a box, ``range_m`` < ``max_range_m``, box height and width ≥ ``min_box_px``
+    and ``transmittance`` ≥ ``min_transmittance``. A detection matched to a target outside the
+    evaluated set is neutral; an unmatched detection is a false positive (so a second detection of
+    one vessel counts as an FP).
+
+    Returns dict(n_eval, tp, fp, n_det, neutral, missed=[target indices], fp_boxes=[...]).
+    """
+    boxes = [tuple(map(float, b)) for b in boxes]
+    cands = [j for j, t in enumerate(targets) if t.get("box") is not None]
+    pairs = []
+    for i, b in enumerate(boxes):
+        for j in cands:
+            t = targets[j]
+            iou = box_iou(b, t["box"])
+            ok = iou >= iou_min
+            if not ok and iou > 0:
+                tb = t["box"]
+                pu, pv = ((t["u"], t["v"]) if t.get("u") is not None and t.get("v") is not None
+                          else (0.5 * (tb[0] + tb[2]), tb[3]))
+                ok = (b[0] - 1 <= pu <= b[2] + 1 and b[1] - 1 <= pv <= b[3] + 1
+                      and b[2] - b[0] <= 3 * (tb[2] - tb[0]) + 3 and b[3] - b[1] <= 3 * (tb[3] - tb[1]) + 3)
+            if ok:
+                pairs.append((iou, i, j))
+    pairs.sort(reverse=True)
+    det_to, tgt_to = {}, {}
+    for iou, i, j in pairs:
+        if i in det_to or j in tgt_to:
+            continue
+        det_to[i], tgt_to[j] = j, i
+
+    def evaluated(t):
+        b = t.get("box")
+        if not t.get("visible") or b is None or not (t.get("range_m") or np.inf) < max_range_m:
+            return False
+        if min(b[2] - b[0], b[3] - b[1]) < min_box_px:
+            return False
+        return (t.get("transmittance") if t.get("transmittance") is not None else 1.0) >= min_transmittance
+
+    ev = [j for j, t in enumerate(targets) if evaluated(t)]
+    tp = sum(1 for j in ev if j in tgt_to)
+    neutral = sum(1 for i, j in det_to.items() if j not in ev)
+    fp_idx = [i for i in range(len(boxes)) if i not in det_to]
+    return dict(n_eval=len(ev), tp=tp, fp=len(fp_idx), n_det=len(boxes), neutral=neutral,
+                missed=[j for j in ev if j not in tgt_to], fp_boxes=[boxes[i] for i in fp_idx],
+                matches={j: boxes[i] for j, i in tgt_to.items()})

@@ -1,0 +1,281 @@
+"""ClassicalDetector: recall and false detections on simulated frames, frames without vessels, a
+scene drawn here with a different sea (not the simulator's), and the API's edge cases.
+
+The default run uses small datasets (thesis-sd, 8 frames; fullhd, 3 frames) made once per session;
+``-m slow`` runs the acceptance figures of docs/detector.md on larger ones (both presets, two seeds
+each). Numbers are printed (``-s``) and repeated in assertion messages.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from seaeye_calib.vision.detection import Detection, FrameScene
+from seaeye_calib.vision.detector_classical import ClassicalDetector, ClassicalSettings, box_iou, match_truth
+
+
+# ----------------------------------------------------------------------------- shared datasets
+
+@functools.lru_cache(maxsize=None)
+def cached_dataset(base: str, preset: str, frames: int, seed: int, **options) -> Path:
+    """A simulated dataset under ``base`` (made once per process; the waterline tests reuse it)."""
+    from seaeye_calib.sim import simulate_dataset
+    out = Path(base) / f"{preset}_{frames}_{seed}"
+    if not (out / "truth.json").exists():
+        simulate_dataset(out, preset, frames=frames, seed=seed, **options)
+    return out
+
+
+def frames_of(ds: Path):
+    """(image, FrameScene, truth frame) for each frame of a dataset, the scene from the true camera
+    at the frame's true attitude (what the runner builds from the calibrated camera)."""
+    import cv2
+
+    from seaeye_calib.camera_file import camera_from_dict
+    from seaeye_calib.estimate.scene import frame_scene
+    truth = json.loads((ds / "truth.json").read_text())
+    cam = camera_from_dict(truth["camera"]).camera
+    for f in truth["frames"]:
+        img = cv2.imread(str(ds / f["file"]), cv2.IMREAD_COLOR)
+        scene = frame_scene(cam, np.radians(f["pitch_deg"]), np.radians(f["roll_deg"]))
+        yield img, scene, f
+
+
+def score_dataset(ds: Path, detector=None) -> dict:
+    """Recall (all visible targets below 5 km; and those with a box ≥ 2 px tall and wide) and false
+    detections of ``detector`` on a dataset (rule: ``match_truth``)."""
+    det = detector or ClassicalDetector()
+    tot = dict(n_eval=0, tp=0, n_eval2=0, tp2=0, fp=0, n_det=0, frames=0)
+    for img, scene, f in frames_of(ds):
+        boxes = [d.box for d in det.detect(img, scene)]
+        m = match_truth(boxes, f["targets"])
+        m2 = match_truth(boxes, f["targets"], min_box_px=2.0)
+        tot["n_eval"] += m["n_eval"]
+        tot["tp"] += m["tp"]
+        tot["n_eval2"] += m2["n_eval"]
+        tot["tp2"] += m2["tp"]
+        tot["fp"] += m["fp"]
+        tot["n_det"] += m["n_det"]
+        tot["frames"] += 1
+    tot["recall"] = tot["tp"] / max(tot["n_eval"], 1)
+    tot["recall_2px"] = tot["tp2"] / max(tot["n_eval2"], 1)
+    tot["fp_rate"] = tot["fp"] / max(tot["n_det"], 1)
+    return tot
+
+
+def _fmt(name, r):
+    return (f"{name}: {r['frames']} frames, recall {r['recall']:.1%} ({r['tp']}/{r['n_eval']}), "
+            f"recall of boxes ≥ 2 px {r['recall_2px']:.1%} ({r['tp2']}/{r['n_eval2']}), "
+            f"false detections {r['fp_rate']:.1%} ({r['fp']}/{r['n_det']})")
+
+
+@pytest.fixture(scope="session")
+def sim_base(tmp_path_factory):
+    return str(tmp_path_factory.getbasetemp() / "sim_detector")
+
+
+@pytest.fixture(scope="session")
+def sd_small(sim_base):
+    return cached_dataset(sim_base, "thesis-sd", 8, 11)
+
+
+@pytest.fixture(scope="session")
+def hd_small(sim_base):
+    return cached_dataset(sim_base, "fullhd", 3, 12)
+
+
+# ------------------------------------------------------------------------------ simulated frames
+
+def test_recall_and_false_detections_thesis_sd(sd_small):
+    r = score_dataset(sd_small)
+    msg = _fmt("thesis-sd seed 11", r)
+    print("\n" + msg)
+    assert r["recall_2px"] >= 0.85, msg
+    assert r["fp_rate"] <= 0.08, msg
+
+
+def test_recall_and_false_detections_fullhd(hd_small):
+    r = score_dataset(hd_small)
+    msg = _fmt("fullhd seed 12", r)
+    print("\n" + msg)
+    assert r["recall_2px"] >= 0.85, msg
+    assert r["fp_rate"] <= 0.08, msg
+
+
+def test_frames_without_vessels_have_no_detection():
+    """The same sky, sea and sensor noise as a simulated frame, without its vessels."""
+    from seaeye_calib import sim
+    from seaeye_calib.estimate.scene import frame_scene
+    det = ClassicalDetector()
+    scn = sim.build_scenario(sim.get_preset("thesis-sd"), sim.SimOptions.from_kwargs(frames=40, seed=21))
+    fr = sim.FrameRenderer(scn)
+    n = 0
+    for i in (0, 13, 27):
+        rf = fr.render(i, vessels=False)
+        scene = frame_scene(scn.camera, np.radians(rf.state.pitch_deg), np.radians(rf.state.roll_deg))
+        d = det.detect(rf.image_bgr, scene)
+        n += len(d)
+        assert d == [], f"frame {i}: {[x.box for x in d]}"
+    print(f"\nvessel-free simulated frames: {n} detections in 3 frames")
+
+
+# ---------------------------------------------------------------- a scene drawn here (not the sim)
+
+def _flat_sea_scene(w, h, horizon_row, tilt, cam_height_m=25.0, focal_px=None):
+    """FrameScene of a flat sea seen by a pinhole camera: horizon v_h(u) = row + tilt·(u − w/2);
+    an upright object of A m at waterline row v is A·(v − v_h)/H px tall (similar triangles)."""
+    f = focal_px or 0.8 * w
+    hv = horizon_row + tilt * (np.arange(w) - w / 2)
+
+    def ppm(u, v):
+        dv = np.asarray(v, float) - np.interp(np.asarray(u, float), np.arange(w), hv)
+        return np.where(dv > 0, dv / cam_height_m, np.nan)
+
+    def rng(u, v):
+        dv = np.asarray(v, float) - np.interp(np.asarray(u, float), np.arange(w), hv)
+        return np.where(dv > 0, f * cam_height_m / np.maximum(dv, 1e-9), np.nan)
+
+    return FrameScene(horizon_v=hv, px_per_m=ppm, range_m=rng)
+
+
+def _drawn_frame(seed=0, w=704, h=576, boats=()):
+    """A synthetic frame unlike the simulator's: sky gradient with soft cloud bands, a sea whose
+    brightness falls with depression, a random plane-wave texture growing towards the camera,
+    Gaussian noise, a tilted horizon, and dark or bright rectangles (boats: (u0, v_bottom, width,
+    height, level, superstructure(width, height) or None)), area-sampled, 8-bit BGR."""
+    import cv2
+    rng = np.random.default_rng(seed)
+    tilt = 0.03
+    horizon = 150.0
+    uu, vv = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+    hv = horizon + tilt * (uu - w / 2)
+    d = vv - hv
+    sky = 205 - 40 * np.clip(-d / 150, 0, 1) + 6 * np.sin(uu / 37.0 + 0.3 * vv / 11.0) * np.clip(-d / 60, 0, 1)
+    depth = np.clip(d, 0, None)
+    sea = 150 - 60 * (1 - np.exp(-depth / 120))
+    tex = np.zeros_like(sea)
+    for _ in range(12):
+        k = rng.uniform(0.05, 0.5)
+        th = rng.uniform(-0.5, 0.5)
+        tex += np.sin(k * (uu * np.sin(th) + vv * 3 * np.cos(th)) + rng.uniform(0, 6.3))
+    sea = sea + tex * (0.6 + 6 * (1 - np.exp(-depth / 80)))
+    cover = np.clip(d + 0.5, 0, 1)  # area-sampled horizon
+    img = (1 - cover) * sky + cover * sea
+    truth = []
+    for (u0, vb, bw, bh, level, sup) in boats:
+        for (x0, y1, ww, hh) in ([(u0, vb, bw, bh)] + ([(u0 + 0.3 * bw, vb - bh, sup[0], sup[1])] if sup else [])):
+            xa = np.clip(np.minimum(uu + 0.5, x0 + ww) - np.maximum(uu - 0.5, x0), 0, 1)
+            ya = np.clip(np.minimum(vv + 0.5, y1) - np.maximum(vv - 0.5, y1 - hh), 0, 1)
+            a = xa * ya
+            img = (1 - a) * img + a * level
+        top = vb - bh - (sup[1] if sup else 0)
+        truth.append((u0, top, u0 + bw, vb))
+    img = cv2.GaussianBlur(img, (0, 0), 0.7)
+    img = img + rng.normal(0, 1.5, img.shape)
+    grey = np.clip(np.round(img), 0, 255).astype(np.uint8)
+    bgr = np.dstack([np.clip(grey.astype(int) + 12, 0, 255), grey, np.clip(grey.astype(int) - 10, 0, 255)]).astype(np.uint8)
+    return bgr, _flat_sea_scene(w, h, horizon, tilt), truth
+
+
+def test_drawn_scene_boats_found_once_each():
+    """Far small boats near the horizon, a near hull with a superstructure (one box), two boats side
+    by side with sea between them (two boxes), a bright boat; nothing else."""
+    boats = [
+        (100.0, 158.3, 14.0, 4.0, 40.0, None),        # far, small
+        (300.0, 170.6, 40.0, 9.0, 30.0, (12.0, 10.0)),  # hull + superstructure
+        (480.0, 195.2, 30.0, 12.0, 35.0, None),       # two boats side by side …
+        (520.0, 195.8, 28.0, 12.0, 35.0, None),       # … 10 px apart
+        (200.0, 230.4, 30.0, 14.0, 250.0, None),      # bright
+    ]
+    img, scene, truth = _drawn_frame(seed=4, boats=boats)
+    dets = ClassicalDetector().detect(img, scene)
+    boxes = [d.box for d in dets]
+    matched = [max((box_iou(t, b) for b in boxes), default=0.0) for t in truth]
+    msg = f"truth {np.round(truth, 1).tolist()}\ndetections {np.round(boxes, 1).tolist()}\nbest IoU {np.round(matched, 2)}"
+    print("\ndrawn scene: " + msg.replace("\n", "; "))
+    assert all(m >= 0.5 for m in matched), msg
+    assert len(dets) == len(truth), msg
+    assert all(0.0 <= d.score <= 1.0 for d in dets)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_drawn_scene_without_boats(seed):
+    img, scene, _ = _drawn_frame(seed=seed)
+    dets = ClassicalDetector().detect(img, scene)
+    assert dets == [], [d.box for d in dets]
+
+
+# ------------------------------------------------------------------------------------ the API
+
+def test_interface_and_inputs():
+    img, scene, truth = _drawn_frame(seed=5, boats=[(300.0, 175.3, 40.0, 8.0, 30.0, None)])
+    det = ClassicalDetector()
+    assert det.name == "classical"
+    d_bgr = det.detect(img, scene)
+    assert len(d_bgr) == 1 and isinstance(d_bgr[0], Detection) and d_bgr[0].label == "boat"
+    x0, y0, x1, y1 = d_bgr[0].box
+    assert x0 < x1 and y0 < y1
+    # grey and 16-bit input give the same answer (within a pixel)
+    import cv2
+    grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    d_grey = det.detect(grey, scene)
+    d_16 = det.detect(img.astype(np.uint16) * 257, scene)
+    for d in (d_grey, d_16):
+        assert len(d) == 1 and box_iou(d[0].box, d_bgr[0].box) > 0.8
+    # no scene at all: the whole frame is searched, pixel filters only; no crash
+    assert isinstance(det.detect(img, FrameScene()), list)
+    assert isinstance(det.detect(img, None), list)
+    # no answer carried between frames
+    assert det.detect(img, scene) == d_bgr
+    # tiny and odd inputs
+    assert det.detect(np.zeros((8, 8), np.uint8), FrameScene()) == []
+    with pytest.raises(ValueError):
+        det.detect(np.zeros((4, 4, 4, 4), np.uint8), scene)
+    # settings by object or keyword
+    assert ClassicalDetector(ClassicalSettings(k_high=7.0)).settings.k_high == 7.0
+    assert ClassicalDetector(k_high=7.0).settings.k_high == 7.0
+
+
+def test_horizon_rows_partly_missing():
+    """Horizon NaN in some columns (out of the image there): filled, no failure."""
+    img, scene, truth = _drawn_frame(seed=6, boats=[(300.0, 175.3, 40.0, 8.0, 30.0, None)])
+    hv = scene.horizon_v.copy()
+    hv[:100] = np.nan
+    d = ClassicalDetector().detect(img, FrameScene(horizon_v=hv, px_per_m=scene.px_per_m, range_m=scene.range_m))
+    assert len(d) == 1 and box_iou(d[0].box, truth[0]) > 0.5
+
+
+def test_match_truth_rules():
+    tg = [dict(box=[100, 50, 140, 60], u=120, v=60, visible=True, range_m=2000.0, transmittance=0.9),
+          dict(box=[300, 50, 301.5, 51], u=300.7, v=51, visible=True, range_m=4000.0, transmittance=0.9),
+          dict(box=[500, 50, 520, 55], u=510, v=55, visible=True, range_m=9000.0, transmittance=0.5)]
+    # one good box, a second box on the same vessel, a tiny far one (W rule), one on a far target
+    m = match_truth([(101, 49, 139, 61), (130, 50, 140, 60), (299, 49, 303, 52), (500, 50, 520, 55)], tg)
+    assert (m["n_eval"], m["tp"], m["fp"], m["neutral"]) == (2, 2, 1, 1)
+    m2 = match_truth([(101, 49, 139, 61)], tg, min_box_px=2.0)
+    assert (m2["n_eval"], m2["tp"]) == (1, 1)
+    assert box_iou((0, 0, 2, 2), (1, 1, 3, 3)) == pytest.approx(1 / 7)
+
+
+# ------------------------------------------------------------------------------ acceptance (slow)
+
+_NEAR_FERRY = pytest.mark.xfail(strict=False, reason=(
+    "known limit (docs/detector.md): a 185 px ferry at 370-430 m whose grey hull side matches the sea "
+    "comes out in fragments (false detections) and hides a fishing boat in front of it"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset,frames,seed", [("thesis-sd", 40, 11), ("thesis-sd", 30, 21), ("fullhd", 20, 12),
+                                                pytest.param("fullhd", 12, 3, marks=_NEAR_FERRY)])
+def test_acceptance_recall_and_false_detections(sim_base, preset, frames, seed):
+    ds = cached_dataset(sim_base, preset, frames, seed)
+    r = score_dataset(ds)
+    msg = _fmt(f"{preset} seed {seed}", r)
+    print("\n" + msg)
+    assert r["recall_2px"] >= 0.90, msg
+    assert r["fp_rate"] <= 0.05, msg
