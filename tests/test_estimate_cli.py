@@ -71,8 +71,15 @@ def test_dataset_onnx_ttm_annotate(sd, tmp_path):
         assert key in r, key
     assert r["frame"] == truth["frames"][0]["file"] and r["time_utc"] == truth["frames"][0]["time_utc"]
     assert r["class"] == "boat" and r["attitude"] == "horizon"
-    # the waterline found in the real frame; range within 3 % and bearing within 0.3° of truth
-    assert abs(r["range_m"] / t["range_m"] - 1) < 0.03, (r["range_m"], t["range_m"], r["waterline"])
+    # the waterline found in the real frame to within a pixel of the truth (docs/detector.md gives
+    # its statistics); the range is the camera's at that pixel and this frame's attitude, and near truth
+    assert r["waterline"] == "edge" and abs(r["v"] - t["v"]) < 1.0, (r["v"], t["v"])
+    from seaeye_calib.camera_file import camera_from_dict
+    from seaeye_calib.geometry import camera as camgeom
+    s, _ = camgeom.uv_to_range_bearing(camera_from_dict(truth["camera"]).camera, r["u"], r["v"],
+                                       np.radians(r["pitch_deg"]), np.radians(r["roll_deg"]))
+    assert r["range_m"] == pytest.approx(float(s), rel=2e-4)  # u, v and attitude are rounded in the file
+    assert abs(r["range_m"] / t["range_m"] - 1) < 0.12, (r["range_m"], t["range_m"])
     assert abs(r["rel_bearing_deg"] - t["rel_bearing_deg"]) < 0.3
     assert abs(r["pitch_deg"] - truth["frames"][0]["pitch_deg"]) < 0.1
     assert abs(r["roll_deg"] - truth["frames"][0]["roll_deg"]) < 0.1

@@ -75,7 +75,7 @@ def _video_times(refs, start_time: str | None, fps: float | None):
 def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, detector=None,
                  settings: RunnerSettings | None = None, annotate_dir: str | None = None,
                  nmea_udp: str | None = None, start_time: str | None = None, fps: float | None = None,
-                 progress: bool = True, log=sys.stderr) -> EstimateSummary:
+                 progress: bool = True, log=None) -> EstimateSummary:
     """Run the detector runner over INPUT frames; write detections.jsonl to ``output``."""
     from tqdm import tqdm
 
@@ -150,7 +150,7 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
         if sender is not None:
             sender.close()
     for name, problem in problems:
-        print(f"  {name}: skipped: {problem}", file=log)
+        print(f"  {name}: skipped: {problem}", file=log or sys.stderr)
     tm = runner.timings
     return EstimateSummary(frames=tm.frames, unreadable=len(problems), detections=n_det,
                            attitude_counts=dict(runner.counts), per_frame_ms=tm.per_frame_ms(),
