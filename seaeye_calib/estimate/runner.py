@@ -115,9 +115,11 @@ class Runner:
             if abs(pitch) <= lim and abs(roll) <= lim and rms <= s.max_horizon_rms_px:
                 att = (pitch, roll, cov)
             else:
-                res.found = False
-                res.reason = (f"horizon does not fit the camera (attitude {math.degrees(pitch):.1f}°, "
-                              f"{math.degrees(roll):.1f}°, RMS {rms:.2f} px)")
+                # the image's horizon is still where the sea ends (the detector's band), but the camera
+                # cannot be put through it: a lens far from this one (a datasheet INIT) or a wrong edge
+                res.features = dict(res.features, attitude_rejected=(
+                    f"horizon does not fit the camera (attitude {math.degrees(pitch):.1f}°, "
+                    f"{math.degrees(roll):.1f}°, RMS {rms:.2f} px)"))
         self.timings.horizon += time.perf_counter() - t0
         if att is not None:
             self._last, self._prior = att, res
@@ -134,7 +136,9 @@ class Runner:
         self.counts[source] += 1
         w = self.cam.imagersize[0]
         horizon_v = None
-        if source == "horizon":
+        if hres is not None and hres.found:
+            # the band the detector searches is the image's own horizon even when the attitude is not
+            # from it (see _attitude); the camera model's horizon is the fall-back
             horizon_v = np.asarray(hres.v_at(np.arange(w, dtype=float)), float)
         scene = frame_scene(self.cam, pitch, roll, horizon_v=horizon_v)
 
