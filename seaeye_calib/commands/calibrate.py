@@ -30,6 +30,7 @@ from pathlib import Path
 
 HELP = "fit height, attitude, yaw and lens from horizons and AIS points, with uncertainty"
 DEFAULT_FREE = "f,cx,cy,k1,k2,height,pitch,roll,yaw"
+AUTO_HEIGHT_PRIOR_M = 2.0
 
 
 def _free(text: str) -> tuple[str, ...]:
@@ -154,6 +155,14 @@ def run(args) -> int:
         out = Path(args.output)
         work = Path(args.work) if args.work else out.with_name(out.stem + ".auto")
         say(f"no --matches/--horizon: automatic chain (horizon → detect → match → fit → re-match), files in {work}")
+        if "height" in args.free and "height" not in priors:
+            # The first matches are often all far vessels (near ones land where a datasheet lens is
+            # worst); far points hardly see the height, and a height drifted to 44 m then moved the
+            # near vessels' predictions out of every later gate. The drawings' height, ±2 m, keeps
+            # the loop on track; near matches then fix it far more tightly than the prior.
+            h0 = float(init.height_m)
+            priors["height"] = (h0, AUTO_HEIGHT_PRIOR_M)
+            say(f"auto: prior height = {h0:g} ± {AUTO_HEIGHT_PRIOR_M:g} m from INIT (override with --prior height=M±S)")
         result, cf, auto_info = auto_calibrate(dataset, Path(args.init), init_cf, work, one_fit, free=tuple(args.free), say=say,
                                                progress=not args.quiet)
     else:

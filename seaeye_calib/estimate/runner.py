@@ -26,7 +26,7 @@ from seaeye_calib.camera_file import CameraFile
 from seaeye_calib.estimate.attitude import attitude_from_horizon
 from seaeye_calib.estimate.ranging import range_points
 from seaeye_calib.estimate.scene import frame_scene
-from seaeye_calib.vision.detection import Detection, Detector
+from seaeye_calib.vision.detection import Detection, Detector, FrameScene
 
 
 @dataclass(frozen=True)
@@ -140,7 +140,13 @@ class Runner:
             # the band the detector searches is the image's own horizon even when the attitude is not
             # from it (see _attitude); the camera model's horizon is the fall-back
             horizon_v = np.asarray(hres.v_at(np.arange(w, dtype=float)), float)
-        scene = frame_scene(self.cam, pitch, roll, horizon_v=horizon_v)
+        if horizon_v is not None and source != "horizon":
+            # the camera does not fit this image's horizon (a datasheet INIT, or a wrong edge): its
+            # ranges and sizes there would be wrong, so the detector gets only the image's horizon
+            # (pixel-only size filters) — seen: INIT's sizes rejected every vessel nearer than 2 km
+            scene = FrameScene(horizon_v=horizon_v)
+        else:
+            scene = frame_scene(self.cam, pitch, roll, horizon_v=horizon_v)
 
         t0 = time.perf_counter()
         dets: list[Detection] = list(self.detector.detect(image, scene))
