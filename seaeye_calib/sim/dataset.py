@@ -180,7 +180,9 @@ def _check_consistency(q: np.ndarray, per_frame) -> None:
             if v.w_px is None or not np.all(np.isfinite(q[i, k])) or not np.all(np.isfinite(v.w_px)):
                 continue
             d = float(np.max(np.abs(q[i, k] - v.w_px)))
-            if d > 1e-6:
+            # absolute 1e-6 px where it matters; relative for points projected far outside the
+            # image (near 90° off axis the pixel is ~1e9 and float64 keeps only ~1e-7 of it)
+            if d > 1e-6 * max(1.0, float(np.max(np.abs(q[i, k]))) / 1e3):
                 raise RuntimeError(f"internal inconsistency: frame {i} vessel {v.vessel_id}: rendered "
                                    f"waterline {v.w_px} vs geometry core {q[i, k]} ({d:.2e} px)")
 
