@@ -1,7 +1,10 @@
 """Time of all export products for a 1920×1080 camera, beside a plain numpy thesis-model map.
 
-Products: range, near/far (corner grid), bearing, range σ from an 8-parameter covariance, and the
-compact bearing model fit. JIT compilation is timed separately (first call) from the warm run.
+Products: range, near/far (corner grid), bearing, range σ from an 8-parameter covariance
+(``compute_products``: a knot stage and a pixel stage, two XLA computations), and the compact
+bearing model fit (numpy, bearing_model.py, timed on its own too). JIT compilation is timed
+separately (first call) from the warm runs; warm figures are the minimum over repeated runs (the
+machine is shared: the minimum is the least disturbed run; the row states the load average).
 The peer is the thesis's flat-sea model written per pixel in plain (vectorised) numpy, as a user
 of the thesis would, computing only range and bearing — far less than the products above.
 """
@@ -35,7 +38,7 @@ def thesis_numpy(w, h, hfov_deg, vfov_deg, height_m, pitch_deg):
     return d.astype(np.float32), np.degrees(alpha).astype(np.float32)
 
 
-def _best(f, n=3):
+def _best(f, n=9):
     ts = []
     for _ in range(n):
         t = time.perf_counter()
@@ -44,29 +47,47 @@ def _best(f, n=3):
     return min(ts)
 
 
+def _load() -> str:
+    try:
+        with open("/proc/loadavg") as f:
+            return "load " + " ".join(f.read().split()[:3])
+    except OSError:
+        return ""
+
+
 def run():
     from seaeye_calib.products import compute_products, fit_bearing_model
 
     cam = _camera()
 
+    def bearing_model(p):
+        return fit_bearing_model(p.bearing_deg, np.isfinite(p.range_m), 959.5, 539.5)
+
     def products(cov):
         p = compute_products(cam, cov)
-        fit_bearing_model(p.bearing_deg, np.isfinite(p.range_m), 959.5, 539.5)
+        bearing_model(p)
         return p
 
     t0 = time.perf_counter()
-    products(COV)
+    p = products(COV)
     t_first = time.perf_counter() - t0
+    compute_products(cam, None)
     t_warm = _best(lambda: products(COV))
+    t_products = _best(lambda: compute_products(cam, COV))
     t_no_sigma = _best(lambda: compute_products(cam, None))
+    t_model = _best(lambda: bearing_model(p))
     t_peer = _best(lambda: thesis_numpy(1920, 1080, 91.6, 60.0, 30.0, -4.0))
+    peer = {"peer": "thesis map, plain numpy", "peer_value": t_peer * 1e3}
+    load = _load()
     return [
         {"figure": "all products 1920×1080 (warm, incl. σ and bearing model)", "value": t_warm * 1e3, "unit": "ms",
-         "goal": "< 50 ms", "ok": t_warm < 0.05, "peer": "thesis map, plain numpy", "peer_value": t_peer * 1e3,
-         "ratio": t_peer / t_warm},
+         "goal": "< 50 ms", "ok": t_warm < 0.05, **peer, "ratio": t_peer / t_warm},
+        {"figure": f"compute_products: range, near/far, bearing, σ (warm; {load})", "value": t_products * 1e3,
+         "unit": "ms", "goal": "< 50 ms", "ok": t_products < 0.05, **peer, "ratio": t_peer / t_products},
         {"figure": "range+near/far+bearing 1920×1080 (warm, no σ)", "value": t_no_sigma * 1e3, "unit": "ms",
-         "goal": None, "ok": None, "peer": "thesis map, plain numpy", "peer_value": t_peer * 1e3,
-         "ratio": t_peer / t_no_sigma},
+         "goal": None, "ok": None, **peer, "ratio": t_peer / t_no_sigma},
+        {"figure": "bearing model fit alone (numpy)", "value": t_model * 1e3, "unit": "ms", "goal": None, "ok": None,
+         "peer": None, "peer_value": None, "ratio": None},
         {"figure": "first call (JIT compile + run)", "value": t_first, "unit": "s", "goal": None, "ok": None,
          "peer": None, "peer_value": None, "ratio": None},
     ]

@@ -34,7 +34,7 @@ import numpy as np
 
 from seaeye_calib.errors import SeaeyeError
 
-PRESETS = {"thesis-sd": {"frames": 60, "targets": 14}, "fullhd": {"frames": 30, "targets": 14}}
+PRESETS = {"thesis-sd": {"frames": 60, "targets": 14}, "fullhd": {"frames": 20, "targets": 14}}
 BAND_NAMES = ["0–1 km", "1–2 km", "2–3 km", "3–5 km", "5–10 km", "10+ km"]
 
 

@@ -23,7 +23,7 @@ HELP = "the whole chain on simulated data: simulate → … → evaluate, with a
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("out", nargs="?", default="demo_out", metavar="OUT", help="output folder (default: demo_out)")
     p.add_argument("--presets", default="thesis-sd,fullhd", help="comma-separated presets (default: thesis-sd,fullhd)")
-    p.add_argument("--frames", type=int, help="frames per dataset (default: 60 thesis-sd, 30 fullhd)")
+    p.add_argument("--frames", type=int, help="frames per dataset (default: 60 thesis-sd, 20 fullhd)")
     p.add_argument("--seed", type=int, default=7, help="simulation seed (default: 7)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 

@@ -250,3 +250,136 @@ def unproject_xy(u_px, v_px, lensmodel: str, intrinsics):
     step_px = jax.lax.stop_gradient(jnp.sqrt((sx * fx) ** 2 + (sy * fy) ** 2))
     ok = (jnp.sqrt(x * x + y * y) < r_fold) & (det > 0.0) & (step_px < 1e-4)
     return jnp.where(ok, x_out, jnp.nan), jnp.where(ok, y_out, jnp.nan)
+
+
+# ---------------------------------------------------------------------------------------------
+# Whole-image helpers (products/heatmap.py): the same maths as above, specialised to the terms a
+# model has (no zero terms, no rational denominator for OPENCV4/5), and unprojection refined from
+# a seed instead of iterated from scratch.
+
+def _model_terms(lensmodel: str, intrinsics):
+    """{k1..k6, p1, p2} → the model's coefficients, None for the terms it lacks."""
+    n = lensmodel_nparams(lensmodel)
+    names = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
+    return {name: (intrinsics[4 + i] if 4 + i < n else None) for i, name in enumerate(names)}
+
+
+def _series(r2, coefs):
+    """1 + r2 (c1 + r2 (c2 + r2 c3)) and its derivative by r2, skipping trailing absent terms;
+    (None, None) when every term is absent."""
+    cs = list(coefs)
+    while cs and cs[-1] is None:
+        cs.pop()
+    if not cs:
+        return None, None
+    cs = [0.0 if c is None else c for c in cs]
+    p = cs[-1]
+    dp = len(cs) * cs[-1]
+    for i in range(len(cs) - 2, -1, -1):
+        p = cs[i] + r2 * p
+        dp = (i + 1) * cs[i] + r2 * dp
+    return 1.0 + r2 * p, dp
+
+
+def distort_xy_model(x, y, lensmodel: str, intrinsics, *, jacobian: bool = False):
+    """Distorted normalised (xd, yd) of separate x, y arrays, with only the terms ``lensmodel`` has.
+
+    Equal to ``distort_normalized`` (same formula; absent terms are left out instead of multiplied
+    by zero, so OPENCV4/5 need no division). With ``jacobian`` also returns the symmetric Jacobian
+    entries d(xd, yd)/d(x, y): (xd, yd, j00, j01, j11).
+    """
+    t = _model_terms(lensmodel, intrinsics)
+    r2 = x * x + y * y
+    num, dnum = _series(r2, (t["k1"], t["k2"], t["k3"]))
+    den, dden = _series(r2, (t["k4"], t["k5"], t["k6"]))
+    if num is None:
+        num, dnum = 1.0, 0.0
+    if den is None:
+        R, dR = num, dnum
+    else:
+        iden = 1.0 / den
+        R = num * iden
+        dR = (dnum - R * dden) * iden  # dR/d(r²)
+    p1, p2 = t["p1"], t["p2"]
+    xd, yd = x * R, y * R
+    if p1 is not None:
+        xy2 = 2.0 * x * y
+        xd = xd + p1 * xy2 + p2 * (r2 + 2.0 * x * x)
+        yd = yd + p1 * (r2 + 2.0 * y * y) + p2 * xy2
+    if not jacobian:
+        return xd, yd
+    if isinstance(R, float):  # pinhole: the identity
+        one = jnp.ones_like(r2)
+        return xd, yd, one, jnp.zeros_like(r2), one
+    j00 = R + 2.0 * x * x * dR
+    j01 = 2.0 * x * y * dR
+    j11 = R + 2.0 * y * y * dR
+    if p1 is not None:
+        j00 = j00 + 2.0 * p1 * y + 6.0 * p2 * x
+        j01 = j01 + 2.0 * p1 * x + 2.0 * p2 * y
+        j11 = j11 + 6.0 * p1 * y + 2.0 * p2 * x
+    return xd, yd, j00, j01, j11
+
+
+def unproject_xy_refine(x0, y0, u_px, v_px, lensmodel: str, intrinsics, n_chord: int = 1):
+    """Unprojection of pixels (u, v) refined from a seed (x0, y0) close to the solution.
+
+    One Newton step with the Jacobian at the seed, then ``n_chord`` steps reusing it (Newton's
+    quadratic convergence: a seed good to 1e-5 gives float64 rounding after the first step; the
+    chord steps take out what is left). Not differentiable by design (no implicit gradients): for
+    whole-image products only.
+
+    RETURNED VALUE
+        x, y, det, step_px: the solution, det J at the seed (> 0 on the unfolded branch) and the size
+        (px) of the last step, the convergence measure ``unproject`` tests (< 1e-4 px). No NaN
+        masking is applied: the caller applies the tests of ``unproject``.
+    """
+    fx, fy, cx, cy = intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3]
+    xn, yn = (u_px - cx) / fx, (v_px - cy) / fy
+    xd, yd, a, b, c = distort_xy_model(x0, y0, lensmodel, intrinsics, jacobian=True)
+    det = a * c - b * b
+    inv = 1.0 / jnp.where(det != 0.0, det, 1.0)
+    ex, ey = xd - xn, yd - yn
+    sx, sy = (c * ex - b * ey) * inv, (a * ey - b * ex) * inv
+    x, y = x0 - sx, y0 - sy
+    for _ in range(n_chord):
+        xd, yd = distort_xy_model(x, y, lensmodel, intrinsics)
+        ex, ey = xd - xn, yd - yn
+        sx, sy = (c * ex - b * ey) * inv, (a * ey - b * ex) * inv
+        x, y = x - sx, y - sy
+    step_px = jnp.sqrt((sx * fx) ** 2 + (sy * fy) ** 2)
+    return x, y, det, step_px
+
+
+def unproject_xy_diagnostics(u_px, v_px, lensmodel: str, intrinsics):
+    """``unproject_xy`` without its NaN masking, with the quantities its validity tests use.
+
+    RETURNED VALUE
+        x, y, r, r_fold, det, step_px: the unmasked solution (the values ``unproject_xy`` returns
+        where it returns a ray), its radius r = √(x² + y²) before the last step, the fold radius,
+        det J and the size (px) of the last Newton step. ``unproject_xy`` gives a ray exactly where
+        r < r_fold, det > 0 and step_px < 1e-4. The whole-image products use the margins by which
+        a sample grid passes these tests to decide that every pixel in between passes them too.
+    """
+    fx, fy, cx, cy = intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3]
+    u_px, v_px = jnp.broadcast_arrays(u_px, v_px)
+    xn, yn = (u_px - cx) / fx, (v_px - cy) / fy
+    if lensmodel == "LENSMODEL_PINHOLE":
+        one = jnp.ones_like(xn)
+        return xn, yn, jnp.sqrt(xn * xn + yn * yn), jnp.inf, one, jnp.zeros_like(xn)
+    r_fold = fold_radius(lensmodel, intrinsics)
+    d = _distortion(lensmodel, intrinsics)
+    r0 = _radial_inverse(jnp.sqrt(xn * xn + yn * yn), d, _N_RADIAL)
+    rd = jnp.sqrt(xn * xn + yn * yn)
+    scale = jnp.where(rd > 0.0, r0 / jnp.where(rd > 0.0, rd, 1.0), 1.0)
+    x, y = xn * scale, yn * scale
+    for _ in range(_N_NEWTON):
+        x, y, _ = _newton_step(x, y, xn, yn, d)
+    _, _, a, b, c = _distort_and_jacobian(x, y, d)
+    det = a * c - b * b
+    det_safe = jnp.where(det != 0.0, det, 1.0)
+    xd_g, yd_g = _distort_xy(x, y, d)
+    ex, ey = xd_g - xn, yd_g - yn
+    sx, sy = (c * ex - b * ey) / det_safe, (a * ey - b * ex) / det_safe
+    step_px = jnp.sqrt((sx * fx) ** 2 + (sy * fy) ** 2)
+    return x - sx, y - sy, jnp.sqrt(x * x + y * y), r_fold, det, step_px
