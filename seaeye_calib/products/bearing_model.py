@@ -44,6 +44,21 @@ def _poly(x, y, exps, coef):
     return out
 
 
+def _poly_grid(xs, ys, exps, coef):
+    """Σ c_k x^i y^j on the grid ys × xs (H×W): Σ_j y^j A_j(x), one matrix product.
+
+    On a whole image x depends only on the column and y only on the row, so the polynomial is a
+    (H, d+1) @ (d+1, W) product: ~50× fewer operations than evaluating every pixel's monomials.
+    """
+    deg = max((i + j for i, j in exps), default=0)
+    X = np.vander(xs, deg + 1, increasing=True)  # (W, d+1)
+    Y = np.vander(ys, deg + 1, increasing=True)  # (H, d+1)
+    C = np.zeros((deg + 1, deg + 1))
+    for (i, j), c in zip(exps, coef):
+        C[j, i] += c
+    return Y @ (C @ X.T)
+
+
 @dataclass(frozen=True)
 class BearingModel:
     degree: int
@@ -62,6 +77,14 @@ class BearingModel:
         y = (np.asarray(v, float) - self.cy) / self.height
         P = _poly(x, y, _exponents(self.degree), self.p)
         Q = 1.0 + _poly(x, y, _exponents(self.degree, constant=False), self.q)
+        return np.degrees(np.arctan2(P, Q))
+
+    def on_grid(self) -> np.ndarray:
+        """Bearing (deg) at every pixel of the W×H image (same values as ``self(u, v)``)."""
+        xs = (np.arange(self.width, dtype=float) - self.cx) / self.width
+        ys = (np.arange(self.height, dtype=float) - self.cy) / self.height
+        P = _poly_grid(xs, ys, _exponents(self.degree), self.p)
+        Q = 1.0 + _poly_grid(xs, ys, _exponents(self.degree, constant=False), self.q)
         return np.degrees(np.arctan2(P, Q))
 
     def to_dict(self) -> dict:
@@ -84,7 +107,7 @@ class BearingModel:
 
 
 def fit_bearing_model(bearing_deg: np.ndarray, mask: np.ndarray, cx: float, cy: float, *,
-                      tolerance_deg: float = 0.01, max_degree: int = 7, max_samples: int = 20_000,
+                      tolerance_deg: float = 0.01, max_degree: int = 7, max_samples: int = 6_000,
                       seed: int = 0) -> BearingModel:
     """Fit the rational model to ``bearing_deg`` (H×W) over ``mask`` (True = use the pixel).
 
@@ -121,6 +144,6 @@ def fit_bearing_model(bearing_deg: np.ndarray, mask: np.ndarray, cx: float, cy: 
             best, best_err = model, e
         if e <= tolerance_deg:
             break
-    err = np.abs(best(uu, vv) - b_all)
+    err = np.abs(best.on_grid()[vv, uu] - b_all)
     return BearingModel(**{**best.__dict__, "max_error_deg": float(err.max()),
                            "rms_error_deg": float(np.sqrt(np.mean(err ** 2)))})
