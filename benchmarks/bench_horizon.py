@@ -7,6 +7,10 @@ to one thread: scenes of the tests' own renderer (vision/horizon_scenes.py: clou
 mast and bow) at 704×576 and 1920×1080, and, when the simulator is there, thesis-sd sim frames.
 Accuracy = median |Δv| of each method's horizon against the exact one at 64 columns (the detector:
 at its own points; a refused frame counts as a miss, listed separately).
+
+Speed is given twice: as throughput (frames per second of wall time, the frames in turn) and as the
+best of 7 runs per frame (thread CPU time; on a shared machine other processes slow the first down),
+and, for the detector, with ``prior=`` (the previous frame's result, as a video runner calls it).
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ def canny_hough(image):
 
 
 def _time(fn, frames, min_s=1.5, min_n=10):
+    """Throughput (frames per second of wall time) over the frames in turn."""
     for f in frames:
         fn(f)  # warm-up
     n, t0 = 0, time.perf_counter()
@@ -43,6 +48,21 @@ def _time(fn, frames, min_s=1.5, min_n=10):
         fn(frames[n % len(frames)])
         n += 1
     return n / (time.perf_counter() - t0)
+
+
+def _time_best(fn, frames, reps=7):
+    """1 / mean over the frames of each frame's best time of ``reps`` runs (thread CPU time): on a
+    shared machine the best of several runs is the cost of the work, the mean adds the neighbours'."""
+    for f in frames:
+        fn(f)  # warm-up
+    best = [min(_cpu(fn, f) for _ in range(reps)) for f in frames]
+    return 1.0 / float(np.mean(best))
+
+
+def _cpu(fn, f):
+    t0 = time.thread_time()
+    fn(f)
+    return time.thread_time() - t0
 
 
 def _errors(frames, truths, detect):
@@ -96,9 +116,23 @@ def run() -> list[dict]:
         fps = _time(lambda f: detect_horizon(f), frames)
         fps_b = _time(canny_hough, frames)
         label = f"{size[0]}×{size[1]}"
+        hd = size[0] > 1000
         rows.append(dict(figure=f"horizon fps {label}, 1 core", value=fps, unit="fps",
-                         goal="≥ 30 fps" if size[0] > 1000 else None, ok=(fps >= 30) if size[0] > 1000 else None,
+                         goal="≥ 30 fps" if hd else None, ok=(fps >= 30) if hd else None,
                          peer="Canny+Hough (thesis-era)", peer_value=fps_b, ratio=fps / fps_b))
+        # the same, as the best of 7 runs per frame (less sensitive to other work on the machine)
+        fps = _time_best(lambda f: detect_horizon(f), frames)
+        fps_b = _time_best(canny_hough, frames)
+        rows.append(dict(figure=f"horizon fps {label}, 1 core, best of 7 per frame", value=fps, unit="fps",
+                         goal="≥ 30 fps" if hd else None, ok=(fps >= 30) if hd else None,
+                         peer="Canny+Hough (thesis-era)", peer_value=fps_b, ratio=fps / fps_b))
+        # as a video runner calls it: with the previous frame's result as ``prior`` (a steady
+        # camera: each frame's own earlier result)
+        priors = {id(f): detect_horizon(f) for f in frames}
+        fps_p = _time_best(lambda f: detect_horizon(f, prior=priors[id(f)]), frames)
+        rows.append(dict(figure=f"horizon fps {label}, 1 core, with prior=, best of 7 per frame", value=fps_p,
+                         unit="fps", goal=None, ok=None, peer="Canny+Hough (thesis-era)", peer_value=fps_b,
+                         ratio=fps_p / fps_b))
     for key, (frames, truths) in sets.items():
         label = key if isinstance(key, str) else f"own scenes {key[0]}×{key[1]}"
         e, miss = _errors(frames, truths, "ours")

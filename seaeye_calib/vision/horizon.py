@@ -18,7 +18,9 @@ The maths and the stages (docs/horizon.md):
    quadratic;
 2. screening (horizon_fine.py): the best candidates are measured together at 24 full-resolution
    columns with a blurred step + hinge edge model (δ, σ_δ per column, in linear light: the display
-   gamma is undone first) and scored by coverage, span, smoothness and contrast-to-noise;
+   gamma is undone first) and scored by coverage, span, smoothness and contrast-to-noise
+   (candidates wholly far below the one chosen are left unmeasured when they cannot matter:
+   ``_screen``);
 3. choice: the *topmost* horizon-like candidate (the horizon is the top of the sea: foam and surf
    lines below it can be stronger), then a search for a weaker horizon-like edge above it;
 4. fine: the chosen curve measured at 64 columns in a narrow band around the screened curve;
@@ -43,8 +45,8 @@ import cv2
 import numpy as np
 
 from seaeye_calib.vision.horizon_coarse import Candidate, CoarseImage, find_candidates, sea_texture_above
-from seaeye_calib.vision.horizon_curve import PolyCurve, fit_poly, fit_poly_auto
-from seaeye_calib.vision.horizon_fine import fit_edges, initial_offsets, sample_strips
+from seaeye_calib.vision.horizon_curve import PolyCurve, fit_poly, fit_poly_auto, fit_poly_batch, masked_median, median
+from seaeye_calib.vision.horizon_fine import fit_edges, initial_offsets, sample_strips, take_blocks
 
 
 @dataclass(frozen=True)
@@ -115,32 +117,95 @@ def to_grey(image: np.ndarray) -> np.ndarray:
     return g
 
 
+_LUTS: dict = {}
+
+
+def _linear_luts(dtype, scale, gamma):
+    """(3, 2^bits) tables 255·w_c·(V / scale)^γ for the B, G, R channels of an integer frame."""
+    key = (np.dtype(dtype).str, float(scale), float(gamma))
+    if key not in _LUTS:
+        v = np.arange(np.iinfo(dtype).max + 1, dtype=np.float64) / scale
+        _LUTS[key] = 255.0 * _Linear._W_BGR[:, None] * np.power(v, gamma)[None]
+    return _LUTS[key]
+
+
 class _Linear:
     """The frame as the fine stage reads it: indexing gives linear-light grey values,
     Σ_c w_c · 255 (V_c / 255)^γ over the colour channels (BT.601 weights), computed only for the
-    pixels read. Mixing channels after undoing the gamma keeps a colour edge where it is."""
+    pixels read (by table lookup for 8- and 16-bit frames). Mixing channels after undoing the
+    gamma keeps a colour edge where it is."""
 
     _W_BGR = np.array([0.114, 0.587, 0.299])
 
-    def __init__(self, image, grey, gamma):
+    def __init__(self, image, grey, gamma, shape=None):
         self.gamma = float(gamma)
-        self.shape = grey.shape
+        self.shape = grey.shape if shape is None else tuple(shape)
         a = np.asarray(image)
+        self.lut = None
         if a.ndim == 3 and a.shape[2] >= 3 and self.gamma != 1.0:
             self.src = a[..., :3]
             scale = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}.get(a.dtype)
             if scale is None:  # float input, 0…1 or 0…255
                 scale = 1.0 if a.size and float(np.nanmax(a)) <= 1.0 else 255.0
+            else:
+                self.lut = _linear_luts(a.dtype, scale, self.gamma)
             self.scale = scale
         else:
             self.src, self.grey = None, grey
+
+    def blocks(self, r0, c0, nr: int, nc: int):
+        """Linear-light blocks [r0 : r0 + nr, c0 : c0 + nc] (M, nr, nc) float64 (corners inside)."""
+        if self.src is None:
+            b = take_blocks(self.grey, r0, c0, nr, nc)
+            return b if self.gamma == 1.0 else 255.0 * np.power(np.clip(b, 0, None) / 255.0, self.gamma)
+        px = np.lib.stride_tricks.sliding_window_view(self.src, (nr, nc), axis=(0, 1))[r0, c0]  # (M, 3, nr, nc)
+        if self.lut is not None:
+            lut = self.lut
+            out = lut[0].take(px[:, 0])
+            out += lut[1].take(px[:, 1])
+            out += lut[2].take(px[:, 2])
+            return out
+        v = np.asarray(px, np.float64) / self.scale
+        return 255.0 * np.einsum("mcij,c->mij", np.power(np.clip(v, 0, None), self.gamma), self._W_BGR)
 
     def __getitem__(self, idx):
         if self.src is None:
             a = self.grey[idx]
             return a if self.gamma == 1.0 else 255.0 * np.power(np.clip(a, 0, None) / 255.0, self.gamma)
-        v = np.asarray(self.src[idx], np.float64) / self.scale
+        px = self.src[idx]
+        if self.lut is not None:
+            lut = self.lut
+            return lut[0][px[..., 0]] + lut[1][px[..., 1]] + lut[2][px[..., 2]]
+        v = np.asarray(px, np.float64) / self.scale
         return 255.0 * (np.power(np.clip(v, 0, None), self.gamma) @ self._W_BGR)
+
+
+_BAND_ROWS = 120  # rows converted at a time by ``_small_colour`` (a few hundred kB: stays in the cache)
+
+
+def _small_colour(a, coarse_width: int):
+    """The coarse grey frame, cv2.resize(to_grey(a), INTER_AREA), of an 8- or 16-bit BGR(A) frame
+    whose size is a whole multiple of the coarse one, converted band by band (bit for bit the same
+    values, without a full-size float copy); None for any other frame."""
+    if a.ndim != 3 or a.shape[2] not in (3, 4) or a.dtype not in (np.uint8, np.uint16):
+        return None
+    h, w = a.shape[:2]
+    s = w / coarse_width
+    if s <= 1 or s != int(s) or h % int(s) or h < 16:
+        return None
+    s = int(s)
+    hc, wc = h // s, w // s
+    if int(round(h / (w / coarse_width))) != hc:
+        return None
+    band = max(s, _BAND_ROWS // s * s)
+    out = np.empty((hc, wc), np.float32)
+    src = a[..., :3]
+    for r in range(0, h, band):
+        g = cv2.cvtColor(src[r:r + band], cv2.COLOR_BGR2GRAY).astype(np.float32)
+        if a.dtype == np.uint16:
+            g *= 255.0 / 65535.0
+        out[r // s:(r + g.shape[0]) // s] = cv2.resize(g, (wc, g.shape[0] // s), interpolation=cv2.INTER_AREA)
+    return out
 
 
 def _is_colour(image) -> bool:
@@ -187,38 +252,45 @@ def _measure(grey, guides, u_cols, polarity, search, K, s, blur0=1.0):
     """
     guides = guides if isinstance(guides, (list, tuple)) else [guides]
     pol = np.repeat(np.broadcast_to(np.asarray(polarity), (len(guides),)), len(u_cols))
-    parts = [sample_strips(grey, gd, u_cols, search, K) for gd in guides]
-    d, I, valid = (np.concatenate([p[i] for p in parts]) for i in range(3))
+    d, I, valid, _ = sample_strips(grey, guides, u_cols, search, K)
     delta0, _ = initial_offsets(d, I, valid, search, pol, smooth=max(0.8, 0.5 * s))
     win = float(np.clip(2.5 * blur0 + 3.0, 4.0, 8.0))
-    n = len(u_cols)
-    parts = [sample_strips(grey, gd, u_cols, win, K, shift=delta0[i * n:(i + 1) * n]) for i, gd in enumerate(guides)]
-    d, I, valid, vg = (np.concatenate([p[i] for p in parts]) for i in range(4))
+    d, I, valid, vg = sample_strips(grey, guides, u_cols, win, K, shift=delta0)
     delta, sig, blur, step, kink, noise, ok = fit_edges(d, I, valid, delta0, window=win, blur0=blur0)
     ok &= (pol * step > 0) & (sig < 2.0)
     return vg + delta, sig, blur, step, noise, ok
 
 
-def _features(grey, uf, v, sig, blur, step, noise, ok, settings, quick=False) -> _Fine | None:
+def _features(grey, uf, v, sig, blur, step, noise, ok, settings, quick=False, fr=None) -> _Fine | None:
+    """Curve and features of one measured edge; ``fr`` a robust fit already made (by
+    ``fit_poly_batch``: the screening's cubic) of the points where ``ok``."""
     h, w = grey.shape
     if np.count_nonzero(ok) < 8:
         return None
-    if quick:  # candidate screening: one robust cubic
-        fr = fit_poly(uf[ok], v[ok], sig[ok], degree=3, half_width=0.5 * (w - 1), u0=0.5 * (w - 1), n_iter=8)
+    if fr is not None:
+        inl = fr.inliers
     else:
-        fr = fit_poly_auto(uf[ok], v[ok], sig[ok], max_degree=settings.max_degree,
-                           half_width=0.5 * (w - 1), u0=0.5 * (w - 1))
-    inl = np.zeros(len(uf), bool)
-    inl[np.flatnonzero(ok)[fr.inliers]] = True
+        if quick:  # candidate screening: one robust cubic
+            fr = fit_poly(uf[ok], v[ok], sig[ok], degree=3, half_width=0.5 * (w - 1), u0=0.5 * (w - 1), n_iter=8)
+        else:
+            fr = fit_poly_auto(uf[ok], v[ok], sig[ok], max_degree=settings.max_degree,
+                               half_width=0.5 * (w - 1), u0=0.5 * (w - 1))
+        inl = np.zeros(len(uf), bool)
+        inl[np.flatnonzero(ok)[fr.inliers]] = True
     vc = fr.curve(uf)
     n_cross = max(np.count_nonzero((vc >= 0) & (vc <= h - 1)), 1)
-    cov = np.count_nonzero(inl) / n_cross
-    span = (uf[inl].max() - uf[inl].min()) / max(uf.max() - uf.min(), 1) if np.any(inl) else 0.0
-    snr = float(np.median(np.abs(step[inl]) / np.maximum(noise[inl], 0.3))) if np.any(inl) else 0.0
-    feats = dict(coverage=float(cov), span=float(span), rms_px=float(fr.rms), snr=snr,
-                 blur_px=float(np.median(blur[inl])) if np.any(inl) else np.nan,
-                 step=float(np.median(step[inl])) if np.any(inl) else 0.0,
-                 degree=fr.curve.degree, n_points=int(np.count_nonzero(inl)), n_columns=int(len(uf)))
+    n_in = np.count_nonzero(inl)
+    cov = n_in / n_cross
+    if n_in:
+        ui = uf[inl]
+        span = (ui.max() - ui.min()) / max(uf.max() - uf.min(), 1)
+        st = step[inl]
+        snr = float(median(np.abs(st) / np.maximum(noise[inl], 0.3)))
+        blur_px, step_px = float(median(blur[inl])), float(median(st))
+    else:
+        span, snr, blur_px, step_px = 0.0, 0.0, np.nan, 0.0
+    feats = dict(coverage=float(cov), span=float(span), rms_px=float(fr.rms), snr=snr, blur_px=blur_px, step=step_px,
+                 degree=fr.curve.degree, n_points=int(n_in), n_columns=int(len(uf)))
     return _Fine(uf, v, sig, inl, fr.curve, feats)
 
 
@@ -230,16 +302,37 @@ def _columns(w, n, settings):
 
 def _evaluate(grey, guides, pols, s, settings) -> list[_Fine | None]:
     """One batched single-pass measurement of several candidate curves at a few columns."""
-    u_cols, K = _columns(grey.shape[1], 24, settings)
+    h, w = grey.shape
+    u_cols, K = _columns(w, 24, settings)
     v, sig, blur, step, noise, ok = _measure(grey, guides, u_cols, pols, 2.0 * s + 5.0, K, s)
-    n = len(u_cols)
-    out = []
-    for i, gd in enumerate(guides):
-        sl = slice(i * n, (i + 1) * n)
-        vg = gd(u_cols.astype(float))
-        cross = (vg >= 0) & (vg <= grey.shape[0] - 1)
-        out.append(_features(grey, u_cols.astype(float), v[sl], sig[sl], blur[sl], step[sl], noise[sl],
-                             ok[sl] & cross, settings, quick=True) if np.count_nonzero(cross) >= 8 else None)
+    n, G = len(u_cols), len(guides)
+    uf = u_cols.astype(float)
+    vg = np.array([gd(uf) for gd in guides])
+    cross = (vg >= 0) & (vg <= h - 1)
+    okm = ok.reshape(G, n) & cross
+    use = np.flatnonzero((np.count_nonzero(cross, 1) >= 8) & (np.count_nonzero(okm, 1) >= 8))
+    out: list[_Fine | None] = [None] * G
+    if use.size == 0:
+        return out
+    # the screening fit: one robust cubic per candidate, all at once
+    V, S = v.reshape(G, n)[use], sig.reshape(G, n)[use]
+    fits = fit_poly_batch(uf, V, S, okm[use], degree=3, n_iter=8, half_width=0.5 * (w - 1), u0=0.5 * (w - 1))
+    # the features of every candidate at once (as ``_features`` computes them for one)
+    inl = np.array([fr.inliers for fr in fits])  # (U, n)
+    vc = np.array([fr.curve.coeffs for fr in fits]) @ np.vander((uf - 0.5 * (w - 1)) / (0.5 * (w - 1)), 4).T
+    n_cross = np.maximum(np.count_nonzero((vc >= 0) & (vc <= h - 1), 1), 1)
+    n_in = np.count_nonzero(inl, 1)
+    span = ((np.where(inl, uf, -np.inf).max(1) - np.where(inl, uf, np.inf).min(1)) / max(uf.max() - uf.min(), 1))
+    B, ST, NS = (a.reshape(G, n)[use] for a in (blur, step, noise))
+    snr = masked_median(np.abs(ST) / np.maximum(NS, 0.3), inl)
+    blur_m, step_m = masked_median(B, inl), masked_median(ST, inl)
+    for j, (i, fr) in enumerate(zip(use, fits)):
+        has = n_in[j] > 0
+        feats = dict(coverage=float(n_in[j] / n_cross[j]), span=float(span[j]) if has else 0.0, rms_px=float(fr.rms),
+                     snr=float(snr[j]) if has else 0.0, blur_px=float(blur_m[j]) if has else np.nan,
+                     step=float(step_m[j]) if has else 0.0, degree=fr.curve.degree, n_points=int(n_in[j]),
+                     n_columns=int(n))
+        out[i] = _Fine(uf, V[j], S[j], inl[j], fr.curve, feats)
     return out
 
 
@@ -292,16 +385,73 @@ def _choose(fines, w, settings, s=1.0):
     ok = [t for t in fines if t[0] >= 0.15 * q0 and _horizon_like(t[1].feats, settings, s)]
     if not ok:
         return fines[0]
-    return min(ok, key=lambda t: float(np.median(t[1].curve(uu))))
+    return min(ok, key=lambda t: float(median(t[1].curve(uu))))
 
 
-def _evaluate_candidates(grey, cands, s_u, s_v, settings):
-    """[(quality, _Fine, Candidate)] for the coarse candidates that could be measured."""
+def _evaluate_candidates(grey, cands, s_u, s_v, settings, memo=None):
+    """[(quality, _Fine, Candidate)] for the coarse candidates that could be measured.
+
+    ``memo`` (a dict) keeps the measurements by coarse curve and polarity: a candidate the search
+    above the chosen edge finds again, the same curve, is not measured twice (a measurement
+    depends on nothing but the curve, the polarity and the frame)."""
     if not cands:
         return []
-    guides = [_to_full(c.curve, s_u, s_v) for c in cands]
-    return [(_quality(f, settings, s_u), f, c) for c, f in
-            zip(cands, _evaluate(grey, guides, [c.polarity for c in cands], s_v, settings)) if f is not None]
+    memo = {} if memo is None else memo
+    keys = [(c.polarity, np.asarray(c.curve.coeffs, float).tobytes(), float(c.curve.u0), float(c.curve.half_width))
+            for c in cands]
+    new = [i for i, k in enumerate(keys) if k not in memo]
+    new = [i for j, i in enumerate(new) if keys[i] not in {keys[n] for n in new[:j]}]
+    if new:
+        guides = [_to_full(cands[i].curve, s_u, s_v) for i in new]
+        fs = _evaluate(grey, guides, [cands[i].polarity for i in new], s_v, settings)
+        for i, f in zip(new, fs):
+            memo[keys[i]] = None if f is None else (_quality(f, settings, s_u), f)
+    return [(m[0], m[1], c) for c, m in ((c, memo[k]) for c, k in zip(cands, keys)) if m is not None]
+
+
+def _screen(grey, short: list[Candidate], s_u, s_v, settings, memo=None):
+    """``_evaluate_candidates(grey, short, …)``, except that a candidate lying wholly far below the
+    one ``_choose`` takes is not measured: it could be neither chosen (the topmost horizon-like
+    candidate is) nor a rival for the margin (only edges not below the chosen one are), and the
+    choice does not depend on it when the chosen candidate's quality is at least 0.15 (the
+    eligibility threshold is 0.15 of the best quality, which is at most 1). "Far": more than
+    ``_far_px`` at every column, beyond where its screened curve can be (its points are within the
+    search band of its coarse curve over most of the width). Candidates wholly far below the
+    topmost smooth coarse candidate are measured only if the choice needs them."""
+    if not short:
+        return []
+    w = grey.shape[1]
+    uu = np.linspace(0, w - 1, 32)
+    gv = [_to_full(c.curve, s_u, s_v)(uu) for c in short]
+    far = _far_px(s_v)
+    # first those not wholly far below the topmost very smooth, well-covered coarse candidate (the
+    # likeliest horizon; foam and surf lines below it are often the strongest edges). Only the
+    # order of the work depends on this guess, not the result.
+    smooth = [i for i, c in enumerate(short) if c.coverage >= 0.8 and c.rms <= 0.35]
+    anchor = min(smooth, key=lambda i: median(gv[i])) if smooth else 0
+    todo = [i for i in range(len(short)) if not np.min(gv[i] - gv[anchor]) > far]
+    rest = [i for i in range(len(short)) if i not in todo]
+    fines: list = []
+    while todo:
+        fines += _evaluate_candidates(grey, [short[i] for i in todo], s_u, s_v, settings, memo)
+        if not rest:
+            break
+        todo = rest
+        if fines:
+            q, f, c = _choose(sorted(fines, key=lambda t: -t[0]), w, settings, s_u)
+            if q >= 0.15 and _horizon_like(f.feats, settings, s_u):
+                fv = f.curve(uu)
+                todo = [i for i in rest if not np.min(gv[i] - fv) > far]
+        rest = [i for i in rest if i not in todo]
+    rank = {id(c): i for i, c in enumerate(short)}
+    fines.sort(key=lambda t: rank[id(t[2])])  # the shortlist's order, as measured all at once
+    return fines
+
+
+def _far_px(s):
+    """Distance (full-resolution px) beyond which a screened curve is certainly below another:
+    the screening search band (2s + 5) and window plus a margin for the fit of a partial edge."""
+    return 3.0 * (2.0 * s + 5.0) + 20.0
 
 
 def _shortlist(cands: list[Candidate], wc, n):
@@ -311,15 +461,15 @@ def _shortlist(cands: list[Candidate], wc, n):
     if not top:
         return top
     uu = np.linspace(0, wc - 1, 16)
-    ref = np.median(top[0].curve(uu))
-    above = [c for c in cands[n:] if c.coverage >= 0.6 and c.rms <= 1.0 and np.median(c.curve(uu)) < ref - 1.0]
+    ref = median(top[0].curve(uu))
+    above = [c for c in cands[n:] if c.coverage >= 0.6 and c.rms <= 1.0 and median(c.curve(uu)) < ref - 1.0]
     above.sort(key=lambda c: -c.score)
     return top + above[:3]
 
 
 def _summaries(fines):
     """Short, JSON-friendly description of the measured candidates (diagnostics)."""
-    return [dict(quality=round(float(q), 3), v_median=round(float(np.median(f.v)), 1), polarity=c.polarity,
+    return [dict(quality=round(float(q), 3), v_median=round(float(median(f.v)), 1), polarity=c.polarity,
                  **{k: round(float(f.feats[k]), 3) for k in ("coverage", "span", "rms_px", "snr")})
             for q, f, c in fines]
 
@@ -360,18 +510,25 @@ def detect_horizon(image: np.ndarray, *, camera=None, prior: HorizonResult | Non
     """
     t0 = time.perf_counter()
     settings = settings or HorizonSettings()
-    grey = to_grey(image)
-    h, w = grey.shape
-    gamma = settings.gamma if settings.gamma is not None else (2.2 if _is_colour(image) else 1.0)
+    a = np.asarray(image)
+    gamma = settings.gamma if settings.gamma is not None else (2.2 if _is_colour(a) else 1.0)
+    small = _small_colour(a, settings.coarse_width) if gamma != 1.0 else None
+    if small is not None:  # an 8/16-bit colour frame: the fine stage reads the colour pixels only
+        h, w = a.shape[:2]
+        grey = None
+    else:
+        grey = to_grey(a)
+        h, w = grey.shape
     if h < 16 or w < 32:
         return _refused(f"image too small ({w}×{h})", t0=t0)
-    if not np.all(np.isfinite(grey)):
+    if a.dtype.kind == "f" and not np.all(np.isfinite(grey)):
         grey = np.nan_to_num(grey)
-    fine_img = _Linear(image, grey, gamma)
+    fine_img = _Linear(a, grey, gamma, (h, w))
     s = max(1.0, w / settings.coarse_width)
     wc, hc = int(round(w / s)), int(round(h / s))
     s_u, s_v = w / wc, h / hc
-    small = cv2.resize(grey, (wc, hc), interpolation=cv2.INTER_AREA) if s > 1 else grey.copy()
+    if small is None:
+        small = cv2.resize(grey, (wc, hc), interpolation=cv2.INTER_AREA) if s > 1 else grey.copy()
     band = None
     if camera is not None:
         band = _camera_band(camera, wc, hc, (s_u, s_v), settings)
@@ -383,7 +540,8 @@ def detect_horizon(image: np.ndarray, *, camera=None, prior: HorizonResult | Non
         b = settings.prior_band_px / s_v
         pb = (pv - b, pv + b)
         band = pb if band is None else (np.maximum(band[0], pb[0]), np.minimum(band[1], pb[1]))
-    if float(np.percentile(small, 99) - np.percentile(small, 1)) < 2.0:
+    p1, p99 = np.percentile(small, [1, 99])
+    if float(p99 - p1) < 2.0:
         return _refused("blank frame (no contrast)", t0=t0)
     coarse = CoarseImage(small, settings.max_tilt_deg)
     cands = find_candidates(coarse, max_tilt_deg=settings.max_tilt_deg, band=band)
@@ -391,7 +549,8 @@ def detect_horizon(image: np.ndarray, *, camera=None, prior: HorizonResult | Non
         if prior is not None and prior.found:  # the prior may be stale: search the whole frame
             return detect_horizon(image, camera=camera, settings=settings)
         return _refused("no long edge of horizon orientation", t0=t0, n_candidates=0)
-    fines = _evaluate_candidates(fine_img, _shortlist(cands, wc, settings.n_fine_candidates), s_u, s_v, settings)
+    memo: dict = {}  # measurements by coarse curve
+    fines = _screen(fine_img, _shortlist(cands, wc, settings.n_fine_candidates), s_u, s_v, settings, memo)
     if not fines:
         return _refused("no candidate edge could be measured at full resolution", t0=t0, n_candidates=len(cands))
     fines.sort(key=lambda t: -t[0])
@@ -408,20 +567,20 @@ def detect_horizon(image: np.ndarray, *, camera=None, prior: HorizonResult | Non
         if not coarse.has_edges_in(above):  # a clean sky: nothing above to look at
             break
         c_above = find_candidates(coarse, max_tilt_deg=settings.max_tilt_deg, band=above, n_peaks=4)
-        measured = [t for t in _evaluate_candidates(fine_img, c_above[:3], s_u, s_v, settings)
-                    if np.median(t[1].curve(uc) - f.curve(uc)) < -2.0]
+        measured = [t for t in _evaluate_candidates(fine_img, c_above[:3], s_u, s_v, settings, memo)
+                    if median(t[1].curve(uc) - f.curve(uc)) < -2.0]
         fines += measured  # rivals for the margin below, even when not horizon-like
         f_above = [t for t in measured if _horizon_like(t[1].feats, settings, s_u) and t[0] >= 0.15]
         if not f_above:
             break
-        q, f, c = min(f_above, key=lambda t: float(np.median(t[1].curve(uc))))
+        q, f, c = min(f_above, key=lambda t: float(median(t[1].curve(uc))))
     full = _fine_stage(fine_img, f.curve, c.polarity, 1.0, settings, blur=f.feats["blur_px"])
     if full is not None:
         f = full
     # margin over the best candidate that is a different curve and not below the chosen one
     uu = np.linspace(0, w - 1, 32)
-    rivals = [qq for qq, ff, _ in fines if ff is not f and np.median(np.abs(ff.curve(uu) - f.curve(uu))) > 3.0
-              and not np.median(ff.curve(uu) - f.curve(uu)) > 3.0]
+    rivals = [qq for qq, ff, _ in fines if ff is not f and median(np.abs(ff.curve(uu) - f.curve(uu))) > 3.0
+              and not median(ff.curve(uu) - f.curve(uu)) > 3.0]
     q2 = max(rivals, default=0.0)
     q = max(q, _quality(f, settings))
     margin = 1.0 - q2 / q if q > 0 else 0.0

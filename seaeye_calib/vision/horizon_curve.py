@@ -32,7 +32,15 @@ class PolyCurve:
     half_width: float
 
     def __call__(self, u):
-        return np.polyval(self.coeffs, (np.asarray(u, float) - self.u0) / self.half_width)
+        # Horner's scheme as np.polyval computes it (the same roundings), without its temporaries
+        x = np.asarray(u, float) - self.u0
+        x /= self.half_width
+        c = np.asarray(self.coeffs, float)
+        y = np.full(x.shape, c[0])
+        for ck in c[1:]:
+            y *= x
+            y += ck
+        return y if y.ndim else y[()]
 
     def slope(self, u):
         """dv/du."""
@@ -69,13 +77,28 @@ def _wlsq(A, v, w):
 
 
 def _tukey_w(r):
-    a = np.clip(1 - (r / TUKEY_C) ** 2, 0, None)
+    a = r / TUKEY_C
+    a *= a
+    np.subtract(1, a, out=a)
+    np.maximum(a, 0, out=a)
     return a * a
+
+
+def median(a) -> float:
+    """np.median of a 1-D array (the same value), without its overhead (for short arrays)."""
+    a = np.asarray(a).ravel()
+    k = a.size
+    if k == 0:
+        return np.nan
+    if k % 2:
+        return float(np.partition(a, k // 2)[k // 2])
+    p = np.partition(a, (k // 2 - 1, k // 2))
+    return float((p[k // 2 - 1] + p[k // 2]) / 2)
 
 
 def _robust_scale(r, w=None):
     r = np.abs(r if w is None else r[w > 0])
-    return 1.4826 * float(np.median(r)) if r.size else np.inf
+    return 1.4826 * median(r) if r.size else np.inf
 
 
 def fit_poly(u, v, sigma=None, *, degree=2, prior_w=None, n_iter=12, min_scale=0.05,
@@ -96,8 +119,9 @@ def fit_poly(u, v, sigma=None, *, degree=2, prior_w=None, n_iter=12, min_scale=0
         r = v - A @ _wlsq(A, v, pw)
     scale = max(_robust_scale(r, pw), min_scale)
     c = _wlsq(A, v, pw) if init is None else None
+    sig2 = sigma ** 2
     for _ in range(n_iter):
-        s_tot = np.sqrt(sigma ** 2 + scale ** 2)
+        s_tot = np.sqrt(sig2 + scale ** 2)
         w = pw * _tukey_w(r / s_tot) / s_tot ** 2
         if np.count_nonzero(w > 0) <= degree:
             break
@@ -114,6 +138,70 @@ def fit_poly(u, v, sigma=None, *, degree=2, prior_w=None, n_iter=12, min_scale=0
     inl = (np.abs(r) <= 3.0 * s_tot) & (pw > 0)
     rms = float(np.sqrt(np.mean(r[inl] ** 2))) if np.any(inl) else np.inf
     return FitResult(PolyCurve(np.asarray(c), u0, hw), inl, r, float(scale), rms)
+
+
+def masked_median(a, mask):
+    """Median along the last axis of the entries where ``mask``; NaN for a row with none."""
+    b = np.sort(np.where(mask, a, np.inf), axis=-1)
+    n = np.count_nonzero(mask, axis=-1)
+    fb = b.reshape(-1, b.shape[-1])
+    fn = np.reshape(n, -1)
+    rows = np.arange(fb.shape[0])
+    med = 0.5 * (fb[rows, np.maximum((fn - 1) // 2, 0)] + fb[rows, np.maximum(fn // 2, 0)])
+    med[fn == 0] = np.nan
+    return med.reshape(np.shape(n))
+
+
+def _wlsq_batch(X, A, hankel, v, w):
+    """``_wlsq`` for G weighted problems sharing the Vandermonde A (N, D): v, w (G, N) → (G, D).
+    The normal matrices Σ w x^(i+j) from the moments w @ X, X = [x^(2D−2) … x, 1] (N, 2D − 1)."""
+    M = (w @ X)[:, hankel] + 1e-12 * np.eye(A.shape[1])[None]
+    rhs = (w * v) @ A
+    try:
+        return np.linalg.solve(M, rhs[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        return np.array([_wlsq(A, v[g], w[g]) for g in range(len(v))])
+
+
+def fit_poly_batch(u, v, sigma, mask, *, degree, n_iter=12, min_scale=0.05, half_width, u0) -> list[FitResult]:
+    """``fit_poly`` (no ``init``, no ``prior_w``) of G curves at once: each row g of v, sigma
+    (G, N) is fitted on its points where ``mask`` (G, N), at the shared columns u (N,). The same
+    iterations as ``fit_poly`` on ``u[mask[g]], v[g, mask[g]], sigma[g, mask[g]]``, row by row
+    (a row stops where that fit would stop)."""
+    u = np.asarray(u, float)
+    v = np.where(mask, v, 0.0)
+    sigma = np.where(mask, np.maximum(np.asarray(sigma, float), 1e-3), 1.0)
+    pw = mask.astype(float)
+    G = v.shape[0]
+    x = (u - u0) / half_width
+    A = np.vander(x, degree + 1)
+    X = np.vander(x, 2 * degree + 1)
+    hankel = np.arange(degree + 1)[:, None] + np.arange(degree + 1)[None]
+    c = _wlsq_batch(X, A, hankel, v, pw)
+    r = v - c @ A.T
+    med = masked_median(np.abs(r), mask)
+    scale = np.maximum(np.where(np.isnan(med), np.inf, 1.4826 * med), min_scale)
+    active = np.ones(G, bool)
+    for _ in range(n_iter):
+        s_tot = np.sqrt(sigma ** 2 + scale[:, None] ** 2)
+        w = pw * _tukey_w(r / s_tot) / s_tot ** 2
+        active &= np.count_nonzero(w > 0, axis=1) > degree
+        if not np.any(active):
+            break
+        c_new = _wlsq_batch(X, A, hankel, v, w)
+        r_new = v - c_new @ A.T
+        med = masked_median(np.abs(r_new / np.sqrt(1 + (sigma / np.maximum(scale, 1e-9)[:, None]) ** 2)), w > 0)
+        new_scale = np.maximum(np.where(np.isnan(med), np.inf, 1.4826 * med), min_scale)
+        c = np.where(active[:, None], c_new, c)
+        r = np.where(active[:, None], r_new, r)
+        conv = np.abs(new_scale - scale) < 1e-3 * scale
+        scale = np.where(active, new_scale, scale)
+        active &= ~conv
+    s_tot = np.sqrt(sigma ** 2 + scale[:, None] ** 2)
+    inl = (np.abs(r) <= 3.0 * s_tot) & mask
+    n_in = np.count_nonzero(inl, axis=1)
+    rms = np.where(n_in > 0, np.sqrt(np.sum(np.where(inl, r * r, 0.0), axis=1) / np.maximum(n_in, 1)), np.inf)
+    return [FitResult(PolyCurve(c[g], u0, half_width), inl[g], r[g], float(scale[g]), float(rms[g])) for g in range(G)]
 
 
 def fit_poly_auto(u, v, sigma=None, *, max_degree=4, prior_w=None, min_points_per_param=6,

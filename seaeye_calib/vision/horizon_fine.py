@@ -13,19 +13,24 @@ is a linear background plus a blurred step (b: sky/sea contrast) and a blurred c
 and σ (the blur) are fitted with a, b, c, e by Levenberg–Marquardt, batched over all columns. σ_δ
 comes from the Gauss–Newton covariance scaled by the residual variance.
 
+For speed (the detector runs per video frame): a strip is one image block, the model and its
+Jacobian are evaluated in float32 with the columns last (per-column parameters broadcast along
+rows), Φ comes from φ by Abramowitz & Stegun 26.2.17 (|error| < 7.5e-8), and the normal equations
+are solved in float64.
+
 Pixel (u, v) is the centre of the pixel (DESIGN §3): intensities are sampled at integer rows and the
 box integration of a pixel is a symmetric blur, which does not move δ.
 """
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
-from scipy.special import ndtr
 
-_SQRT2PI = np.sqrt(2 * np.pi)
+_SQRT2PI = float(np.sqrt(2 * np.pi))  # a Python float: float32 arithmetic stays float32
 
 
 @dataclass
@@ -42,50 +47,150 @@ class ColumnFits:
     ok: np.ndarray  # bool: converged, inside the window, an edge at all
 
 
+def take_blocks(img, r0, c0, nr: int, nc: int):
+    """Blocks img[r0 : r0 + nr, c0 : c0 + nc] (float64, (M, nr, nc)) of a 2-D array, or of an
+    object with a ``blocks`` method (the linear-light view of a colour frame), for corner arrays
+    r0, c0 (M,) inside the image."""
+    if hasattr(img, "blocks"):
+        return img.blocks(r0, c0, nr, nc)
+    a = np.asarray(img)
+    return np.asarray(np.lib.stride_tricks.sliding_window_view(a, (nr, nc))[r0, c0], np.float64)
+
+
 def sample_strips(grey: np.ndarray, guide, u_cols, half_rows: float, half_strip: int, shift=None):
     """Gather (d, I) samples around ``guide`` (callable v(u)) for each column in ``u_cols``.
 
     The rows taken are those within ±``half_rows`` of guide + ``shift`` (per column, default 0);
     d is always relative to the guide. Returns d (N, S), I (N, S), valid (N, S) with
     S = (2K+1)(2R+1), and the guide rows v_g(u_cols).
+
+    ``guide`` may be a list of G curves: the columns are then taken for each in turn (G·N strips,
+    guide after guide; ``shift`` (G·N,)), in one gather. Each strip is one block of the image
+    (rows base ± R, pixel columns u ± K); a block reaching over the border is moved inside and
+    its extra pixels are marked invalid.
     """
     h, w = grey.shape
+    guides = guide if isinstance(guide, (list, tuple)) else [guide]
+    u_cols = np.asarray(u_cols, int)
+    n, G = len(u_cols), len(guides)
+    m = G * n
     R = int(np.ceil(half_rows))
-    du = np.arange(-half_strip, half_strip + 1)
-    uu = np.asarray(u_cols, int)[:, None] + du[None]  # (N, 2K+1)
+    K = int(half_strip)
+    nr, nc = 2 * R + 1, 2 * K + 1
+    sh = np.zeros(m) if shift is None else np.asarray(shift, float)
+    if nr > h or nc > w:  # frame smaller than a strip: pixel by pixel, outside pixels invalid
+        return _sample_strips_px(grey, guides, u_cols, half_rows, K, sh)
+    c0 = np.clip(u_cols - K, 0, w - nc)
+    cols = c0[:, None] + np.arange(nc)[None]  # (N, 2K+1) the block's pixel columns
+    uf = np.concatenate([u_cols[:, None], cols], 1).astype(float)
+    vv = np.concatenate([np.broadcast_to(gd(uf), uf.shape) for gd in guides])  # (G·N, 2K+2)
+    v_c, vg = vv[:, 0], vv[:, 1:]
+    base = np.round(v_c + sh)
+    r0 = np.clip(base - R, 0, h - nr).astype(np.intp)
+    rows = r0[:, None] + np.arange(nr)[None]  # (G·N, 2R+1)
+    I = take_blocks(grey, r0, np.tile(c0, G), nr, nc)  # (G·N, 2R+1, 2K+1)
+    d = rows[:, :, None] - vg[:, None, :]
+    valid = (np.abs(d - sh[:, None, None]) <= half_rows) & (np.abs(rows - base[:, None]) <= R)[:, :, None]
+    if np.any(c0 != u_cols - K):
+        valid &= np.tile(np.abs(cols - u_cols[:, None]) <= K, (G, 1))[:, None, :]
+    return d.reshape(m, -1), I.reshape(m, -1), valid.reshape(m, -1), v_c
+
+
+def _sample_strips_px(grey, guides, u_cols, half_rows, K, sh):
+    """``sample_strips`` by pixel indexing (for a frame smaller than one strip)."""
+    h, w = grey.shape
+    n, G = len(u_cols), len(guides)
+    R = int(np.ceil(half_rows))
+    uu = u_cols[:, None] + np.arange(-K, K + 1)[None]  # (N, 2K+1)
     uu_c = np.clip(uu, 0, w - 1)
-    vg = guide(uu_c.astype(float))  # (N, 2K+1)
-    sh = np.zeros(len(u_cols)) if shift is None else np.asarray(shift, float)
-    base = np.round(guide(np.asarray(u_cols, float)) + sh)[:, None, None]
-    rows = base + np.arange(-R, R + 1)[None, None, :]  # (N, 1, 2R+1) common rows per strip
-    rows = np.broadcast_to(rows, (len(u_cols), uu.shape[1], 2 * R + 1))
-    valid = (rows >= 0) & (rows <= h - 1) & (uu[..., None] >= 0) & (uu[..., None] <= w - 1)
+    uf = np.concatenate([u_cols[:, None], uu_c], 1).astype(float)
+    vv = np.concatenate([np.broadcast_to(gd(uf), uf.shape) for gd in guides])
+    v_c, vg = vv[:, 0], vv[:, 1:]
+    base = np.round(v_c + sh)
+    rows = base[:, None] + np.arange(-R, R + 1)[None]  # (G·N, 2R+1)
     ri = np.clip(rows, 0, h - 1).astype(np.intp)
-    I = grey[ri, uu_c[..., None]].astype(np.float64)
-    d = rows - vg[..., None]
-    valid &= np.abs(d - sh[:, None, None]) <= half_rows
-    n = len(u_cols)
-    return d.reshape(n, -1), I.reshape(n, -1), valid.reshape(n, -1), guide(np.asarray(u_cols, float))
+    I = np.asarray(grey[ri[:, :, None], np.tile(uu_c, (G, 1))[:, None, :]], np.float64)  # (G·N, 2R+1, 2K+1)
+    d = rows[:, :, None] - vg[:, None, :]
+    valid = ((np.abs(d - sh[:, None, None]) <= half_rows) & ((rows >= 0) & (rows <= h - 1))[:, :, None]
+             & np.tile((uu >= 0) & (uu <= w - 1), (G, 1))[:, None, :])
+    m = G * n
+    return d.reshape(m, -1), I.reshape(m, -1), valid.reshape(m, -1), v_c
 
 
-def _model(d, p):
-    """Model values and Jacobian (N, S, 6) for parameters p = (δ, log σ, a, b, c, e) (N, 6)."""
-    delta, ls, a, b, c, e = (p[:, i:i + 1] for i in range(6))
+# Φ from φ (A&S 26.2.17, |error| < 7.5e-8): scipy's ndtr costs as much as the rest of the model
+_ZS_P = 0.2316419
+_ZS_B = (1.330274429, -1.821255978, 1.781477937, -0.356563782, 0.319381530)
+
+
+def _phi_Phi(t):
+    """Standard normal density φ(t) and CDF Φ(t) (Abramowitz & Stegun 26.2.17, absolute error of Φ
+    below 7.5e-8: a thousandth of a grey level for a 10⁴-level step)."""
+    phi = np.exp(-0.5 * t * t)
+    phi *= 1.0 / _SQRT2PI
+    k = np.abs(t)
+    k *= _ZS_P
+    k += 1.0
+    np.reciprocal(k, out=k)
+    q = _ZS_B[0] * k
+    for b in _ZS_B[1:]:
+        q += b
+        q *= k
+    q *= phi  # 1 − Φ(|t|)
+    np.subtract(0.5, q, out=q)  # Φ(|t|) − 1/2, then ± by the sign of t (branch-free: np.where is slow here)
+    np.copysign(q, t, out=q)
+    q += 0.5
+    return phi, q
+
+
+def _model(d, p, wgt, J):
+    """Model values f (S, N), and the weighted Jacobian wgt·∂f/∂p written into ``J`` (6, S, N),
+    for parameters p = (δ, log σ, a, b, c, e) (6, N); samples d and ``wgt`` (0 or 1) are (S, N)
+    (columns last, so that the per-column parameters broadcast along rows)."""
+    delta, ls, a, b, c, e = p
     s = np.exp(ls)
     x = d - delta
-    t = x / s
-    phi = np.exp(-0.5 * t * t) / _SQRT2PI
-    Phi = ndtr(t)
-    H = x * Phi + s * phi
-    f = a + c * x + b * Phi + e * H
-    J = np.empty(d.shape + (6,))
-    J[..., 0] = -(b * phi / s + c + e * Phi)
-    J[..., 1] = -b * phi * t + e * s * phi
-    J[..., 2] = 1.0
-    J[..., 3] = Phi
-    J[..., 4] = x
-    J[..., 5] = H
-    return f, J
+    t = x * (1.0 / s)
+    phi, Phi = _phi_Phi(t)
+    H = x * Phi
+    H += s * phi
+    f = c * x
+    f += a
+    f += b * Phi
+    f += e * H
+    np.multiply(-b / s, phi, out=J[0])
+    J[0] -= c
+    J[0] -= e * Phi
+    J[0] *= wgt
+    np.multiply(b, t, out=J[1])
+    np.subtract(e * s, J[1], out=J[1])
+    J[1] *= phi
+    J[1] *= wgt
+    J[2] = wgt  # (the same at every step)
+    np.multiply(Phi, wgt, out=J[3])
+    np.multiply(x, wgt, out=J[4])
+    np.multiply(H, wgt, out=J[5])
+    return f
+
+
+_work = threading.local()
+
+
+def _buffers(shape):
+    """Per-thread work arrays (two float32 Jacobians (6, S, N)) reused from call to call: fresh
+    arrays of this size can cost more in page faults than the arithmetic."""
+    cache = getattr(_work, "bufs", None)
+    if cache is None:
+        cache = _work.bufs = {}
+    if shape not in cache:
+        if len(cache) >= 4:
+            cache.clear()
+        cache[shape] = (np.empty(shape, np.float32), np.empty(shape, np.float32))
+    return cache[shape]
+
+
+def _normal(J, r):
+    """Jᵀ J (N, 6, 6) and Jᵀ r (N, 6) of weighted Jacobians J (6, S, N) and residuals r (S, N)."""
+    return np.einsum("isn,jsn->nij", J, J), np.einsum("ksn,sn->nk", J, r)
 
 
 def fit_edges(d, I, valid, delta0, *, window: float, blur0: float = 1.0, n_iter: int = 6,
@@ -93,62 +198,75 @@ def fit_edges(d, I, valid, delta0, *, window: float, blur0: float = 1.0, n_iter:
     """Batched LM fit of the edge model to samples with |d − δ0| ≤ window.
 
     Returns δ, σ_δ, blur, step b, kink e, residual std, ok (all (N,)).
+
+    The model and its Jacobian are evaluated in float32 (the samples are 8- or 16-bit grey levels
+    and d is a few pixels: 1e-7 relative is 1e-6 px), the normal equations are solved and the
+    parameters kept in float64.
     """
     n = d.shape[0]
-    wgt = (valid & (np.abs(d - delta0[:, None]) <= window)).astype(float)
-    cnt = wgt.sum(1)
+    ft = np.float32
+    w64 = valid & (np.abs(d - delta0[:, None]) <= window)
+    # each column's intensities about their mean (an offset of a: δ, σ, b, c, e and the residuals do
+    # not change), so that float32 keeps 1e-7 of the edge's contrast rather than of the grey level
+    cnt = np.count_nonzero(w64, 1).astype(float)
+    mean = np.where(w64, I, 0.0).sum(1) / np.maximum(cnt, 1)
+    d = np.ascontiguousarray(d.T, ft)  # (S, N)
+    I = np.ascontiguousarray((I - mean[:, None]).T, ft)
+    wgt = np.ascontiguousarray(w64.T, ft)
     # linear start: a, b from the means on either side of δ0, no slope terms
-    below = wgt * (d > delta0[:, None])
-    above = wgt * (d <= delta0[:, None])
-    m_b = (I * below).sum(1) / np.maximum(below.sum(1), 1)
-    m_a = (I * above).sum(1) / np.maximum(above.sum(1), 1)
-    p = np.zeros((n, 6))
-    p[:, 0] = delta0
-    p[:, 1] = np.log(blur0)
-    p[:, 2] = m_a
-    p[:, 3] = m_b - m_a
+    below = wgt * (d > delta0.astype(ft))
+    above = wgt - below
+    m_b = (I * below).sum(0, dtype=float) / np.maximum(below.sum(0, dtype=float), 1)
+    m_a = (I * above).sum(0, dtype=float) / np.maximum(above.sum(0, dtype=float), 1)
+    p = np.zeros((6, n))
+    p[0] = delta0
+    p[1] = np.log(blur0)
+    p[2] = m_a
+    p[3] = m_b - m_a
     lam = np.full(n, 1e-2)
-    f, J = _model(d, p)
+    J, J_new = _buffers((6,) + d.shape)
+    f = _model(d, p.astype(ft), wgt, J)
     r = (I - f) * wgt
-    cost = np.sum(r * r, 1)
+    cost = np.einsum("sn,sn->n", r, r, dtype=float)
+    eye = np.eye(6)[None]
     for _ in range(n_iter):
-        Jw = J * wgt[..., None]
-        JwT = Jw.transpose(0, 2, 1)
-        A = JwT @ J
-        g = (JwT @ (I - f)[..., None])[..., 0]
+        A, g = _normal(J, r)  # Jᵀ W J and Jᵀ W (I − f) (W binary)
+        A = A.astype(float)
         D = np.diagonal(A, axis1=1, axis2=2) + 1e-9
-        Al = A + lam[:, None, None] * D[:, :, None] * np.eye(6)[None]
+        Al = A + (lam[:, None] * D)[:, :, None] * eye
+        g = g.astype(float)
         try:
-            step = np.linalg.solve(Al, g[..., None])[..., 0]
+            step = np.linalg.solve(Al, g[..., None])[..., 0].T
         except np.linalg.LinAlgError:
-            step = np.zeros_like(g)
-            for i in range(n):
-                step[i] = np.linalg.lstsq(Al[i], g[i], rcond=None)[0]
-        step[:, 0] = np.clip(step[:, 0], -0.5 * window, 0.5 * window)
-        step[:, 1] = np.clip(step[:, 1], -0.7, 0.7)
+            step = np.array([np.linalg.lstsq(Al[i], g[i], rcond=None)[0] for i in range(n)]).T
+        step[0] = np.clip(step[0], -0.5 * window, 0.5 * window)
+        step[1] = np.clip(step[1], -0.7, 0.7)
         p_new = p + step
-        p_new[:, 1] = np.clip(p_new[:, 1], np.log(0.25), np.log(blur_max))
-        f_new, J_new = _model(d, p_new)
+        p_new[1] = np.clip(p_new[1], np.log(0.25), np.log(blur_max))
+        f_new = _model(d, p_new.astype(ft), wgt, J_new)
         r_new = (I - f_new) * wgt
-        cost_new = np.sum(r_new * r_new, 1)
+        cost_new = np.einsum("sn,sn->n", r_new, r_new, dtype=float)
         better = cost_new < cost
-        p[better] = p_new[better]
-        f[better] = f_new[better]
-        J[better] = J_new[better]
-        cost = np.where(better, cost_new, cost)
-        lam = np.where(better, lam * 0.3, lam * 10.0)
+        worse = np.flatnonzero(~better)  # usually few: keep their state, take the new one elsewhere
+        if worse.size:
+            p_new[:, worse] = p[:, worse]
+            r_new[:, worse] = r[:, worse]
+            J_new[..., worse] = J[..., worse]
+            cost_new[worse] = cost[worse]
+        p, r, cost = p_new, r_new, cost_new
+        J, J_new = J_new, J
+        lam = lam * np.where(better, 0.3, 10.0)
     dof = np.maximum(cnt - 6, 1)
     s2 = cost / dof
-    Jw = J * wgt[..., None]
-    A = Jw.transpose(0, 2, 1) @ J + 1e-9 * np.eye(6)[None]
+    A = _normal(J, r)[0].astype(float) + 1e-9 * eye
     try:
-        cov00 = np.linalg.inv(A)[:, 0, 0]
+        cov00 = np.linalg.solve(A, np.broadcast_to(np.eye(6)[:, :1], (n, 6, 1)))[:, 0, 0]
     except np.linalg.LinAlgError:
         cov00 = np.array([np.linalg.pinv(a)[0, 0] for a in A])
     sig = np.sqrt(np.maximum(cov00, 0) * s2)
-    delta = p[:, 0]
+    delta = p[0]
     ok = (np.abs(delta - delta0) < window - 1.0) & np.isfinite(sig) & (cnt >= 12) & (cov00 > 0)
-    return delta, sig, np.exp(p[:, 1]), p[:, 3], p[:, 5], np.sqrt(s2), ok
+    return delta, sig, np.exp(p[1]), p[3], p[5], np.sqrt(s2), ok
 
 
 def initial_offsets(d, I, valid, half_rows, polarity, smooth: float = 1.0):
@@ -157,9 +275,10 @@ def initial_offsets(d, I, valid, half_rows, polarity, smooth: float = 1.0):
     R = int(np.ceil(half_rows))
     bins = np.clip(np.round(d).astype(int) + R, 0, 2 * R)
     n = d.shape[0]
-    idx = bins + (2 * R + 1) * np.arange(n)[:, None]
-    sums = np.bincount(idx[valid], I[valid], minlength=n * (2 * R + 1)).reshape(n, -1)
-    cnts = np.bincount(idx[valid], minlength=n * (2 * R + 1)).reshape(n, -1)
+    idx = (bins + (2 * R + 1) * np.arange(n)[:, None]).ravel()
+    # (the samples left out weigh 0: the same sums as selecting the valid ones, without the copy)
+    sums = np.bincount(idx, (I * valid).ravel(), minlength=n * (2 * R + 1)).reshape(n, -1)
+    cnts = np.bincount(idx, valid.ravel(), minlength=n * (2 * R + 1)).reshape(n, -1)
     prof = sums / np.maximum(cnts, 1)
     good = cnts > 0
     # fill empty bins from the nearest filled one (edges of the image)
