@@ -106,8 +106,11 @@ def test_px_per_m_matches_projection(fullhd_camera):
 
 def test_frame_scene_horizon_rows(thesis_camera):
     sc = frame_scene(thesis_camera, 0.002, 0.01)
-    u = np.arange(0, 704, 50)
-    np.testing.assert_allclose(sc.horizon_v[u], np.asarray(camgeom.horizon_v_at_u(thesis_camera, u.astype(float), 0.002, 0.01)))
+    u = np.arange(0, 704, 50).astype(float)
+    # independent of how the rows were found: the ray through each is at the dip (elevation residual 0)
+    q = np.stack([u, sc.horizon_v[u.astype(int)]], -1)
+    e = np.asarray(camgeom.horizon_elevation_residual_rad(thesis_camera, jnp.asarray(q), 0.002, 0.01))
+    assert np.all(np.abs(e) * 500 < 1e-6)  # < 1e-6 px at f ≈ 500
     assert np.isnan(sc.range_m(np.array([300.0]), np.array([sc.horizon_v[300] - 2.0])))[0]
 
 

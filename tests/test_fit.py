@@ -119,3 +119,23 @@ def test_ais_from_too_few_vessels_is_refused():
     # the attitude alone is still a well-posed question (from a camera whose lens is right)
     res = fit_camera(scene.truth, obs, ("pitch", "roll", "yaw"))
     assert np.isfinite(res.covariance).all()
+
+
+def test_structured_jacobian_equals_plain_forward_mode():
+    """The custom JVP (globals + own-frame attitude + own-vessel offsets) against jacfwd of the same
+    residuals without it, at a random point, with repeated vessels and single-report ones."""
+    import jax
+    import jax.numpy as jnp
+    from seaeye_calib.fit.problem import _obs_parts, _other_parts, make_problem, residuals
+    scene = make_scene(frames=12, ais_points=80, seed=4)
+    obs = scene.obs.thin_horizon(8)
+    obs.a_mmsi[:] = obs.a_mmsi % 7
+    obs.a_mmsi[:2] = [900000001, 900000002]  # vessels too small for an offset
+    pr = make_problem(scene.init, ("f", "cx", "k1", "height", "pitch", "roll", "yaw"), obs)
+    assert pr.n_vessels == 7
+    x = jnp.asarray(np.random.default_rng(1).normal(0, 0.3, pr.n_unknowns))
+    plain = lambda xx: jnp.concatenate([_obs_parts(xx, pr), _other_parts(xx, pr)])
+    J = np.asarray(jax.jacfwd(residuals)(x, pr))
+    J0 = np.asarray(jax.jacfwd(plain)(x))
+    np.testing.assert_allclose(J, J0, rtol=0, atol=1e-12 * np.abs(J0).max())
+    np.testing.assert_array_equal(np.asarray(residuals(x, pr)), np.asarray(plain(x)))

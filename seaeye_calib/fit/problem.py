@@ -143,7 +143,7 @@ def make_problem(base: Camera, names, obs: Observations, *, priors: dict | None 
 def vessel_index(mmsi: np.ndarray, settings: Settings) -> tuple[np.ndarray, int]:
     """(M,) index 0 … V−1 of each AIS point's offset (V vessels with ≥ min points), and V.
 
-    Points of vessels with too few points get index 0 and are masked out by ``has_offset``.
+    Points of vessels with too few points get index −1: no offset.
     """
     if settings.vessel_offset_sigma_m <= 0 or len(mmsi) == 0:
         return np.full(len(mmsi), -1), 0
