@@ -19,3 +19,12 @@ if _cache and _cache.lower() != "off":
     jax.config.update("jax_compilation_cache_dir", _cache)
     # small functions compile fast; caching every one of them costs more than it saves
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+
+
+def padded_length(n: int, minimum: int) -> int:
+    """Length to pad a batch of ``n`` points to: a power of two, at least ``minimum``.
+
+    Jitted functions compile once per input shape; padding per-frame batches to a few shapes keeps a
+    long run from compiling again for every new count.
+    """
+    return max(minimum, 1 << (max(n, 1) - 1).bit_length())

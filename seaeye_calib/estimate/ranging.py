@@ -26,6 +26,7 @@ import numpy as np
 from seaeye_calib.geometry import camera as camgeom
 from seaeye_calib.geometry.camera import Camera
 from seaeye_calib.geometry.parameters import check_names, get_params, with_params
+from seaeye_calib.jaxconfig import padded_length
 
 
 @dataclass(frozen=True)
@@ -76,9 +77,6 @@ def _range_points(cam: Camera, u, v, sig_u, sig_v, pitch, roll, att_cov, names, 
             jnp.where(ok, jnp.sqrt(jnp.maximum(var_s, 0.0)), nan), b, jnp.sqrt(jnp.maximum(var_b, 0.0)))
 
 
-def _bucket(n: int) -> int:
-    return max(8, 1 << (max(n, 1) - 1).bit_length())
-
 
 def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, pitch_rad=0.0, roll_rad=0.0,
                  attitude_cov=None, covariance: dict | None = None) -> Ranged:
@@ -96,7 +94,7 @@ def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, pitch_rad
     u = np.atleast_1d(np.asarray(u, float))
     v = np.atleast_1d(np.asarray(v, float))
     n = len(u)
-    m = _bucket(n)
+    m = padded_length(n, 8)
 
     def pad(a, fill):
         a = np.broadcast_to(np.asarray(a, float), (n,))

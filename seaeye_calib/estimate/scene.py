@@ -13,6 +13,7 @@ import numpy as np
 from seaeye_calib.geometry import camera as camgeom
 from seaeye_calib.geometry.camera import Camera
 from seaeye_calib.vision.detection import FrameScene
+from seaeye_calib.jaxconfig import padded_length
 
 
 @jax.jit
@@ -33,16 +34,13 @@ def _range_scale(cam: Camera, u, v, pitch, roll):
     return jnp.where(ok, s, jnp.nan), jnp.where(ok, ppm, jnp.nan)
 
 
-def _bucket(n: int) -> int:
-    return max(16, 1 << (max(n, 1) - 1).bit_length())
-
 
 def range_and_scale(cam: Camera, u, v, pitch_rad=0.0, roll_rad=0.0):
     """(range_m, px_per_m) at waterline pixels (u, v) (numpy arrays, broadcast); NaN above the horizon."""
     u, v = np.broadcast_arrays(np.asarray(u, float), np.asarray(v, float))
     shape = u.shape
     n = u.size
-    m = _bucket(n)
+    m = padded_length(n, 16)
     uu = np.zeros(m)
     vv = np.full(m, float(cam.imagersize[1] - 1))
     uu[:n], vv[:n] = u.ravel(), v.ravel()

@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from seaeye_calib.jaxconfig import padded_length
 
 
 @dataclass(frozen=True)
@@ -48,10 +49,6 @@ def _projector():
     return jax.jit(range_bearing_to_pixel)
 
 
-def _bucket(n: int) -> int:
-    """Padded length: powers of two from 256, so that the compiled projection is reused."""
-    return max(256, 1 << (n - 1).bit_length())
-
 
 def predict_px(camera, range_m, rel_bearing_deg, ship_pitch_rad=0.0, ship_roll_rad=0.0,
                heading_offset_rad=0.0) -> np.ndarray:
@@ -66,7 +63,7 @@ def predict_px(camera, range_m, rel_bearing_deg, ship_pitch_rad=0.0, ship_roll_r
     n = r.size
     if n == 0:
         return np.zeros(shape + (2,))
-    m = _bucket(n)
+    m = padded_length(n, 256)
 
     def pad(x, fill):
         out = np.full(m, fill, float)
