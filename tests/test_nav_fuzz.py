@@ -63,7 +63,10 @@ def test_one_corrupted_character_is_counted_never_used(sentence, data):
         lambda c: c != old and c.upper() != old.upper()))   # hex digits are case-insensitive
     bad = sentence[:i] + new + sentence[i + 1:]
     _, rep = _read([bad.encode()])
-    assert rep.used == 0 and rep.dropped == 1, (bad, rep.summary_line())
+    if i == 0 and new == "#":  # the line became a comment: counted as ignored, which is right
+        assert rep.used == 0 and rep.dropped == 0 and sum(rep.ignored.values()) == 1, (bad, rep.summary_line())
+    else:
+        assert rep.used == 0 and rep.dropped == 1, (bad, rep.summary_line())
 
 
 @FUZZ
