@@ -2,7 +2,8 @@
 
 Products: range, near/far (corner grid), bearing, range σ from an 8-parameter covariance
 (``compute_products``: a knot stage and a pixel stage, two XLA computations), and the compact
-bearing model fit (numpy, bearing_model.py, timed on its own too). JIT compilation is timed
+bearing model (numpy, bearing_model.py: fitted to the knots' exact bearings, its errors measured
+over every sea pixel of the map; fitting it from the map alone is timed too). JIT compilation is timed
 separately (first call) from the warm runs; warm figures are the minimum over repeated runs (the
 machine is shared: the minimum is the least disturbed run; the row states the load average).
 The peer is the thesis's flat-sea model written per pixel in plain (vectorised) numpy, as a user
@@ -64,9 +65,7 @@ def run():
         return fit_bearing_model(p.bearing_deg, np.isfinite(p.range_m), 959.5, 539.5)
 
     def products(cov):
-        p = compute_products(cam, cov)
-        bearing_model(p)
-        return p
+        return compute_products(cam, cov, bearing_tolerance_deg=0.01)
 
     t0 = time.perf_counter()
     p = products(COV)
@@ -86,7 +85,7 @@ def run():
          "unit": "ms", "goal": "< 50 ms", "ok": t_products < 0.05, **peer, "ratio": t_peer / t_products},
         {"figure": "range+near/far+bearing 1920×1080 (warm, no σ)", "value": t_no_sigma * 1e3, "unit": "ms",
          "goal": None, "ok": None, **peer, "ratio": t_peer / t_no_sigma},
-        {"figure": "bearing model fit alone (numpy)", "value": t_model * 1e3, "unit": "ms", "goal": None, "ok": None,
+        {"figure": "bearing model from the map alone (numpy; the exact path's way)", "value": t_model * 1e3, "unit": "ms", "goal": None, "ok": None,
          "peer": None, "peer_value": None, "ratio": None},
         {"figure": "first call (JIT compile + run)", "value": t_first, "unit": "s", "goal": None, "ok": None,
          "peer": None, "peer_value": None, "ratio": None},

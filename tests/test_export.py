@@ -147,6 +147,27 @@ def test_bearing_model_states_its_max_error(exported, products):
     assert bm.max_error_deg < 0.01
 
 
+@pytest.mark.parametrize("cam", [
+    Camera.make("LENSMODEL_OPENCV5", [935.0, 935.0, 959.5, 539.5, -0.06, 0.015, 1e-4, -1e-4, 0.0], (1920, 1080),
+                height_m=30.0, pitch_deg=-4.0, roll_deg=0.3, yaw_deg=2.0),
+    Camera.make("LENSMODEL_OPENCV5", [400.0, 400.0, 350.0, 290.0, -0.2, 0.03, 0.0, 0.0, 0.0], (704, 576),
+                height_m=30.0, pitch_deg=-15.0, roll_deg=0.5)], ids=["1080p", "strong-k1"])
+def test_bearing_model_error_is_the_float64_max_over_every_sea_pixel(cam):
+    """Both ways of fitting (knots of the fast path; samples of the map, the exact path's way)
+    state the max |model − map| of the float64 model over every sea pixel, and meet the tolerance
+    where the lens allows it. Independent check: the model evaluated per pixel in float64."""
+    from seaeye_calib.products import fit_bearing_model
+    p = compute_products(cam, None, bearing_tolerance_deg=0.01)
+    w, h = cam.imagersize
+    vv, uu = np.nonzero(np.isfinite(p.range_m))
+    cx, cy = (float(c) for c in np.asarray(cam.intrinsics)[2:4])
+    for bm in (p.bearing_model, fit_bearing_model(p.bearing_deg, np.isfinite(p.range_m), cx, cy)):
+        err = np.abs(bm(uu, vv) - p.bearing_deg[vv, uu].astype(float))
+        assert bm.max_error_deg == pytest.approx(err.max(), rel=1e-9, abs=1e-12)
+        assert bm.rms_error_deg == pytest.approx(np.sqrt(np.mean(err ** 2)), rel=1e-2)   # (float32 sums)
+    assert p.bearing_model.max_error_deg < (0.01 if w == 1920 else 0.02)
+
+
 def _run_cli(*args):
     return subprocess.run([sys.executable, "-m", "seaeye_calib", *args], capture_output=True, text=True)
 

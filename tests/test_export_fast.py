@@ -56,7 +56,7 @@ def _fast64(cam, covariance=None):
     """The fast path's products in float64 (before the float32 store) and whether it was taken."""
     names = tuple(covariance["parameters"]) if covariance else None
     cov = jnp.asarray(covariance["matrix"], float) if covariance else None
-    out, accept = heatmap._fast_products(cam, names, cov, heatmap._n_asin_terms(cam), dtype=jnp.float64)
+    out, accept, _ = heatmap._fast_products(cam, names, cov, heatmap._n_asin_terms(cam), dtype=jnp.float64)
     return [None if o is None else np.asarray(o)[: cam.imagersize[1]] for o in out], bool(accept)
 
 

@@ -47,7 +47,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     from seaeye_calib.camera_file import read_camera
     from seaeye_calib.errors import InputFileError
-    from seaeye_calib.products import compute_products, fit_bearing_model
+    from seaeye_calib.products import compute_products
     from seaeye_calib.products.writers import read_frame, write_products
 
     cf = read_camera(args.camera)
@@ -59,15 +59,13 @@ def run(args) -> int:
             raise InputFileError(args.frame, f"image is {frame.shape[1]}×{frame.shape[0]} px but the camera "
                                              f"is {w}×{h}")
     t0 = time.perf_counter()
-    products = compute_products(cf.camera, cf.covariance)
-    intr = np.asarray(cf.camera.intrinsics)
-    bm = fit_bearing_model(products.bearing_deg, np.isfinite(products.range_m), float(intr[2]), float(intr[3]),
-                           tolerance_deg=args.bearing_tolerance_deg)
+    products = compute_products(cf.camera, cf.covariance, bearing_tolerance_deg=args.bearing_tolerance_deg)
+    bm = products.bearing_model
     paths = write_products(args.output, cf, products, bm, formats=args.formats, frame=frame)
     dt = time.perf_counter() - t0
     for n in products.notes:
         print(f"note: {n}", file=sys.stderr)
-    print(f"bearing model: degree {bm.degree}, max error {bm.max_error_deg:.4f}°, rms {bm.rms_error_deg:.4f}°",
+    print(f"bearing model: degree {bm.degree}, max error {bm.max_error_deg:.4f}°, rms {bm.rms_error_deg:.2g}°",
           file=sys.stderr)
     print(f"wrote {len(paths)} files to {args.output} in {dt:.2f} s: {', '.join(p.name for p in paths)}")
     return 0

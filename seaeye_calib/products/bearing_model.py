@@ -51,9 +51,10 @@ def _poly_grid(xs, ys, exps, coef):
     (H, d+1) @ (d+1, W) product: ~50× fewer operations than evaluating every pixel's monomials.
     """
     deg = max((i + j for i, j in exps), default=0)
-    X = np.vander(xs, deg + 1, increasing=True)  # (W, d+1)
-    Y = np.vander(ys, deg + 1, increasing=True)  # (H, d+1)
-    C = np.zeros((deg + 1, deg + 1))
+    dtype = np.result_type(xs, ys, np.asarray(coef))   # (np.vander alone promotes float32 to float64)
+    X = np.vander(xs, deg + 1, increasing=True).astype(dtype, copy=False)  # (W, d+1)
+    Y = np.vander(ys, deg + 1, increasing=True).astype(dtype, copy=False)  # (H, d+1)
+    C = np.zeros((deg + 1, deg + 1), dtype)
     for (i, j), c in zip(exps, coef):
         C[j, i] += c
     return Y @ (C @ X.T)
@@ -106,44 +107,121 @@ class BearingModel:
                             max_error_deg=float(d["max_error_deg"]), rms_error_deg=float(d["rms_error_deg"]))
 
 
-def fit_bearing_model(bearing_deg: np.ndarray, mask: np.ndarray, cx: float, cy: float, *,
-                      tolerance_deg: float = 0.01, max_degree: int = 7, max_samples: int = 6_000,
-                      seed: int = 0) -> BearingModel:
-    """Fit the rational model to ``bearing_deg`` (H×W) over ``mask`` (True = use the pixel).
+def usable_pixels(bearing_deg: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The pixels a bearing model is fitted to and measured on: in ``mask``, finite, |bearing| < 89°."""
+    usable = np.abs(bearing_deg) < 89.0   # (False at NaN)
+    usable &= mask
+    return usable
 
-    The fit uses at most ``max_samples`` pixels (a seeded random subset); the error is measured over
-    every masked pixel, which also exposes a pole of Q inside the field (such a degree is not chosen).
+
+def fit_bearing_model(bearing_deg: np.ndarray, mask: np.ndarray, cx: float, cy: float, *,
+                      tolerance_deg: float = 0.01, max_degree: int = 7, max_samples: int = 1_500,
+                      seed: int = 0) -> BearingModel:
+    """Fit the rational model to the map ``bearing_deg`` (H×W) over ``mask`` (True = use the pixel).
+
+    Samples: a regular sub-grid of the usable pixels (``usable_pixels``), about 4 × ``max_samples``
+    of them (``fit_bearing_samples``); the stated errors are then measured on every usable pixel
+    (``measure_on_map``).
     """
     h, w = bearing_deg.shape
-    vv, uu = np.nonzero(mask & np.isfinite(bearing_deg) & (np.abs(bearing_deg) < 89.0))
-    if uu.size < 100:
+    usable = usable_pixels(bearing_deg, mask)
+    n_usable = int(np.count_nonzero(usable))   # (a sampling density; the measure recounts)
+    if n_usable < 100:
         raise ValueError("too few sea pixels to fit a bearing model")
-    b_all = bearing_deg[vv, uu].astype(float)
-    x_all, y_all = (uu - cx) / w, (vv - cy) / h
+    # a regular sub-grid, not a random draw over all pixels: np.nonzero and gathers over 2 M pixels
+    # cost more than the whole fit at 1080p, and a grid covers the field's edges evenly
+    stride = max(1, int(np.sqrt(n_usable / (4 * max_samples))))
+    rows, cols = (np.unique(np.r_[np.arange(0, n, stride), n - 1]) for n in (h, w))   # the edges too
+    vv, uu = np.nonzero(usable[np.ix_(rows, cols)])
+    vv, uu = rows[vv], cols[uu]
+    if uu.size < 100:   # a thin mask that a coarse grid misses
+        vv, uu = np.nonzero(usable)
+    model = fit_bearing_samples(uu, vv, bearing_deg[vv, uu].astype(float), cx, cy, w, h,
+                                tolerance_deg=tolerance_deg, max_degree=max_degree,
+                                max_samples=max_samples, seed=seed)
+    return measure_on_map(model, bearing_deg, mask)
+
+
+def fit_bearing_samples(u, v, bearing_deg, cx: float, cy: float, width: int, height: int, *,
+                        tolerance_deg: float = 0.01, max_degree: int = 7, max_samples: int = 1_500,
+                        seed: int = 0) -> BearingModel:
+    """Fit the rational model to exact bearings (deg) at pixels (u, v) of a width × height image.
+
+    Linear least squares on a seeded random subset of at most ``max_samples`` of the samples; the
+    degree is the smallest whose max error over a check subset (at most 3 × ``max_samples``, the
+    fitted ones among them) is within ``tolerance_deg`` (else the best up to ``max_degree``). The
+    returned model's ``max_error_deg`` / ``rms_error_deg`` are over that subset;
+    ``measure_on_map`` states them over a whole map.
+    """
+    u, v, b = (np.asarray(a, float).ravel() for a in (u, v, bearing_deg))
+    if u.size < 100:
+        raise ValueError("too few sea pixels to fit a bearing model")
     rng = np.random.default_rng(seed)
-    pick = rng.choice(uu.size, size=min(max_samples, uu.size), replace=False)
-    # the degree is chosen on a check sample (every pixel would cost seconds per degree at 1080p);
-    # the chosen model's stated errors are then measured on every sea pixel
-    check = rng.choice(uu.size, size=min(4 * max_samples, uu.size), replace=False)
-    t = np.tan(np.radians(b_all[pick]))
-
-    def errors(model, idx):
-        return np.abs(model(uu[idx], vv[idx]) - b_all[idx])
-
+    check = rng.permutation(u.size)[:3 * max_samples]
+    u, v, b = u[check], v[check], b[check]
+    n_fit = min(max_samples, u.size)   # the fit's samples: the first n_fit of the check subset
+    t = np.tan(np.radians(b[:n_fit]))
+    x, y = (u - cx) / width, (v - cy) / height
+    xp, yp = [np.ones_like(x)], [np.ones_like(y)]   # powers, shared by every degree
+    for _ in range(max_degree):
+        xp.append(xp[-1] * x)
+        yp.append(yp[-1] * y)
     best, best_err = None, np.inf
     for degree in range(1, max_degree + 1):
         ep, eq = _exponents(degree), _exponents(degree, constant=False)
-        A = np.concatenate([_monomials(x_all[pick], y_all[pick], ep),
-                            -t[:, None] * _monomials(x_all[pick], y_all[pick], eq)], axis=1)
+        Mp = np.stack([xp[i] * yp[j] for i, j in ep], axis=-1)
+        Mq = np.stack([xp[i] * yp[j] for i, j in eq], axis=-1)
+        A = np.concatenate([Mp[:n_fit], -t[:, None] * Mq[:n_fit]], axis=1)
         coef, *_ = np.linalg.lstsq(A, t, rcond=None)
-        model = BearingModel(degree=degree, p=tuple(float(c) for c in coef[:len(ep)]),
-                             q=tuple(float(c) for c in coef[len(ep):]), cx=float(cx), cy=float(cy),
-                             width=int(w), height=int(h), max_error_deg=0.0, rms_error_deg=0.0)
-        e = float(errors(model, check).max())
+        cp, cq = coef[:len(ep)], coef[len(ep):]
+        err = np.abs(np.degrees(np.arctan2(Mp @ cp, 1.0 + Mq @ cq)) - b)
+        e = float(err.max())
         if e < best_err:
-            best, best_err = model, e
+            best, best_err, best_rms = (degree, cp, cq), e, float(np.sqrt(np.mean(err ** 2)))
         if e <= tolerance_deg:
             break
-    err = np.abs(best.on_grid()[vv, uu] - b_all)
-    return BearingModel(**{**best.__dict__, "max_error_deg": float(err.max()),
-                           "rms_error_deg": float(np.sqrt(np.mean(err ** 2)))})
+    degree, cp, cq = best
+    return BearingModel(degree=degree, p=tuple(float(c) for c in cp), q=tuple(float(c) for c in cq),
+                        cx=float(cx), cy=float(cy), width=int(width), height=int(height),
+                        max_error_deg=best_err, rms_error_deg=best_rms)
+
+
+def measure_on_map(model: BearingModel, bearing_deg: np.ndarray, mask: np.ndarray) -> BearingModel:
+    """``model`` with its max and RMS |model − map| (deg) over every pixel of the map in ``mask``
+    (the sea: finite bearings; beyond ±89°, where the fit takes no samples, too).
+
+    Measured in float32 over the rows that hold masked pixels: at 1080p this is the largest cost
+    of a bearing model (two threads gain nothing on this machine's two cores). The RMS is good to
+    ~0.2%; the max is re-evaluated in float64 at every pixel within 1e-4° of the float32 max
+    (float32 rounding is ~2e-5° here), so the stated max is the float64 model's against the map.
+    """
+    rows = np.flatnonzero(mask.any(axis=1))
+    if rows.size == 0:
+        raise ValueError("too few sea pixels to fit a bearing model")
+    max_err, sum_sq, n = _errors_in_rows(model, bearing_deg, mask, int(rows[0]), int(rows[-1]) + 1)
+    if n < 100:
+        raise ValueError("too few sea pixels to fit a bearing model")
+    return BearingModel(**{**model.__dict__, "max_error_deg": max_err, "rms_error_deg": float(np.sqrt(sum_sq / n))})
+
+
+_F32_MARGIN_DEG = 1e-4
+
+
+def _errors_in_rows(model: BearingModel, bearing_deg, mask, r0: int, r1: int):
+    """(max |error|, Σ error², count) over the masked pixels of rows r0 … r1 − 1."""
+    xs = ((np.arange(model.width) - model.cx) / model.width).astype(np.float32)
+    ys = ((np.arange(r0, r1) - model.cy) / model.height).astype(np.float32)
+    P = _poly_grid(xs, ys, _exponents(model.degree), np.asarray(model.p, np.float32))
+    Q = _poly_grid(xs, ys, _exponents(model.degree, constant=False), np.asarray(model.q, np.float32))
+    Q += np.float32(1.0)
+    err = np.arctan2(P, Q, out=P)
+    err *= np.float32(180.0 / np.pi)
+    err -= bearing_deg[r0:r1]
+    np.abs(err, out=err)
+    np.copyto(err, np.float32(0.0), where=~mask[r0:r1])   # (not a product: NaN · 0 is NaN)
+    max_err = float(err.max(initial=0.0))
+    vv, uu = np.nonzero(err >= max_err - _F32_MARGIN_DEG)
+    if max_err > 0.0 and vv.size:
+        max_err = float(np.abs(model(uu, vv + r0) - bearing_deg[vv + r0, uu].astype(float)).max())
+    flat = err.ravel()
+    return max_err, float(np.dot(flat, flat)), int(np.count_nonzero(mask[r0:r1]))

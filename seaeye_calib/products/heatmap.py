@@ -66,6 +66,8 @@ from seaeye_calib.geometry import camera as camgeom
 from seaeye_calib.geometry import earth, lens
 from seaeye_calib.geometry.camera import Camera
 from seaeye_calib.geometry.parameters import check_names, get_params, with_params
+from seaeye_calib.products.bearing_model import (BearingModel, fit_bearing_model, fit_bearing_samples,
+                                                 measure_on_map)
 
 
 @dataclass
@@ -81,6 +83,7 @@ class Products:
     range_sigma_m: np.ndarray
     bearing_deg: np.ndarray
     notes: list[str] = field(default_factory=list)
+    bearing_model: BearingModel | None = None   # when asked for (``compute_products``)
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {"range_m": self.range_m, "range_near_m": self.range_near_m, "range_far_m": self.range_far_m,
@@ -346,7 +349,10 @@ def _knot_stage(cam: Camera, names: tuple | None, cov):
         sky_rows: how many blocks of 8 rows at the top and at the bottom of the image have every
             ray certainly above the horizon;
         newton_alone: … and already the Newton step alone is that ray to < 1e-11 px (the chord
-            step is then left out).
+            step is then left out);
+        knot_bearing: the exact bearing (deg) at the knots, and knot_sea: the knot's ray is below
+            the horizon by a knot step (samples for the bearing model, fitted while the pixel stage
+            runs).
     """
     w, h = cam.imagersize
     model = cam.lensmodel
@@ -389,7 +395,9 @@ def _knot_stage(cam: Camera, names: tuple | None, cov):
         sa = a @ cov
         idx = [names.index(n) for n in ("height", "refraction") if n in names]
         sigma_fields = [jnp.where(jnp.isfinite(f), f, 0.0) for f in [jnp.sum(sa * a, -1)] + [sa[..., i] for i in idx]]
-    return kx, ky, sigma_fields, sky_rows, accept, accept & newton_alone
+    knot_bearing = jnp.degrees(jnp.arctan2(ly, lx))
+    knot_sea = jnp.isfinite(dep) & (dep > camgeom.dip_rad(cam) + 0.5 * margin)
+    return kx, ky, sigma_fields, sky_rows, accept, accept & newton_alone, knot_bearing, knot_sea
 
 
 @functools.partial(jax.jit, static_argnames=("names", "n_asin", "n_chord"), donate_argnames=("bufs",))
@@ -583,11 +591,12 @@ def release_buffers() -> None:
 
 
 def _fast_products(cam: Camera, names: tuple | None, cov, n_asin: int, dtype=jnp.float32, pool=None):
-    """Both stages: ((range, near, far, bearing, σ or None) as (H', W) jax arrays, accept). The pixel
-    stage runs only when the knot stage accepts (else the outputs are None)."""
-    kx, ky, sigma_fields, sky_rows, accept, newton_alone = _knot_stage(cam, names, cov)
+    """Both stages: ((range, near, far, bearing, σ or None) as (H', W) jax arrays, accept, knots).
+    The pixel stage runs only when the knot stage accepts (else the outputs are None). ``knots``:
+    the knot stage's (knot_bearing, knot_sea), jax arrays."""
+    kx, ky, sigma_fields, sky_rows, accept, newton_alone, knot_bearing, knot_sea = _knot_stage(cam, names, cov)
     if not bool(accept):
-        return (None,) * 5, False
+        return (None,) * 5, False, None
     n = 5 if names is not None else 4
     shape = _buffer_shape(cam)
     bufs = pool.take(shape, dtype, n) if pool is not None else _new_buffers(shape, dtype, n)
@@ -595,7 +604,7 @@ def _fast_products(cam: Camera, names: tuple | None, cov, n_asin: int, dtype=jnp
                         n_chord=0 if bool(newton_alone) else 1)
     if pool is not None:
         pool.put(outs)
-    return tuple(outs) + ((None,) if n == 4 else ()), True
+    return tuple(outs) + ((None,) if n == 4 else ()), True, (knot_bearing, knot_sea)
 
 
 def _knot_depression_jacobian(cam: Camera, names: tuple, x0, y0, u, v):
@@ -647,12 +656,17 @@ def _n_asin_terms(cam: Camera) -> int:
     return len(_ASIN_COEFS)
 
 
-def compute_products(cam: Camera, covariance: dict | None = None) -> Products:
+def compute_products(cam: Camera, covariance: dict | None = None, *,
+                     bearing_tolerance_deg: float | None = None) -> Products:
     """All per-pixel products of ``cam`` at its nominal attitude (ship level).
 
     The fast path (module docstring) when its checks pass, else the exact per-pixel maps: the same
     products either way (tests/test_export_fast.py). The arrays are read-only views of buffers that
     the next call reuses once nothing refers to them any more (``release_buffers`` lets them go).
+
+    With ``bearing_tolerance_deg``, also the compact bearing model (``bearing_model.py``) with that
+    target error, its stated errors measured over every sea pixel of the bearing map. On the fast
+    path it is fitted to the knots' exact bearings while XLA computes the pixel stage.
     """
     w, h = cam.imagersize
     names, cov = None, None
@@ -663,16 +677,38 @@ def compute_products(cam: Camera, covariance: dict | None = None) -> Products:
     notes = []
     if covariance is None:
         notes.append("range_sigma_m is NaN everywhere: the camera has no covariance (run calibrate to get one)")
-    accept = False
+    accept, knots = False, None
     if min(_n_knots(w), _n_knots(h)) >= 3:   # the cubic seeds need 4 knots per axis (≥ 17 px)
-        outs, accept = _fast_products(cam, names, cov, _n_asin_terms(cam), pool=_POOL)
+        outs, accept, knots = _fast_products(cam, names, cov, _n_asin_terms(cam), pool=_POOL)
         if accept:   # numpy views of the (H', W) buffers, cut to H rows (no copy)
             s, near, far, b, sig = (None if o is None else np.asarray(o)[:h] for o in outs)
     if not accept:
         s, near, far, b, sig = (None if o is None else np.asarray(o) for o in _exact_products(cam, covariance))
     if sig is None:
         sig = _nan_image(h, w)
-    return Products(range_m=s, range_near_m=near, range_far_m=far, range_sigma_m=sig, bearing_deg=b, notes=notes)
+    model = None
+    if bearing_tolerance_deg is not None:
+        model = _bearing_model(cam, b, np.isfinite(s), knots, bearing_tolerance_deg)
+    return Products(range_m=s, range_near_m=near, range_far_m=far, range_sigma_m=sig, bearing_deg=b, notes=notes,
+                    bearing_model=model)
+
+
+def _bearing_model(cam: Camera, bearing_deg, sea, knots, tolerance_deg: float) -> BearingModel:
+    """The compact bearing model of the map ``bearing_deg`` (sea: the pixels it is for), fitted to
+    the knot stage's exact bearings when there are knots (no samples to gather from the map),
+    its errors measured on the whole map."""
+    w, h = cam.imagersize
+    cx, cy = (float(c) for c in np.asarray(cam.intrinsics)[2:4])
+    if knots is not None:
+        kb, ks = (np.asarray(k) for k in knots)
+        ku, kv = -0.5 + _STEP * np.arange(kb.shape[1]), -0.5 + _STEP * np.arange(kb.shape[0])
+        # the knots are pixel corners: those on the image's outer edge (u = −½, W − ½) belong to it
+        use = ks & (np.abs(kb) < 89.0) & (kv <= h - 0.5)[:, None] & (ku <= w - 0.5)[None, :]
+        vi, ui = np.nonzero(use)
+        if vi.size >= 100:
+            model = fit_bearing_samples(ku[ui], kv[vi], kb[vi, ui], cx, cy, w, h, tolerance_deg=tolerance_deg)
+            return measure_on_map(model, bearing_deg, sea)
+    return fit_bearing_model(bearing_deg, sea, cx, cy, tolerance_deg=tolerance_deg)
 
 
 @functools.lru_cache(maxsize=4)
