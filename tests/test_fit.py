@@ -139,3 +139,45 @@ def test_structured_jacobian_equals_plain_forward_mode():
     J0 = np.asarray(jax.jacfwd(plain)(x))
     np.testing.assert_allclose(J, J0, rtol=0, atol=1e-12 * np.abs(J0).max())
     np.testing.assert_array_equal(np.asarray(residuals(x, pr)), np.asarray(plain(x)))
+
+
+def test_horizon_detector_bias_is_fitted_not_paid_for_with_the_height():
+    """A horizon detected 0.25 px below the geometric one (as in haze): fitted as the bias, the
+    height and pitch stay within their σ of the truth; held at zero, the bias moves the height."""
+    scene = make_scene(frames=30, ais_points=150, seed=1)
+    obs = scene.obs
+    obs.h_q[:, 1] += 0.25
+    names = NAMES
+    r = fit_camera(scene.init, obs, names, settings=HONEST)
+    sig = r.sigma()
+    b, sb = r.stats["horizon_bias_px"], r.stats["horizon_bias_sigma_px"]
+    dh = float(r.camera.height_m - scene.truth.height_m)
+    print(f"bias {b:+.3f} ± {sb:.3f} px, height error {dh:+.3f} ± {sig['height']:.3f} m")
+    assert abs(b - 0.25) < 3 * sb and sb < 0.1
+    assert abs(dh) < 3 * sig["height"]
+    assert abs(np.degrees(float(r.camera.pitch_rad - scene.truth.pitch_rad))) < 3 * sig["pitch"]
+    r0 = fit_camera(scene.init, obs, names, settings=Settings(detection_sigma_px=0.3, horizon_bias_sigma_px=0.0))
+    assert "horizon_bias_px" not in r0.stats
+    assert abs(float(r0.camera.height_m - scene.truth.height_m)) > 2 * abs(dh)
+
+
+def test_ais_points_beyond_the_horizon_keep_the_cost_continuous_in_height():
+    """A far AIS point past the horizon distance of a lower camera is seen at the horizon: its
+    residual stays finite and the cost changes smoothly as the height crosses that distance."""
+    import jax.numpy as jnp
+    from seaeye_calib.fit.problem import INVALID_RESIDUAL, make_problem, residual_parts
+    from seaeye_calib.geometry import horizon_distance_m
+    scene = make_scene(frames=6, ais_points=30, seed=2)
+    obs = scene.obs
+    d_h = float(horizon_distance_m(scene.truth))
+    obs.a_range_m[0] = 1.001 * d_h   # beyond the horizon by 0.1 %
+    pr = make_problem(scene.truth, ("height",), obs, settings=Settings(vessel_offset_sigma_m=0.0))
+    costs = []
+    for dh_m in np.linspace(-0.3, 0.3, 13):
+        x = np.zeros(pr.n_unknowns)
+        x[0] = dh_m / float(pr.scales[0])
+        ais = np.asarray(residual_parts(jnp.asarray(x), pr, robust=False)["ais"])
+        assert np.all(np.abs(ais) < INVALID_RESIDUAL)
+        costs.append(float(ais @ ais))
+    steps = np.abs(np.diff(costs))
+    assert steps.max() < 5 * np.median(steps) + 1e-9

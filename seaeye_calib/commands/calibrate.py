@@ -71,6 +71,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--prior-intrinsics-sigma-px", type=float, default=1.0,
                    help="σ of the --prior-intrinsics focal length and principal point (default 1 px)")
     p.add_argument("--horizon-sigma-px", type=float, default=0.3, help="σ of a horizon point of weight 1 (px)")
+    p.add_argument("--horizon-bias-sigma-px", type=float, default=1.0,
+                   help="prior σ of the horizon detector's bias, fitted when there are ≥ 20 AIS points (px; "
+                        "0: assume none). In haze the sea-sky edge is found below the true horizon")
     p.add_argument("--detection-sigma-px", type=float, default=0.5, help="σ of a detected waterline pixel (px)")
     p.add_argument("--vessel-offset-sigma-m", type=float, default=10.0,
                    help="prior σ of each AIS vessel's constant position offset (m; 0: no offsets)")
@@ -132,7 +135,8 @@ def run(args) -> int:
         say(f"note: priors on parameters that are not free are ignored: {', '.join(unknown)}")
         priors = {k: v for k, v in priors.items() if k in args.free}
     settings = Settings(detection_sigma_px=args.detection_sigma_px, cauchy_c=args.robust_scale,
-                        vessel_offset_sigma_m=args.vessel_offset_sigma_m)
+                        vessel_offset_sigma_m=args.vessel_offset_sigma_m,
+                        horizon_bias_sigma_px=args.horizon_bias_sigma_px)
     order = _frame_order(dataset)
 
     def one_fit(horizon_csv, matches_csv, names=None):
@@ -178,6 +182,9 @@ def run(args) -> int:
     say(f"residual scale {st['residual_scale']:.3f}, condition number {st['condition_number']:.3g}; "
         + ", ".join(f"{k}: {v['count']} points, rms {v['rms_px']:.3f} px, {v['outliers']} rejected"
                     for k, v in st.items() if isinstance(v, dict) and v.get("rms_px") is not None))
+    if "horizon_bias_px" in st:
+        say(f"horizon detector bias {st['horizon_bias_px']:+.3f} ± {st['horizon_bias_sigma_px']:.3f} px "
+            "(> 0: the detected horizon lies below the geometric one)")
     for prm in fit["parameters"]:
         print(f"{prm['name']:>10s} = {prm['value']:14.6f} ± {prm['sigma']:.6f} {prm['unit']:<3s} "
               f"(INIT {prm['init']:.6f}, change {prm['change']:+.6f})")

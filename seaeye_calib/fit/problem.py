@@ -9,12 +9,17 @@ typical scale):
   (m), x_v = Δ / 5 m, with a prior σ (``Settings.vessel_offset_sigma_m``). A vessel's GNSS error and
   the AIS reference point's place on its hull hold for minutes, so its ~100 reports over a
   commissioning run share one error; treated as independent they would pull the fit by √100 times
-  their weight (seen: one near boat's +7 m moved the fitted height along the fy·h valley).
+  their weight (seen: one near boat's +7 m moved the fitted height along the fy·h valley);
+* with AIS points, the horizon detector's bias b (px, > 0: the detected horizon lies below the
+  geometric one), x_b = b / 1 px, with a prior σ (``Settings.horizon_bias_sigma_px``). In haze the
+  far sea fades into the sky, so the sea–sky edge is found below the true horizon (0.1–0.2 px on
+  simulated frames). Horizon points alone cannot tell b from the mount pitch; held at 0, b became
+  a pitch error that the AIS points then paid for with the height (−0.7 m, 5σ, on 4 of 5 seeds).
 
 Residuals (every one normalised by its σ, so that an honest model gives χ²/dof ≈ 1):
 
-* horizon point (u, v) of frame i: (δ_dip − depression of the pixel's ray in that frame's level
-  frame) · f / σ_h — the elevation of the ray plus the dip, in pixels (DESIGN §5);
+* horizon point (u, v) of frame i: ((δ_dip − depression of the pixel's ray in that frame's level
+  frame) · f + b) / σ_h — the elevation of the ray plus the dip, in pixels (DESIGN §5);
 * AIS point: W (project(sea point at (s, b) seen with frame i's attitude) − q_detected), W the
   whitening of the 2×2 pixel covariance J_sb diag(σ_s², σ_b²) J_sbᵀ + σ_det² I — the AIS range and
   bearing σ mapped to pixels (a range σ of 8 m is 1.8 px at 350 m, 0.02 px at 3 km);
@@ -48,9 +53,11 @@ SCALES = {"f": 5.0, "fx": 5.0, "fy": 5.0, "cx": 2.0, "cy": 2.0, "k1": 0.01, "k2"
           "roll": 0.05, "yaw": 0.05, "refraction": 0.02}
 FRAME_SCALE_RAD = np.radians(0.1)
 VESSEL_SCALE_M = 5.0
+HORIZON_BIAS_SCALE_PX = 1.0
 FRAME_PRIOR_SIGMA_RAD = np.radians(5.0)
 GAUGE_SIGMA_RAD = np.radians(1e-3)
 INVALID_RESIDUAL = 100.0  # normalised residual of an observation the model cannot project
+HORIZON_CLAMP = 0.9999    # AIS ranges beyond this fraction of the horizon distance are seen at it
 
 
 @dataclass(frozen=True)
@@ -62,6 +69,8 @@ class Settings:
     horizon_points_per_frame: int = 16  # horizon points kept per frame for the fit
     vessel_offset_sigma_m: float = 10.0  # prior σ of each vessel's constant offset; 0: no offsets
     vessel_offset_min_points: int = 5    # a vessel with fewer AIS points gets no offset (its error is white)
+    horizon_bias_sigma_px: float = 1.0   # prior σ of the horizon detector's bias; 0: not fitted
+    horizon_bias_min_ais: int = 20       # fitted only with at least this many AIS points
 
 
 class Problem(eqx.Module):
@@ -88,6 +97,8 @@ class Problem(eqx.Module):
     vessel_sigma_m: jnp.ndarray  # prior σ of the vessel offsets (m)
     n_vessels: int = eqx.field(static=True)
     fit_frames: bool = eqx.field(static=True)
+    horizon_bias_sigma_px: jnp.ndarray   # prior σ of the horizon bias (px)
+    n_bias: int = eqx.field(static=True)  # 1: the horizon bias is an unknown (the last one)
 
     def _replace_obs_empty(self) -> "Problem":
         """This problem without observations (for the prior and gauge residuals alone)."""
@@ -106,14 +117,18 @@ class Problem(eqx.Module):
 
     @property
     def n_unknowns(self) -> int:
-        return self.n_globals + self.n_frame_unknowns + 2 * self.n_vessels
+        return self.n_globals + self.n_frame_unknowns + 2 * self.n_vessels + self.n_bias
 
 
 def make_problem(base: Camera, names, obs: Observations, *, priors: dict | None = None,
                  settings: Settings = Settings(), fit_frames: bool = True,
                  a_weight: np.ndarray | None = None, white_camera: Camera | None = None,
-                 white_attitude: np.ndarray | None = None, cauchy_c: float | None = None) -> Problem:
+                 white_attitude: np.ndarray | None = None, cauchy_c: float | None = None,
+                 horizon_bias: bool = True) -> Problem:
     """Build the Problem. ``priors``: {name: (mean, σ)} in file units.
+
+    ``horizon_bias``: fit the horizon detector's bias, when ``settings`` allow it and there are both
+    horizon points and enough AIS points to tell it from the pitch.
 
     The AIS whitening is computed at ``white_camera`` (default ``base``) and per-frame attitude
     ``white_attitude`` ((F, 2) rad): callers refresh it after a solve, since the pixel σ of a range σ
@@ -128,6 +143,8 @@ def make_problem(base: Camera, names, obs: Observations, *, priors: dict | None 
     att = np.zeros((obs.n_frames, 2)) if white_attitude is None else np.asarray(white_attitude)
     white = ais_whitening(wc, obs, att, settings.detection_sigma_px)
     vessel, n_vessels = vessel_index(obs.a_mmsi, settings)
+    n_bias = int(horizon_bias and settings.horizon_bias_sigma_px > 0 and len(obs.h_frame) > 0
+                 and len(obs.a_frame) >= settings.horizon_bias_min_ais)
     return Problem(base=base, names=names, scales=jnp.array([SCALES[n] for n in names], float),
                    prior_mean=jnp.asarray(pm), prior_sigma=jnp.asarray(ps), n_frames=obs.n_frames,
                    h_frame=jnp.asarray(obs.h_frame, jnp.int32), h_q=jnp.asarray(obs.h_q, float),
@@ -137,7 +154,8 @@ def make_problem(base: Camera, names, obs: Observations, *, priors: dict | None 
                    a_weight=jnp.asarray(np.ones(len(obs.a_frame)) if a_weight is None else a_weight, float),
                    f_scale_px=jnp.asarray(float(base.intrinsics[1])), cauchy_c=jnp.asarray(float(cauchy_c or settings.cauchy_c)),
                    a_vessel=jnp.asarray(vessel, jnp.int32), vessel_sigma_m=jnp.asarray(float(settings.vessel_offset_sigma_m)),
-                   n_vessels=n_vessels, fit_frames=fit_frames)
+                   n_vessels=n_vessels, fit_frames=fit_frames,
+                   horizon_bias_sigma_px=jnp.asarray(float(settings.horizon_bias_sigma_px)), n_bias=n_bias)
 
 
 def vessel_index(mmsi: np.ndarray, settings: Settings) -> tuple[np.ndarray, int]:
@@ -161,7 +179,7 @@ def ais_whitening(cam: Camera, obs: Observations, attitude_rad: np.ndarray, dete
     sr = jnp.asarray(attitude_rad[obs.a_frame, 1])
 
     def q_of(s, b, p, r):
-        return camgeom.range_bearing_to_pixel(cam, s, b, p, r)
+        return _sea_pixel(cam, s, b, p, r)
 
     J = jax.vmap(jax.jacfwd(q_of, argnums=(0, 1)))(jnp.asarray(obs.a_range_m), jnp.asarray(obs.a_bearing_rad), sp, sr)
     J = np.stack([np.asarray(J[0]), np.asarray(J[1])], axis=-1)  # (M, 2, 2): d(u, v)/d(s, b)
@@ -192,6 +210,11 @@ def vessel_offsets_m(problem: Problem, x):
     return x[k:k + 2 * problem.n_vessels].reshape(problem.n_vessels, 2) * VESSEL_SCALE_M
 
 
+def horizon_bias_px(problem: Problem, x):
+    """The horizon detector's bias (px; 0 when not fitted)."""
+    return x[-1] * HORIZON_BIAS_SCALE_PX if problem.n_bias else jnp.zeros(())
+
+
 def _cauchy(r, c):
     """sign(r) c √(log(1 + (r/c)²)): ≈ r for small r, grows only logarithmically for outliers.
 
@@ -208,20 +231,14 @@ def residual_parts(x, problem: Problem, robust: bool = True):
     out = {}
     if problem.h_q.shape[0]:
         p, r = att[problem.h_frame, 0], att[problem.h_frame, 1]
-        e = camgeom.horizon_elevation_residual_rad(cam, problem.h_q, p, r) * problem.f_scale_px / problem.h_sigma_px
+        e = camgeom.horizon_elevation_residual_rad(cam, problem.h_q, p, r) * problem.f_scale_px
+        e = (e + horizon_bias_px(problem, x)) / problem.h_sigma_px
         # a point whose ray became invalid (lens fold) costs as much as a gross outlier: never 0, or
         # the solver would learn to push observations out of the model's valid region
         e = jnp.where(jnp.isfinite(e), e, INVALID_RESIDUAL)
         out["horizon"] = _cauchy(e, problem.cauchy_c) if robust else e
     if problem.a_q.shape[0]:
-        p, r = att[problem.a_frame, 0], att[problem.a_frame, 1]
-        s_m, b_rad = problem.a_range_m, problem.a_bearing_rad
-        if problem.n_vessels:
-            has = problem.a_vessel >= 0
-            off = jnp.where(has[:, None], vessel_offsets_m(problem, x)[jnp.maximum(problem.a_vessel, 0)], 0.0)
-            s_m = s_m + off[:, 0]
-            b_rad = b_rad + off[:, 1] / problem.a_range_m
-        q = camgeom.range_bearing_to_pixel(cam, s_m, b_rad, p, r)
+        q = ais_pixels(x, problem)
         d = jnp.einsum("mij,mj->mi", problem.a_white, q - problem.a_q)
         d = jnp.where(jnp.isfinite(d), d, INVALID_RESIDUAL) * problem.a_weight[:, None]
         if robust:
@@ -240,7 +257,35 @@ def residual_parts(x, problem: Problem, robust: bool = True):
                                          jnp.mean(att, axis=0) / GAUGE_SIGMA_RAD])
     if problem.n_vessels:
         out["vessels"] = vessel_offsets_m(problem, x).reshape(-1) / problem.vessel_sigma_m
+    if problem.n_bias:
+        out["horizon_bias"] = horizon_bias_px(problem, x)[None] / problem.horizon_bias_sigma_px
     return out
+
+
+def ais_pixels(x, problem: Problem):
+    """(M, 2) pixels where the model puts each AIS point (its vessel's offset applied), NaN where
+    it cannot be seen."""
+    cam, att = unpack(problem, x)
+    p, r = att[problem.a_frame, 0], att[problem.a_frame, 1]
+    s_m, b_rad = problem.a_range_m, problem.a_bearing_rad
+    if problem.n_vessels:
+        has = problem.a_vessel >= 0
+        off = jnp.where(has[:, None], vessel_offsets_m(problem, x)[jnp.maximum(problem.a_vessel, 0)], 0.0)
+        s_m = s_m + off[:, 0]
+        b_rad = b_rad + off[:, 1] / problem.a_range_m
+    return _sea_pixel(cam, s_m, b_rad, p, r)
+
+
+def _sea_pixel(cam: Camera, s_m, b_rad, p, r):
+    """``range_bearing_to_pixel`` with ranges beyond the horizon seen at it.
+
+    A sea point beyond the horizon has no pixel, and an invalid residual is a constant: the cost
+    then steps as the height moves a far point across the horizon distance, and LM sat on that
+    step (seen: the same height to 1e-7 m from any start, 0.6 m off). Such a point's hull is seen
+    at the horizon: clamped there, its residual is continuous in every unknown.
+    """
+    s_m = jnp.minimum(s_m, HORIZON_CLAMP * camgeom.horizon_distance_m(cam))
+    return camgeom.range_bearing_to_pixel(cam, s_m, b_rad, p, r)
 
 
 def _obs_parts(x, problem: Problem):
@@ -250,14 +295,15 @@ def _obs_parts(x, problem: Problem):
 
 def _other_parts(x, problem: Problem):
     parts = residual_parts(x, problem._replace_obs_empty())
-    return jnp.concatenate([parts[k] for k in ("prior", "frames", "vessels") if k in parts])
+    return jnp.concatenate([parts[k] for k in ("prior", "frames", "vessels", "horizon_bias") if k in parts])
 
 
 @jax.custom_jvp
 def residuals(x, problem: Problem):
     """All normalised, robustified residuals as one vector (the function LM minimises).
 
-    Order: horizon, AIS (u, v per point), priors, frame attitude priors and gauge, vessel offsets.
+    Order: horizon, AIS (u, v per point), priors, frame attitude priors and gauge, vessel offsets,
+    horizon bias.
     """
     return jnp.concatenate([_obs_parts(x, problem), _other_parts(x, problem)])
 
@@ -280,10 +326,10 @@ def _residuals_jvp(primals, tangents):
     y = residuals(x, problem)
     g_n, f_n, v_n = problem.n_globals, problem.n_frame_unknowns, 2 * problem.n_vessels
     _, dy_other = jax.jvp(lambda xx: _other_parts(xx, problem), (x,), (t,))
-    g, a, o = x[:g_n], x[g_n:g_n + f_n], x[g_n + f_n:]
+    g, a, o, b = x[:g_n], x[g_n:g_n + f_n], x[g_n + f_n:g_n + f_n + v_n], x[g_n + f_n + v_n:]
 
-    def f_obs(gg, aa, oo):
-        return _obs_parts(jnp.concatenate([gg, aa, oo]), problem)
+    def f_obs(gg, aa, oo, bb=b):
+        return _obs_parts(jnp.concatenate([gg, aa, oo, bb]), problem)
 
     n_obs = y.shape[0] - dy_other.shape[0]
     J_g = jax.jacfwd(f_obs, argnums=0)(g, a, o) if g_n else jnp.zeros((n_obs, 0))
@@ -305,7 +351,10 @@ def _residuals_jvp(primals, tangents):
         _, col_c = jax.jvp(lambda oo: f_obs(g, a, oo), (o,), (ones_c,))
         n_h = problem.h_q.shape[0]
         vessel_of = jnp.concatenate([jnp.zeros(n_h, jnp.int32), jnp.repeat(jnp.maximum(problem.a_vessel, 0), 2)])
-        t_o = t[g_n + f_n:].reshape(problem.n_vessels, 2)
+        t_o = t[g_n + f_n:g_n + f_n + v_n].reshape(problem.n_vessels, 2)
         in_ais = jnp.arange(n_obs) >= n_h
         dy_obs = dy_obs + jnp.where(in_ais, col_s * t_o[vessel_of, 0] + col_c * t_o[vessel_of, 1], 0.0)
+    if problem.n_bias:   # one column (horizon residuals only)
+        _, col_b = jax.jvp(lambda bb: f_obs(g, a, o, bb), (b,), (jnp.ones(1),))
+        dy_obs = dy_obs + col_b * t[-1]
     return y, jnp.concatenate([dy_obs, dy_other])

@@ -27,8 +27,8 @@ import optimistix as optx
 
 from seaeye_calib.errors import RefusedError
 from seaeye_calib.fit.observations import Observations
-from seaeye_calib.fit.problem import (FRAME_SCALE_RAD, Problem, Settings, make_problem, residual_parts, residuals,
-                                      unpack)
+from seaeye_calib.fit.problem import (FRAME_SCALE_RAD, HORIZON_BIAS_SCALE_PX, Problem, Settings, ais_pixels,
+                                      horizon_bias_px, make_problem, residual_parts, residuals, unpack)
 from seaeye_calib.geometry.camera import Camera
 from seaeye_calib.geometry.parameters import UNITS, get_params
 
@@ -168,8 +168,9 @@ def fit_camera(init: Camera, obs: Observations, names, *, priors: dict | None = 
         x0[:len(stage_names)] = (np.asarray(get_params(cam, stage_names)) - p_init) / np.asarray(prob.scales)
         if fit_frames:
             x0[len(stage_names):len(stage_names) + prob.n_frame_unknowns] = (att / FRAME_SCALE_RAD).reshape(-1)
-        if x is not None and prob.n_vessels:  # the vessels' offsets carry over between stages
-            x0[-2 * prob.n_vessels:] = np.asarray(x)[-2 * prob.n_vessels:]
+        n_tail = prob.n_unknowns - len(stage_names) - prob.n_frame_unknowns
+        if x is not None and n_tail:  # the vessels' offsets and the horizon bias carry over between stages
+            x0[-n_tail:] = np.asarray(x)[-n_tail:]
         x, res, n = _lm_solve_jit(prob, jnp.asarray(x0), max_steps)
         if not np.all(np.isfinite(np.asarray(x))):
             raise RefusedError("the fit diverged (non-finite parameters); check INIT and the observations")
@@ -253,9 +254,7 @@ def _finish(prob: Problem, x, obs: Observations, steps) -> FitResult:
         stats["horizon"] = {"count": int(len(e)), "rms_px": float(np.sqrt(np.mean(hor_px[~out] ** 2))) if (~out).any() else None,
                             "median_abs_px": float(np.median(np.abs(hor_px))), "outliers": int(out.sum())}
     if "ais" in parts:
-        from seaeye_calib.geometry import camera as camgeom
-        q = np.asarray(camgeom.range_bearing_to_pixel(cam, prob.a_range_m, prob.a_bearing_rad,
-                                                      att[obs.a_frame, 0], att[obs.a_frame, 1]))
+        q = np.asarray(ais_pixels(x, prob))
         ais_px = q - obs.a_q
         d = parts["ais"].reshape(-1, 2)
         norm = np.linalg.norm(d, axis=1)
@@ -264,6 +263,9 @@ def _finish(prob: Problem, x, obs: Observations, steps) -> FitResult:
         stats["ais"] = {"count": int(len(norm)), "outliers": int(ais_out.sum()),
                         "rms_px": float(np.sqrt(np.mean(np.sum(ais_px[good] ** 2, axis=1)))) if good.any() else None,
                         "rms_normalised": float(np.sqrt(np.mean(norm[good] ** 2))) if good.any() else None}
+    if prob.n_bias:
+        stats["horizon_bias_px"] = float(horizon_bias_px(prob, x))
+        stats["horizon_bias_sigma_px"] = float(np.sqrt(JtJ_inv[-1, -1] * s2) * HORIZON_BIAS_SCALE_PX)
     stats.update({"chi2": chi2, "dof": int(dof), "residual_scale": float(np.sqrt(s2)),
                   "n_residuals": int(n_res), "n_unknowns": int(n_unk), "condition_number": cond})
     return FitResult(camera=cam, names=prob.names, covariance=cov_g, attitude_rad=att, attitude_sigma_rad=att_sig,
@@ -279,4 +281,6 @@ def _unknown_name(prob: Problem, i: int) -> str:
     if j < prob.n_frame_unknowns:
         return f"frame {j // 2} ship {'pitch' if j % 2 == 0 else 'roll'}"
     j -= prob.n_frame_unknowns
+    if j >= 2 * prob.n_vessels:
+        return "horizon detector bias [px]"
     return f"vessel {j // 2} offset {'along' if j % 2 == 0 else 'across'} the line of sight"
