@@ -1,8 +1,11 @@
 """The detector runner: per-frame time by stage at 1920×1080, and memory over a 10 000-frame video.
 
 Stages (estimate/runner.py): horizon (+ this frame's attitude fit), detector (classical), waterline,
-ranging. Goal: everything but the detector < 10 ms per 1080p frame. Frames are simulated fullhd
-frames rendered in memory (the truth camera is the runner's camera); the first frames warm up JIT.
+ranging. Goal: everything but the detector < 10 ms per 1080p frame. Frames are 8 simulated fullhd
+frames rendered in memory (the truth camera is the runner's camera), processed in turn for a whole
+number of horizon-tracking cycles (``RunnerSettings.horizon_track_frames`` tracked frames and one
+full detection: the mean includes the full detections at their share); the first frames warm up
+JIT. The horizon's peer is the same runner with a full detection on every frame.
 
 Memory: a synthetic video (a few simulated 352×288 frames cycled, written with OpenCV's MJPG
 writer in the benchmark) of ``SEAEYE_BENCH_VIDEO_FRAMES`` (default 10 000) frames streamed through
@@ -36,29 +39,39 @@ def _frames(preset, n, seed):
 
 
 def _stage_rows():
-    from seaeye_calib.estimate.runner import Runner
+    from seaeye_calib.camera_file import CameraFile
+    from seaeye_calib.estimate.runner import Runner, RunnerSettings
     from seaeye_calib.vision.detector_classical import ClassicalDetector
 
-    from seaeye_calib.camera_file import CameraFile
     frames, sc = _frames("fullhd", 8, 3)
     cf = CameraFile(sc.camera)
-    runner = Runner(cf, ClassicalDetector())
-    for img in frames[:3]:  # JIT and caches
-        runner.process(img)
-    runner.timings.__init__()
-    n_det = 0
-    t0 = time.perf_counter()
-    for _ in range(2):
-        for img in frames:
-            n_det += len(runner.process(img).records)
-    wall = (time.perf_counter() - t0) / runner.timings.frames
-    ms = runner.timings.per_frame_ms()
+
+    def timed(settings, n_frames):
+        runner = Runner(cf, ClassicalDetector(), settings)
+        for img in frames[:3]:  # JIT and caches
+            runner.process(img)
+        runner.timings.__init__()
+        n_det = 0
+        t0 = time.perf_counter()
+        for k in range(n_frames):  # the frames in turn, again and again
+            n_det += len(runner.process(frames[k % len(frames)]).records)
+        wall = (time.perf_counter() - t0) / runner.timings.frames
+        return runner.timings.per_frame_ms(), wall, n_det / runner.timings.frames
+
+    st = RunnerSettings()
+    # a whole number of tracking cycles (tracked frames + the full detection after them), so that
+    # the per-frame mean includes the periodic full detections at their real share
+    cycle = max(st.horizon_track_frames, 0) + 1
+    ms, wall, per = timed(st, cycle * max(1, -(-32 // cycle)))
+    ms_full, _, _ = timed(RunnerSettings(horizon_track_frames=0), 16)  # every frame a full detection
     rest = ms["horizon"] + ms["waterline"] + ms["ranging"]
     rows = [{"figure": f"1080p per frame: {k}", "value": v, "unit": "ms", "goal": None, "ok": None}
             for k, v in ms.items()]
+    rows[0].update(peer="full detection every frame", peer_value=ms_full["horizon"],
+                   ratio=ms_full["horizon"] / ms["horizon"])
     rows.append({"figure": "1080p per frame: all but the detector", "value": rest, "unit": "ms",
                  "goal": "< 10 ms", "ok": rest < 10.0})
-    rows.append({"figure": f"1080p frame, whole runner ({n_det / runner.timings.frames:.1f} targets/frame)",
+    rows.append({"figure": f"1080p frame, whole runner ({per:.1f} targets/frame)",
                  "value": 1000 * wall, "unit": "ms", "goal": None, "ok": None})
     return rows
 

@@ -96,3 +96,52 @@ def test_sim_datasets_through_the_command(preset, tmp_path, request):
     _report(request, f"{preset} seeds 1-3 (datasets)", r)
     assert fog > 0 and fog_rows == 0 and wrong == 0 and missing <= 1
     assert r["median"] <= 0.3 and r["p95"] <= 1.0
+
+
+@pytest.mark.parametrize("preset,seed,n", [("thesis-sd", 3, 6), ("fullhd", 3, 4)])
+def test_tracking_agrees_with_full_detection(preset, seed, n, request):
+    """``track_horizon`` (the runner's fast path: the previous frame's horizon as the guide, the
+    fine stage only) against ``detect_horizon`` on consecutive simulated frames with ship motion:
+    the same points to a few hundredths of a pixel, at least as accurate against the truth, and a
+    jump beyond the tracking band (a prior far from this frame's horizon) is refused, not followed."""
+    from seaeye_calib.vision.horizon import track_horizon
+    frames = list(_in_memory(preset, seed, n))
+    full = [detect_horizon(img) for img, _, _ in frames]
+    assert all(r.found for r in full)
+    d_pts, e_track, e_full, n_tracked = [], [], [], 0
+    for i in range(1, n):
+        img, hv, _ = frames[i]
+        t = track_horizon(img, full[i - 1])
+        if t is None:
+            continue
+        n_tracked += 1
+        assert t.found and t.features["tracked"]
+        f = full[i]
+        common, it, jf = np.intersect1d(t.points[:, 0], f.points[:, 0], return_indices=True)
+        assert len(common) >= 0.8 * len(f.points)
+        d_pts.append(np.abs(t.points[it, 1] - f.points[jf, 1]))
+        truth = lambda u: np.interp(u, np.arange(len(hv)), hv)
+        e_track.append(np.abs(t.points[:, 1] - truth(t.points[:, 0])))
+        e_full.append(np.abs(f.points[:, 1] - truth(f.points[:, 0])))
+        # tracking again from its own result (as the runner does) stays on the same edge
+        t2 = track_horizon(img, t)
+        uu = np.linspace(0, len(hv) - 1, 64)
+        assert t2 is not None and np.median(np.abs(t2.curve(uu) - t.curve(uu))) < 0.05
+    assert n_tracked >= n - 2
+    d = np.concatenate(d_pts)
+    med_t, med_f = float(np.median(np.concatenate(e_track))), float(np.median(np.concatenate(e_full)))
+    capman = request.config.pluginmanager.getplugin("capturemanager")
+    with capman.global_and_fixture_disabled():
+        print(f"\ntracking vs full ({preset}): {n_tracked}/{n - 1} tracked, median |Δv| {np.median(d):.4f} px, "
+              f"p95 {np.percentile(d, 95):.4f} px; vs truth: tracked {med_t:.3f} px, full {med_f:.3f} px")
+    assert np.median(d) < 0.02 and np.percentile(d, 95) < 0.1
+    assert med_t <= med_f + 0.01
+    # a prior 40–80 px off (a cut, lost frames): the horizon is outside the tracking band and the
+    # edges inside it (waves, hulls, sky) are refused, not followed
+    img, _, _ = frames[-1]
+    p = full[-1]
+    c = p.curve
+    for off in (-60.0, -40.0, 40.0, 60.0, 80.0):
+        shifted = type(c)(np.r_[c.coeffs[:-1], c.coeffs[-1] + off], c.u0, c.half_width)
+        far = type(p)(True, "", p.confidence, p.points, p.weights, p.sigma_px, shifted, p.polarity, dict(p.features))
+        assert track_horizon(img, far) is None, off

@@ -170,3 +170,29 @@ def test_acceptance_simulated_hulls(sim_base, preset, frames, seed, boxes_from):
     msg = _summary(f"{preset} seed {seed}, {boxes_from} boxes", errs, n, n_fb)
     print("\n" + msg)
     assert np.median(np.abs(errs)) <= 0.3, msg
+
+
+def test_batch_equals_one_by_one(sim_base):
+    """``refine_waterlines`` (all boxes of a frame at once, as the runner calls it) against
+    ``refine_waterline`` box by box on simulated frames with the classical detector's boxes and the
+    truth boxes: the same method for (nearly) every box and the same v to float32 rounding of the
+    edge fits (a marginal fit may flip between an edge and the fallback)."""
+    from seaeye_calib.vision.waterline import refine_waterlines
+    ds = cached_dataset(sim_base, "thesis-sd", 8, 11)
+    det = ClassicalDetector()
+    same, n, dv = 0, 0, []
+    for img, scene, f in frames_of(ds):
+        boxes = [d.box for d in det.detect(img, scene)] + [t["box"] for t in f["targets"] if t["box"]]
+        boxes += [(-30.0, 100.0, -5.0, 130.0), (5, 5, 5, 9)]  # fallbacks mixed in
+        batch = refine_waterlines(img, boxes, horizon_v=scene.horizon_v)
+        for b, wb in zip(boxes, batch):
+            w1 = refine_waterline(img, b, horizon_v=scene.horizon_v)
+            n += 1
+            same += w1.method == wb.method
+            if w1.found and wb.found:
+                dv.append(abs(w1.v - wb.v))
+            elif not w1.found and not wb.found:
+                assert (w1.u, w1.v) == (wb.u, wb.v)
+    assert n >= 20 and same >= 0.95 * n, (same, n)
+    assert np.median(dv) < 1e-4 and np.max(dv) < 0.01, (np.median(dv), np.max(dv))
+    assert refine_waterlines(img, []) == []

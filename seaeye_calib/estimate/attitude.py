@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from seaeye_calib.geometry import camera as camgeom
+from seaeye_calib.geometry import lens
 from seaeye_calib.geometry.camera import Camera
 
 N_POINTS = 128  # horizon points per frame after padding (the detector samples 64 columns)
@@ -34,24 +35,35 @@ def _focal_px(cam: Camera):
 @jax.jit
 def _solve(cam: Camera, q_px, w, theta0, phi0):
     f = _focal_px(cam)
+    # the lens part does not depend on the attitude: unproject once, iterate on the rotation only
+    # (the same maths as ``camera.horizon_elevation_residual_rad``, which redoes both per call)
+    x, y = lens.unproject_xy(q_px[:, 0], q_px[:, 1], cam.lensmodel, cam.intrinsics)
+    dip = camgeom.dip_rad(cam)
 
-    def res(x):
-        return camgeom.horizon_elevation_residual_rad(cam, q_px, x[0], x[1]) * f
+    def res(t):
+        R = camgeom.R_level_cam(cam, t[0], t[1])
+        lx = R[0, 0] * x + R[0, 1] * y + R[0, 2]
+        ly = R[1, 0] * x + R[1, 1] * y + R[1, 2]
+        lz = R[2, 0] * x + R[2, 1] * y + R[2, 2]
+        return (dip - jnp.arctan2(lz, jnp.sqrt(lx * lx + ly * ly))) * f
 
-    x = jnp.stack([theta0, phi0])
+    def lin(t):  # residuals and their Jacobian (N, 2), zero at the padding
+        r, J = res(t), jax.jacfwd(res)(t)
+        return jnp.where(w > 0, r, 0.0), jnp.where((w > 0)[:, None], J, 0.0)
+
+    t = jnp.stack([theta0, phi0])
     for _ in range(4):
-        r = jnp.where(w > 0, res(x), 0.0)
-        J = jnp.where((w > 0)[:, None], jax.jacfwd(res)(x), 0.0)
+        r, J = lin(t)
         A = J.T @ (w[:, None] * J) + 1e-12 * jnp.eye(2)
-        x = x - jnp.linalg.solve(A, J.T @ (w * r))
-    r = jnp.where(w > 0, res(x), 0.0)
-    J = jnp.where((w > 0)[:, None], jax.jacfwd(res)(x), 0.0)
+        t = t - jnp.linalg.solve(A, J.T @ (w * r))
+    r, J = lin(t)
     A = J.T @ (w[:, None] * J) + 1e-12 * jnp.eye(2)
     n = jnp.sum(w > 0)
     s2 = jnp.sum(w * r * r) / jnp.maximum(n - 2, 1)
     cov = jnp.linalg.inv(A) * jnp.maximum(s2, 1.0)
     rms = jnp.sqrt(jnp.sum(w * r * r) / jnp.maximum(jnp.sum(w), 1e-30))
-    return x, cov, rms
+    # one (4, 2) array (one transfer back): [pitch, roll], cov (2 rows), [rms, rms]
+    return jnp.concatenate([t[None], cov, jnp.stack([rms, rms])[None]])
 
 
 def attitude_from_horizon(cam: Camera, q_px, sigma_px, *, pitch0_rad=0.0, roll0_rad=0.0):
@@ -79,7 +91,6 @@ def attitude_from_horizon(cam: Camera, q_px, sigma_px, *, pitch0_rad=0.0, roll0_
     pad = N_POINTS - len(q)
     w = np.concatenate([1.0 / np.maximum(s, 1e-3) ** 2, np.zeros(pad)])
     q = np.concatenate([q, np.repeat(q[:1], pad, 0)])
-    x, cov, rms = _solve(cam, jnp.asarray(q), jnp.asarray(w), jnp.asarray(float(pitch0_rad)),
-                         jnp.asarray(float(roll0_rad)))
-    x = np.asarray(x)
-    return float(x[0]), float(x[1]), np.asarray(cov), float(rms)
+    # numpy arguments: the jitted function converts them faster than jnp.asarray would
+    out = np.asarray(_solve(cam, q, w, np.float64(pitch0_rad), np.float64(roll0_rad)))
+    return float(out[0, 0]), float(out[0, 1]), out[1:3].copy(), float(out[3, 0])

@@ -48,15 +48,19 @@ def _s_b(cam, u, v, pitch, roll):
 
 @functools.partial(jax.jit, static_argnames=("names",))
 def _range_points(cam: Camera, u, v, sig_u, sig_v, pitch, roll, att_cov, names, p_cov):
-    s, b = _s_b(cam, u, v, pitch, roll)
-    near, _ = _s_b(cam, u, v + 0.5, pitch, roll)
-    far, _ = _s_b(cam, u, v - 0.5, pitch, roll)
+    n = u.shape[0]
+    # the footprint's edges v ± ½ in one evaluation (one set of XLA ops for both)
+    edge, _ = _s_b(cam, jnp.concatenate([u, u]), jnp.concatenate([v + 0.5, v - 0.5]), pitch, roll)
+    near, far = edge[:n], edge[n:]
 
-    # derivatives by (u, v, θ, φ): one forward pass per input, all points at once
+    # the value and its derivatives by (u, v, θ, φ): one forward pass per input, all points at
+    # once, the value computed once (not again per input)
     def by_x(x):
         return _s_b(cam, u + x[0], v + x[1], pitch + x[2], roll + x[3])
 
-    js, jb = jax.jacfwd(by_x)(jnp.zeros(4))  # (N, 4)
+    z = jnp.zeros(4)
+    (s, b), (js, jb) = jax.vmap(lambda t: jax.jvp(by_x, (z,), (t,)), out_axes=(None, 0))(jnp.eye(4))
+    js, jb = js.T, jb.T  # (N, 4)
     var_pix_s = (js[:, 0] * sig_u) ** 2 + (js[:, 1] * sig_v) ** 2
     var_pix_b = (jb[:, 0] * sig_u) ** 2 + (jb[:, 1] * sig_v) ** 2
     var_att_s = jnp.einsum("ni,ij,nj->n", js[:, 2:], att_cov, js[:, 2:])
@@ -73,9 +77,9 @@ def _range_points(cam: Camera, u, v, sig_u, sig_v, pitch, roll, att_cov, names, 
         var_b = var_b + jnp.einsum("ni,ij,nj->n", pb, p_cov, pb)
     ok = jnp.isfinite(s)
     nan = jnp.nan
-    return (jnp.where(ok, s, nan), jnp.where(ok, near, nan), jnp.where(ok, far, nan),
-            jnp.where(ok, jnp.sqrt(jnp.maximum(var_s, 0.0)), nan), b, jnp.sqrt(jnp.maximum(var_b, 0.0)))
-
+    # one (6, N) array: one transfer back to numpy instead of six
+    return jnp.stack([jnp.where(ok, s, nan), jnp.where(ok, near, nan), jnp.where(ok, far, nan),
+                      jnp.where(ok, jnp.sqrt(jnp.maximum(var_s, 0.0)), nan), b, jnp.sqrt(jnp.maximum(var_b, 0.0))])
 
 
 def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, pitch_rad=0.0, roll_rad=0.0,
@@ -96,17 +100,29 @@ def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, pitch_rad
     n = len(u)
     m = padded_length(n, 8)
 
+    # numpy arguments throughout: the jitted function takes them as they are, while building JAX
+    # arrays here first (jnp.asarray, jnp.zeros) costs more than the whole computation
     def pad(a, fill):
-        a = np.broadcast_to(np.asarray(a, float), (n,))
-        return jnp.asarray(np.concatenate([a, np.full(m - n, fill)]))
+        out = np.full(m, fill)
+        out[:n] = np.broadcast_to(np.asarray(a, float), (n,))
+        return out
 
-    names, p_cov = (), jnp.zeros((0, 0))
+    names, p_cov = (), _NO_COV
     if covariance is not None:
         names = tuple(covariance["parameters"])
-        check_names(list(names), cam.lensmodel)
-        p_cov = jnp.asarray(covariance["matrix"], float)
-    att = jnp.zeros((2, 2)) if attitude_cov is None else jnp.asarray(attitude_cov, float)
+        _check_names(names, cam.lensmodel)
+        p_cov = np.asarray(covariance["matrix"], float)
+    att = _NO_ATT if attitude_cov is None else np.asarray(attitude_cov, float)
     out = _range_points(cam, pad(u, 0.0), pad(v, cam.imagersize[1] - 1.0), pad(sigma_u_px, 0.0),
-                        pad(sigma_v_px, 0.0), jnp.asarray(float(pitch_rad)), jnp.asarray(float(roll_rad)),
-                        att, names, p_cov)
-    return Ranged(*(np.asarray(a)[:n] for a in out))
+                        pad(sigma_v_px, 0.0), np.float64(pitch_rad), np.float64(roll_rad), att, names, p_cov)
+    return Ranged(*np.asarray(out)[:, :n])
+
+
+_NO_COV = np.zeros((0, 0))
+_NO_ATT = np.zeros((2, 2))
+
+
+@functools.lru_cache(maxsize=32)
+def _check_names(names: tuple, lensmodel: str) -> None:
+    """``check_names``, once per (names, lens model): it raises or returns None."""
+    check_names(list(names), lensmodel)

@@ -34,12 +34,18 @@ class RunnerSettings:
     """horizon_correction: fit each frame's pitch/roll to its horizon (else the nominal mount).
     sigma_u_px: 1-σ of the waterline column (the hull's middle is not exactly the AIS reference).
     max_attitude_deg: a fitted |pitch| or |roll| beyond this is treated as a wrong horizon.
-    max_horizon_rms_px: a horizon fitting the camera's dip cone worse than this is not used."""
+    max_horizon_rms_px: a horizon fitting the camera's dip cone worse than this is not used.
+    horizon_track_frames: with the built-in horizon detector, a frame after a good horizon is first
+        tracked from it (vision.horizon.track_horizon: the fine stage only, ~5× faster); after this
+        many tracked frames in a row the next frame gets the full detection again (which also
+        re-measures the rival edges and the sea texture above that tracking carries over).
+        0: never track."""
 
     horizon_correction: bool = True
     sigma_u_px: float = 0.5
     max_attitude_deg: float = 20.0
     max_horizon_rms_px: float = 2.0
+    horizon_track_frames: int = 25
 
 
 @dataclass
@@ -80,8 +86,10 @@ def _default_waterline():
 class Runner:
     """One camera, one detector, the state carried from frame to frame (last attitude, last horizon).
 
-    The state only speeds up and stabilises the next frame (the horizon search band, the attitude
-    used when a frame has no horizon); it never changes a frame's detections.
+    The state only speeds up and stabilises the next frame (the horizon search band and tracking,
+    the attitude used when a frame has no horizon); it never changes a frame's detections. A
+    tracked horizon (``vision.horizon.track_horizon``) agrees with a full detection's to a few
+    thousandths of a pixel; anything tracking cannot vouch for gets the full detection.
     """
 
     def __init__(self, camera_file: CameraFile, detector: Detector, settings: RunnerSettings | None = None,
@@ -90,10 +98,19 @@ class Runner:
         self.cam = camera_file.camera
         self.detector = detector
         self.settings = settings or RunnerSettings()
+        # the built-in stages have batched / tracking forms the runner uses; injected ones (tests'
+        # oracles, other detectors) are called one box / one full detection at a time
+        self._batch_waterline = None
+        if refine_waterline is None:
+            from seaeye_calib.vision.waterline import refine_waterlines
+            self._batch_waterline = refine_waterlines
         self.refine_waterline = refine_waterline or _default_waterline()
+        self._track = None
         if detect_horizon is None:
-            from seaeye_calib.vision.horizon import detect_horizon
+            from seaeye_calib.vision.horizon import detect_horizon, track_horizon
+            self._track = track_horizon
         self.detect_horizon = detect_horizon
+        self._n_tracked = 0  # frames tracked in a row
         self.timings = Timings()
         self._last = None  # (pitch, roll, cov) of the last frame with a good horizon
         self._prior = None  # last found HorizonResult (narrows the next search)
@@ -105,7 +122,12 @@ class Runner:
         if not s.horizon_correction:
             return None, "nominal", 0.0, 0.0, None
         t0 = time.perf_counter()
-        res = self.detect_horizon(image, camera=self.cam, prior=self._prior)
+        res = None
+        if self._track is not None and self._prior is not None and self._n_tracked < s.horizon_track_frames:
+            res = self._track(image, self._prior)
+        self._n_tracked = self._n_tracked + 1 if res is not None else 0
+        if res is None:
+            res = self.detect_horizon(image, camera=self.cam, prior=self._prior)
         att = None
         if res.found and len(res.points) >= 3:
             p0, r0 = (self._last[0], self._last[1]) if self._last else (0.0, 0.0)
@@ -151,7 +173,10 @@ class Runner:
         t0 = time.perf_counter()
         dets: list[Detection] = list(self.detector.detect(image, scene))
         t1 = time.perf_counter()
-        wls = [self.refine_waterline(image, d.box, horizon_v=scene.horizon_v, scene=scene) for d in dets]
+        if self._batch_waterline is not None:
+            wls = self._batch_waterline(image, [d.box for d in dets], horizon_v=scene.horizon_v, scene=scene)
+        else:
+            wls = [self.refine_waterline(image, d.box, horizon_v=scene.horizon_v, scene=scene) for d in dets]
         t2 = time.perf_counter()
         records = []
         if dets:

@@ -31,7 +31,7 @@ def _range_scale(cam: Camera, u, v, pitch, roll):
     rad_per_row = jnp.abs(d_hi - d_lo)
     ok = jnp.isfinite(s)
     ppm = jnp.cos(d) ** 2 / (s * rad_per_row)
-    return jnp.where(ok, s, jnp.nan), jnp.where(ok, ppm, jnp.nan)
+    return jnp.stack([jnp.where(ok, s, jnp.nan), jnp.where(ok, ppm, jnp.nan)])
 
 
 
@@ -44,9 +44,10 @@ def range_and_scale(cam: Camera, u, v, pitch_rad=0.0, roll_rad=0.0):
     uu = np.zeros(m)
     vv = np.full(m, float(cam.imagersize[1] - 1))
     uu[:n], vv[:n] = u.ravel(), v.ravel()
-    s, ppm = _range_scale(cam, jnp.asarray(uu), jnp.asarray(vv), jnp.asarray(float(pitch_rad)),
-                          jnp.asarray(float(roll_rad)))
-    return np.asarray(s)[:n].reshape(shape), np.asarray(ppm)[:n].reshape(shape)
+    # numpy arguments and one (2, m) result: a detector calls this per candidate, and building
+    # JAX arrays around the call costs more than the call
+    out = np.asarray(_range_scale(cam, uu, vv, np.float64(pitch_rad), np.float64(roll_rad)))
+    return out[0, :n].reshape(shape), out[1, :n].reshape(shape)
 
 
 def horizon_rows(cam: Camera, pitch_rad=0.0, roll_rad=0.0) -> np.ndarray:

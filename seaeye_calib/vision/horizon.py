@@ -34,6 +34,9 @@ The maths and the stages (docs/horizon.md):
 With ``camera`` (a ``geometry.Camera``), the search is limited to the band where that camera's
 horizon can be for |ship pitch| ≤ ``settings.max_ship_pitch_deg`` and |ship roll| ≤
 ``settings.max_ship_roll_deg``. ``prior`` (the previous frame's result) narrows it further.
+
+``track_horizon(image, prior)`` (video): the fine stage alone, guided by the previous frame's
+horizon, or None when it cannot vouch for the result (then ``detect_horizon``).
 """
 
 from __future__ import annotations
@@ -46,7 +49,7 @@ import numpy as np
 
 from seaeye_calib.vision.horizon_coarse import Candidate, CoarseImage, find_candidates, sea_texture_above
 from seaeye_calib.vision.horizon_curve import PolyCurve, fit_poly, fit_poly_auto, fit_poly_batch, masked_median, median
-from seaeye_calib.vision.horizon_fine import fit_edges, initial_offsets, sample_strips, take_blocks
+from seaeye_calib.vision.horizon_fine import fit_edges, initial_offsets, sample_strips, take_blocks, topmost_offsets
 
 
 @dataclass(frozen=True)
@@ -599,6 +602,13 @@ def detect_horizon(image: np.ndarray, *, camera=None, prior: HorizonResult | Non
         conf *= tex_ok
     ft["quality"] = q
     ft["sea_texture_above"] = float(tex_ratio) if np.isfinite(tex_ratio) else None
+    # what ``track_horizon`` carries to the next frames: the share of the confidence that came from
+    # the rivals and the texture above (it does not measure them); none when the screening could
+    # not vouch for the edge
+    if screened_ok:
+        ft["track_factor"] = _ramp(margin, 0.0, 0.35) * tex_ok
+        # and the edge it is: a tracked edge must stay like it (a jump to another edge is refused)
+        ft["track_ref"] = dict(step=f.feats["step"], snr=f.feats["snr"], quality=_quality(f, settings))
     # hard gates, with the reason a person can act on
     reason = ""
     if ft["snr"] < settings.min_snr:
@@ -622,6 +632,117 @@ def detect_horizon(image: np.ndarray, *, camera=None, prior: HorizonResult | Non
     sig = np.maximum(f.sig[inl], 1e-3)
     wts = np.minimum(1.0, (settings.sigma_ref_px / sig) ** 2)
     return HorizonResult(True, "", conf, pts, wts, sig, f.curve, c.polarity, ft, time.perf_counter() - t0)
+
+
+def track_horizon(image: np.ndarray, prior: HorizonResult, *, settings: HorizonSettings | None = None
+                  ) -> HorizonResult | None:
+    """The horizon of a video frame near the previous frame's, or None when that cannot be vouched
+    for (the caller then runs ``detect_horizon``).
+
+    SYNOPSIS
+        res = track_horizon(image, prior) or detect_horizon(image, camera=cam, prior=prior)
+
+    The previous frame's horizon moves between frames by the change of ship attitude: nearly a
+    shift and a tilt of the same curve. So, instead of the coarse search and the screening:
+
+    1. **Where is it now.** At 24 full-resolution columns, the strip within ±``prior_band_px`` of the
+       prior curve, binned by the offset d from the curve, smoothed (σ 0.8 px); per column the
+       *topmost* gradient peak of the prior's polarity at least half as strong as the strip's
+       strongest (the horizon is the top of the sea: a foam line or a hull below may be stronger),
+       sub-pixel by a parabola; a robust straight line d(u) through those offsets (Tukey).
+       The guide is the prior curve plus that line.
+    2. **Fine stage**, exactly as ``detect_horizon``'s final one (``_fine_stage`` with the prior's
+       edge blur): 64 columns in a narrow band around the guide, the robust polynomial by BIC.
+    3. **Checks.** The hard gates of ``detect_horizon`` and its "horizon-like" thresholds (coverage
+       ≥ 0.7, span ≥ 0.75), the curve within 2 px of the guide (median), the confidence
+       ``quality × track_factor`` ≥ ``min_confidence``, where ``track_factor`` (the margin over
+       rival edges and the sea-texture check) is carried from the last full detection: this path
+       measures neither; and the same edge as that detection's (``track_ref``): signed contrast
+       within a factor 2, contrast/noise ≥ ½, quality ≥ 0.8 of it — a prior that has slipped onto
+       a wave or foam edge, or a horizon fading into fog, is left to ``detect_horizon``. Any
+       failure returns None.
+
+    ARGUMENTS
+        image: as for ``detect_horizon``; prior: a found ``HorizonResult`` of the previous frame
+        of the same camera that carries ``features["track_factor"]`` (one from ``detect_horizon``
+        or from this function, which carries ``track_factor`` and ``track_ref`` along);
+        settings: ``HorizonSettings``.
+    RETURNED VALUE
+        ``HorizonResult`` (``features["tracked"]`` True) or None. On simulated frames its points
+        agree with ``detect_horizon``'s to a few hundredths of a pixel (tests/test_horizon_sim.py).
+    """
+    t0 = time.perf_counter()
+    settings = settings or HorizonSettings()
+    if prior is None or not prior.found or prior.curve is None or prior.polarity == 0:
+        return None
+    factor = prior.features.get("track_factor")
+    ref = prior.features.get("track_ref")
+    blur = prior.features.get("blur_px")
+    if factor is None or ref is None or blur is None or not np.isfinite(blur):
+        return None
+    a = np.asarray(image)
+    gamma = settings.gamma if settings.gamma is not None else (2.2 if _is_colour(a) else 1.0)
+    if a.ndim == 3 and a.shape[2] >= 3 and gamma != 1.0 and a.dtype in (np.uint8, np.uint16):
+        grey = None  # the fine stage reads the colour pixels it needs, by table lookup
+        h, w = a.shape[:2]
+    elif a.ndim == 2 and a.dtype == np.uint8:
+        grey = a  # already grey levels 0–255 (``to_grey`` would only copy it to float)
+        h, w = a.shape
+    else:
+        grey = to_grey(a)
+        if a.dtype.kind == "f" and not np.all(np.isfinite(grey)):
+            grey = np.nan_to_num(grey)
+        h, w = grey.shape
+    if h < 16 or w < 32:
+        return None
+    fine_img = _Linear(a, grey, gamma, (h, w))
+    pol = int(prior.polarity)
+    # 1. where is it now: the topmost strong edge in each strip around the prior curve
+    u_cols, K = _columns(w, 24, settings)
+    uf = u_cols.astype(float)
+    vp = prior.curve(uf)
+    band = float(settings.prior_band_px)
+    inside = (vp >= -band) & (vp <= h - 1 + band)
+    if np.count_nonzero(inside) < 12:
+        return None
+    u_cols, uf = u_cols[inside], uf[inside]
+    d, I, valid, _ = sample_strips(fine_img, prior.curve, u_cols, band, K)
+    off, found = topmost_offsets(d, I, valid, band, pol, smooth=0.8, share=0.5)
+    if np.count_nonzero(found) < 12:
+        return None
+    c = prior.curve
+    line = fit_poly(uf[found], off[found], degree=1, n_iter=8, min_scale=0.3, half_width=c.half_width, u0=c.u0)
+    if np.count_nonzero(line.inliers) < 0.6 * len(uf):
+        return None
+    coeffs = np.array(c.coeffs, float)
+    coeffs[-2:] += line.curve.coeffs
+    guide = PolyCurve(coeffs, c.u0, c.half_width)
+    # 2. the fine stage of ``detect_horizon``
+    f = _fine_stage(fine_img, guide, pol, 1.0, settings, blur=blur)
+    if f is None:
+        return None
+    # 3. checks
+    ft = f.feats
+    uu = np.linspace(0, w - 1, 32)
+    if not (_passes(ft, settings) and ft["coverage"] >= 0.7 and ft["span"] >= 0.75
+            and median(np.abs(f.curve(uu) - guide(uu))) <= 2.0):
+        return None
+    q = _quality(f, settings)
+    conf = q * float(factor)
+    # the same edge as the last full detection's: contrast within a factor 2, contrast/noise at
+    # least half, quality at least 0.8 of it (the references are that detection's, carried
+    # unchanged, so that a slow drift cannot compound over the tracked frames)
+    r_step = ft["step"] / ref["step"] if ref["step"] else 0.0
+    if (conf < settings.min_confidence or not 0.5 <= r_step <= 2.0 or ft["snr"] < 0.5 * ref["snr"]
+            or q < 0.8 * ref["quality"]):
+        return None
+    inl = f.inl
+    pts = np.stack([f.u[inl], f.v[inl]], -1)
+    sig = np.maximum(f.sig[inl], 1e-3)
+    wts = np.minimum(1.0, (settings.sigma_ref_px / sig) ** 2)
+    feats = dict(ft, quality=q, track_factor=float(factor), track_ref=ref, tracked=True,
+                 track_shift_px=float(median(guide(uu) - c(uu))))
+    return HorizonResult(True, "", conf, pts, wts, sig, f.curve, pol, feats, time.perf_counter() - t0)
 
 
 def with_settings(**kw) -> HorizonSettings:

@@ -173,6 +173,7 @@ def _model(d, p, wgt, J):
 
 
 _work = threading.local()
+_LOG_BLUR_MIN = float(np.log(0.25))
 
 
 def _buffers(shape):
@@ -189,15 +190,23 @@ def _buffers(shape):
 
 
 def _normal(J, r):
-    """Jᵀ J (N, 6, 6) and Jᵀ r (N, 6) of weighted Jacobians J (6, S, N) and residuals r (S, N)."""
+    """Jᵀ J (N, 6, 6) and Jᵀ r (N, 6) of weighted Jacobians J (6, S, N) and residuals r (S, N).
+
+    Many samples per column (a waterline: hundreds of samples, a few boxes) go faster as one
+    small matrix product per column (BLAS) than through einsum, which wins for many short columns
+    (the horizon's strips)."""
+    if J.shape[1] > 8 * J.shape[2]:
+        Jt = np.ascontiguousarray(J.transpose(2, 0, 1))  # (N, 6, S)
+        return np.matmul(Jt, Jt.transpose(0, 2, 1)), np.matmul(Jt, np.ascontiguousarray(r.T)[:, :, None])[..., 0]
     return np.einsum("isn,jsn->nij", J, J), np.einsum("ksn,sn->nk", J, r)
 
 
-def fit_edges(d, I, valid, delta0, *, window: float, blur0: float = 1.0, n_iter: int = 6,
+def fit_edges(d, I, valid, delta0, *, window, blur0: float = 1.0, n_iter: int = 6,
               blur_max: float = 8.0):
     """Batched LM fit of the edge model to samples with |d − δ0| ≤ window.
 
-    Returns δ, σ_δ, blur, step b, kink e, residual std, ok (all (N,)).
+    ``window`` (px): a scalar, or one per column (N,). Returns δ, σ_δ, blur, step b, kink e,
+    residual std, ok (all (N,)).
 
     The model and its Jacobian are evaluated in float32 (the samples are 8- or 16-bit grey levels
     and d is a few pixels: 1e-7 relative is 1e-6 px), the normal equations are solved and the
@@ -205,7 +214,8 @@ def fit_edges(d, I, valid, delta0, *, window: float, blur0: float = 1.0, n_iter:
     """
     n = d.shape[0]
     ft = np.float32
-    w64 = valid & (np.abs(d - delta0[:, None]) <= window)
+    window = np.broadcast_to(np.asarray(window, float), (n,))
+    w64 = valid & (np.abs(d - delta0[:, None]) <= window[:, None])
     # each column's intensities about their mean (an offset of a: δ, σ, b, c, e and the residuals do
     # not change), so that float32 keeps 1e-7 of the edge's contrast rather than of the grey level
     cnt = np.count_nonzero(w64, 1).astype(float)
@@ -231,18 +241,19 @@ def fit_edges(d, I, valid, delta0, *, window: float, blur0: float = 1.0, n_iter:
     eye = np.eye(6)[None]
     for _ in range(n_iter):
         A, g = _normal(J, r)  # Jᵀ W J and Jᵀ W (I − f) (W binary)
-        A = A.astype(float)
-        D = np.diagonal(A, axis1=1, axis2=2) + 1e-9
-        Al = A + (lam[:, None] * D)[:, :, None] * eye
+        Al = A.astype(float)  # a fresh float64 copy: the damping is added to its diagonal
+        diag = Al.reshape(n, 36)[:, ::7]  # (a view)
+        diag += lam[:, None] * (diag + 1e-9)
         g = g.astype(float)
         try:
             step = np.linalg.solve(Al, g[..., None])[..., 0].T
         except np.linalg.LinAlgError:
             step = np.array([np.linalg.lstsq(Al[i], g[i], rcond=None)[0] for i in range(n)]).T
-        step[0] = np.clip(step[0], -0.5 * window, 0.5 * window)
-        step[1] = np.clip(step[1], -0.7, 0.7)
+        # (np.minimum / np.maximum: the same as np.clip, without its overhead on small arrays)
+        np.minimum(np.maximum(step[0], -0.5 * window, out=step[0]), 0.5 * window, out=step[0])
+        np.minimum(np.maximum(step[1], -0.7, out=step[1]), 0.7, out=step[1])
         p_new = p + step
-        p_new[1] = np.clip(p_new[1], np.log(0.25), np.log(blur_max))
+        np.minimum(np.maximum(p_new[1], _LOG_BLUR_MIN, out=p_new[1]), np.log(blur_max), out=p_new[1])
         f_new = _model(d, p_new.astype(ft), wgt, J_new)
         r_new = (I - f_new) * wgt
         cost_new = np.einsum("sn,sn->n", r_new, r_new, dtype=float)
@@ -294,3 +305,39 @@ def initial_offsets(d, I, valid, half_rows, polarity, smooth: float = 1.0):
     score = g * (1.0 - 0.3 * (j / max(R, 1)) ** 2)[None]
     best = np.argmax(score, axis=1)
     return (best - R).astype(float), g[np.arange(n), best]
+
+
+def topmost_offsets(d, I, valid, half_rows, polarity, smooth: float = 1.0, share: float = 0.5):
+    """Offset of the topmost strong edge of ``polarity`` in each column's binned profile.
+
+    As ``initial_offsets`` (1-px bins of d, smoothed by σ ``smooth`` bins, the central-difference
+    gradient times ``polarity``), but of the gradient's local maxima at least ``share`` × the
+    column's strongest, the one with the smallest d (highest in the image) wins, refined to a
+    fraction of a bin by a parabola through it and its neighbours. Returns (offset (N,) px,
+    found (N,) bool: the column has a positive peak)."""
+    R = int(np.ceil(half_rows))
+    nb = 2 * R + 1
+    bins = np.clip(np.round(d).astype(int) + R, 0, 2 * R)
+    n = d.shape[0]
+    idx = (bins + nb * np.arange(n)[:, None]).ravel()
+    sums = np.bincount(idx, (I * valid).ravel(), minlength=n * nb).reshape(n, -1)
+    cnts = np.bincount(idx, valid.ravel(), minlength=n * nb).reshape(n, -1)
+    good = cnts > 0
+    col_mean = sums.sum(1, keepdims=True) / np.maximum(cnts.sum(1, keepdims=True), 1)
+    prof = np.where(good, sums / np.maximum(cnts, 1), col_mean)
+    ps = gaussian_filter1d(prof, smooth, axis=1, mode="nearest")
+    g = np.zeros_like(ps)
+    g[:, 1:-1] = 0.5 * (ps[:, 2:] - ps[:, :-2])
+    g *= np.broadcast_to(np.asarray(polarity, float), (n,))[:, None]
+    g[~good] = 0.0
+    peak = np.zeros(g.shape, bool)
+    peak[:, 1:-1] = (g[:, 1:-1] > g[:, :-2]) & (g[:, 1:-1] >= g[:, 2:]) & (g[:, 1:-1] > 0)
+    strongest = np.max(np.where(peak, g, 0.0), axis=1)
+    cand = peak & (g >= share * strongest[:, None])
+    found = cand.any(axis=1)
+    j = np.clip(np.argmax(cand, axis=1), 1, nb - 2)
+    rows = np.arange(n)
+    gm, g0, gp = g[rows, j - 1], g[rows, j], g[rows, j + 1]
+    den = gm - 2 * g0 + gp
+    sub = np.where(den < 0, 0.5 * (gm - gp) / np.where(den < 0, den, -1.0), 0.0)
+    return (j - R + np.clip(sub, -0.5, 0.5)).astype(float), found

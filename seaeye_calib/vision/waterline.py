@@ -29,18 +29,22 @@ the boundary in those coordinates (a hull covering rows ≤ Y in continuous coor
 SYNOPSIS
     wl = refine_waterline(image_bgr, det.box, horizon_v=scene.horizon_v)
     wl.u, wl.v, wl.sigma_px, wl.found, wl.method     # float, float, float, bool, "edge" | "box-bottom"
+    wls = refine_waterlines(image_bgr, [d.box for d in dets], horizon_v=scene.horizon_v)  # all at once
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
+from seaeye_calib.vision.horizon_curve import masked_median
 from seaeye_calib.vision.horizon_fine import fit_edges
 
 _W_BGR = np.array([0.114, 0.587, 0.299])
+W_BIG = np.iinfo(np.int64).max  # a column index above any image's
 
 
 @dataclass(frozen=True)
@@ -84,19 +88,39 @@ class WaterlineSettings:
     hull_down_px: float = 0.5  # a box bottom within this of the horizon has no waterline in view
 
 
-def _linear_patch(image: np.ndarray, r0: int, r1: int, c0: int, c1: int, gamma: float | None) -> np.ndarray:
-    """Linear-light grey values (0–255 scale) of image[r0:r1, c0:c1]."""
-    a = np.asarray(image)
-    patch = a[r0:r1, c0:c1]
-    if a.ndim == 3:
-        g = 2.2 if gamma is None else gamma
-        scale = 65535.0 if a.dtype == np.uint16 else (1.0 if a.dtype.kind == "f" and a.max() <= 1.0 else 255.0)
-        x = patch[..., :3].astype(np.float64) / scale
-        lin = np.clip(x, 0, None) ** g
-        return 255.0 * (lin @ _W_BGR)
-    g = 1.0 if gamma is None else gamma
+_LUTS: dict = {}
+
+
+def _lut(dtype, gamma: float, colour: bool) -> np.ndarray:
+    """Tables of the linear-light grey value (0–255 scale) of each code value of an 8- or 16-bit
+    frame: (3, 2^bits) per BGR channel, 255·w_c·(V/scale)^γ, for colour; (2^bits,) for grey."""
+    key = (np.dtype(dtype).str, float(gamma), colour)
+    if key not in _LUTS:
+        v = np.arange(np.iinfo(dtype).max + 1, dtype=np.float64) / float(np.iinfo(dtype).max)
+        lin = 255.0 * np.power(v, gamma)
+        _LUTS[key] = _W_BGR[:, None] * lin[None] if colour else lin
+    return _LUTS[key]
+
+
+def _linear(px: np.ndarray, image: np.ndarray, gamma: float | None) -> np.ndarray:
+    """Linear-light grey values (0–255 scale, float64) of pixels ``px`` (…, [3+]) gathered from
+    ``image``: gamma ``gamma`` (default 2.2 for colour frames, 1 for grey) undone, then the BT.601
+    mix of the colour channels (after undoing the gamma: a colour edge stays where it is).
+    8- and 16-bit frames by table lookup; float frames are 0…1 when their maximum is ≤ 1, else
+    0…255."""
+    a = image
+    colour = a.ndim == 3
+    g = (2.2 if colour else 1.0) if gamma is None else float(gamma)
+    if a.dtype in (np.uint8, np.uint16):
+        lut = _lut(a.dtype, g, colour)
+        if not colour:
+            return lut[px]
+        return lut[0][px[..., 0]] + lut[1][px[..., 1]] + lut[2][px[..., 2]]
     scale = 65535.0 if a.dtype == np.uint16 else (1.0 if a.dtype.kind == "f" and a.max() <= 1.0 else 255.0)
-    return 255.0 * (np.clip(patch.astype(np.float64) / scale, 0, None) ** g)
+    if colour:
+        x = px[..., :3].astype(np.float64) / scale
+        return 255.0 * (np.clip(x, 0, None) ** g @ _W_BGR)
+    return 255.0 * (np.clip(px.astype(np.float64) / scale, 0, None) ** g)
 
 
 def _fallback(box, reason: str) -> Waterline:
@@ -112,115 +136,230 @@ def refine_waterline(image: np.ndarray, box, *, horizon_v: np.ndarray | None = N
 
     ``horizon_v``: (W,) horizon row per column (or taken from ``scene.horizon_v``); used to refuse
     hull-down boxes, whose bottom is the horizon. Returns a ``Waterline``; never raises for a box
-    partly or wholly outside the image (the fallback is returned).
+    partly or wholly outside the image (the fallback is returned). One box of
+    ``refine_waterlines`` (the same numbers).
+    """
+    return refine_waterlines(image, [box], horizon_v=horizon_v, scene=scene, settings=settings)[0]
+
+
+@dataclass(frozen=True)
+class _Roi:
+    """One box's measurement region: image rows r0 … r1 − 1, the columns ``cols``."""
+
+    i: int  # index of the box in the call
+    box: tuple
+    u_mid: float
+    cols: np.ndarray
+    r0: int
+    r1: int
+    up: float  # rows above the guide fitted (before the look for an edge above)
+
+
+def refine_waterlines(image: np.ndarray, boxes, *, horizon_v: np.ndarray | None = None, scene=None,
+                      settings: WaterlineSettings | None = None) -> list[Waterline]:
+    """``refine_waterline`` of every box of one frame, in one batch: [Waterline] in box order.
+
+    The boxes' regions are gathered into one padded (B, R, C) stack (rows and columns beyond a
+    box's own region repeat its last ones and are masked out) and every step of the module
+    docstring is done for all boxes at once; the edge models are fitted in one
+    ``horizon_fine.fit_edges`` call. A box's result depends only on its own pixels (the padding
+    is masked; only the order of floating-point sums can differ from a batch of one, ~1e-7).
     """
     st = settings or WaterlineSettings()
     img = np.asarray(image)
     if img.ndim not in (2, 3):
         raise ValueError(f"expected an (H, W) or (H, W, 3) image, got shape {img.shape}")
+    if img.ndim == 3 and img.shape[2] < 3:
+        img = img[..., 0]
     H, W = img.shape[:2]
-    x0, y0, x1, y1 = (float(b) for b in box)
-    if not (x1 > x0 and y1 > y0) or x1 < -0.5 or x0 > W - 0.5 or y1 < -0.5 or y0 > H - 0.5:
-        return _fallback((x0, y0, x1, y1), "outside the image")
-    u_mid = 0.5 * (x0 + x1)
     if horizon_v is None and scene is not None:
         horizon_v = getattr(scene, "horizon_v", None)
+    hv = None
     if horizon_v is not None:
         hv = np.asarray(horizon_v, float)
-        if hv.shape == (W,):
+        if hv.shape != (W,):
+            hv = None
+    out: list = [None] * len(boxes)
+    rois: list[_Roi] = []
+    for i, box in enumerate(boxes):
+        x0, y0, x1, y1 = b = tuple(float(x) for x in box)
+        if not (x1 > x0 and y1 > y0) or x1 < -0.5 or x0 > W - 0.5 or y1 < -0.5 or y0 > H - 0.5:
+            out[i] = _fallback(b, "outside the image")
+            continue
+        u_mid = 0.5 * (x0 + x1)
+        if hv is not None:
             h_at = float(np.interp(u_mid, np.arange(W), hv))
             if np.isfinite(h_at) and y1 - 0.5 <= h_at + st.hull_down_px:
-                return _fallback((x0, y0, x1, y1), "hull-down")
-    bw, bh = x1 - x0, y1 - y0
-    # columns: the middle share of the hull (pixel centres inside the box)
-    half = 0.5 * max(st.column_share * bw, 1.0)
-    c_lo = int(np.ceil(u_mid - half - 1e-9))
-    c_hi = int(np.floor(u_mid + half + 1e-9))
-    if c_hi < c_lo:
-        c_lo = c_hi = int(round(u_mid))
-    c_lo, c_hi = max(c_lo, 0), min(c_hi, W - 1)
-    if c_hi < c_lo:
-        return _fallback((x0, y0, x1, y1), "no columns")
-    cols = np.arange(c_lo, c_hi + 1)
-    if cols.size > st.max_columns:
-        cols = np.unique(np.round(np.linspace(c_lo, c_hi, st.max_columns)).astype(int))
-    up = float(np.clip(st.above_share * bh, 1.5, st.above_max_px))
-    r0 = int(max(0, np.floor(y1 - up - st.search_px - 2)))
-    r1 = int(min(H, np.ceil(y1 + st.below_px + min(max(st.search_px, st.search_share * bh), st.search_max_px)) + 2))
-    if r1 - r0 < 5:
-        return _fallback((x0, y0, x1, y1), "too few rows")
-    lin = _linear_patch(img, r0, r1, int(cols[0]), int(cols[-1]) + 1, st.gamma)[:, cols - cols[0]]  # (R, C)
-    rows = np.arange(r0, r1, dtype=float)
+                out[i] = _fallback(b, "hull-down")
+                continue
+        bw, bh = x1 - x0, y1 - y0
+        # columns: the middle share of the hull (pixel centres inside the box)
+        half = 0.5 * max(st.column_share * bw, 1.0)
+        c_lo = int(math.ceil(u_mid - half - 1e-9))
+        c_hi = int(math.floor(u_mid + half + 1e-9))
+        if c_hi < c_lo:
+            c_lo = c_hi = int(round(u_mid))
+        c_lo, c_hi = max(c_lo, 0), min(c_hi, W - 1)
+        if c_hi < c_lo:
+            out[i] = _fallback(b, "no columns")
+            continue
+        cols = np.arange(c_lo, c_hi + 1)
+        if cols.size > st.max_columns:
+            cols = np.unique(np.round(np.linspace(c_lo, c_hi, st.max_columns)).astype(int))
+        up = float(np.clip(st.above_share * bh, 1.5, st.above_max_px))
+        r0 = int(max(0, math.floor(y1 - up - st.search_px - 2)))
+        r1 = int(min(H, math.ceil(y1 + st.below_px + min(max(st.search_px, st.search_share * bh), st.search_max_px)) + 2))
+        if r1 - r0 < 5:
+            out[i] = _fallback(b, "too few rows")
+            continue
+        rois.append(_Roi(i, b, u_mid, cols, r0, r1, up))
+    if rois:
+        for roi, wl in zip(rois, _refine_batch(img, rois, st)):
+            out[roi.i] = wl
+    return out
+
+
+def _refine_batch(img, rois: list[_Roi], st: WaterlineSettings) -> list[Waterline]:
+    """Steps 2–4 of the module docstring for the regions ``rois`` (all boxes at once)."""
+    B = len(rois)
+    nR = np.array([r.r1 - r.r0 for r in rois])
+    nC = np.array([r.cols.size for r in rois])
+    Rm, Cm = int(nR.max()), int(nC.max())
+    ri = np.arange(Rm)
+    ci = np.arange(Cm)
+    r0 = np.array([r.r0 for r in rois])
+    # pixel indices, the padding repeating a region's last row / column (so that the "nearest"
+    # smoothing below sees at a region's bottom what it would see on the region alone)
+    RI = r0[:, None] + np.minimum(ri[None], nR[:, None] - 1)  # (B, Rm)
+    CI = np.stack([r.cols[np.minimum(ci, r.cols.size - 1)] for r in rois])  # (B, Cm)
+    lin = _linear(img[RI[:, :, None], CI[:, None, :]], img, st.gamma)  # (B, Rm, Cm)
+    rows = (r0[:, None] + ri[None]).astype(float)  # (B, Rm) image rows (beyond nR: padding)
+    row_ok = ri[None] < nR[:, None]  # (B, Rm)
+    col_ok = ci[None] < nC[:, None]  # (B, Cm)
+    x0, y0, x1, y1 = (np.array([r.box[k] for r in rois]) for k in range(4))
+    bh = y1 - y0
+    u_mid = np.array([r.u_mid for r in rois])
+    up = np.array([r.up for r in rois])
 
     # guide: per column, the lowest strong edge near the box bottom (a detector's box may end on a
     # superstructure above a low-contrast hull, or include a little sea), sub-pixel by a parabola
-    prof = gaussian_filter1d(lin, 0.7, axis=0, mode="nearest")
+    prof = gaussian_filter1d(lin, 0.7, axis=1, mode="nearest")
     g = np.zeros_like(prof)
-    g[1:-1] = 0.5 * (prof[2:] - prof[:-2])
+    g[:, 1:-1] = 0.5 * (prof[:, 2:] - prof[:, :-2])
+    inner = (ri[None] >= 1) & (ri[None] <= nR[:, None] - 2)  # rows with a central difference
+    g *= inner[:, :, None]
     ag = np.abs(g)
-    lo = y1 - 0.5 - min(st.search_px, 0.5 * bh)
-    hi = y1 - 0.5 + min(max(st.search_px, st.search_share * bh), st.search_max_px)
-    win = ((rows >= lo) & (rows <= hi))[:, None]
-    peak = np.zeros_like(ag, bool)
-    peak[1:-1] = (ag[1:-1] >= ag[:-2]) & (ag[1:-1] >= ag[2:])
-    strongest = np.max(np.where(win & peak, ag, 0.0), axis=0)
-    cand = peak & win & (ag >= st.lowest_edge_share * strongest[None, :]) & (strongest[None, :] > 0)
-    has = cand.any(axis=0)
-    if not has.any():
-        return _fallback((x0, y0, x1, y1), "no edge")
-    k = len(rows) - 1 - np.argmax(cand[::-1], axis=0)  # lowest candidate row per column
-    ci = np.arange(len(cols))
-    kk = np.clip(k, 1, len(rows) - 2)
-    gm, g0, gp = ag[kk - 1, ci], ag[kk, ci], ag[kk + 1, ci]
+    lo = y1 - 0.5 - np.minimum(st.search_px, 0.5 * bh)
+    hi = y1 - 0.5 + np.minimum(np.maximum(st.search_px, st.search_share * bh), st.search_max_px)
+    win = ((rows >= lo[:, None]) & (rows <= hi[:, None]) & row_ok)[:, :, None]  # (B, Rm, 1)
+    peak = np.zeros(ag.shape, bool)
+    peak[:, 1:-1] = (ag[:, 1:-1] >= ag[:, :-2]) & (ag[:, 1:-1] >= ag[:, 2:])
+    peak &= inner[:, :, None]
+    strongest = np.max(np.where(win & peak, ag, 0.0), axis=1)  # (B, Cm)
+    cand = (peak & win & (ag >= st.lowest_edge_share * strongest[:, None, :]) & (strongest[:, None, :] > 0)
+            & col_ok[:, None, :])
+    has = cand.any(axis=1)  # (B, Cm)
+    k = Rm - 1 - np.argmax(cand[:, ::-1], axis=1)  # lowest candidate row per column
+    kk = np.clip(k, 1, np.maximum(nR - 2, 1)[:, None])
+    take = lambda a, idx: np.take_along_axis(a, idx[:, None, :], axis=1)[:, 0]
+    gm, g0, gp = take(ag, kk - 1), take(ag, kk), take(ag, kk + 1)
     den = gm - 2 * g0 + gp
     off = np.where(den < 0, 0.5 * (gm - gp) / np.where(den < 0, den, -1.0), 0.0)
-    v_col = rows[kk] + np.clip(off, -0.5, 0.5)
-    pol = float(np.sign(np.median(g[kk, ci][has])))  # + : brighter below (a dark hull on the sea)
-    if pol == 0:
-        return _fallback((x0, y0, x1, y1), "no polarity")
-    good = has & (np.sign(g[kk, ci]) == pol)
-    if good.sum() == 0:
-        return _fallback((x0, y0, x1, y1), "no edge of that polarity")
-    uu = cols[good].astype(float)
-    vc = v_col[good]
-    if uu.size >= 4 and np.ptp(uu) > 0:
-        slope, icpt = _robust_line(uu - u_mid, vc)
-    else:
-        slope, icpt = 0.0, float(np.median(vc))
-    if abs(slope) > st.max_slope:
-        slope, icpt = 0.0, float(np.median(vc))
+    v_col = np.take_along_axis(rows, kk, axis=1) + np.clip(off, -0.5, 0.5)  # (B, Cm)
+    gk = take(g, kk)
+    pol = np.sign(masked_median(gk, has))  # + : brighter below (a dark hull on the sea); NaN: no edge
+    good = has & (np.sign(gk) == pol[:, None])
+    cols = CI.astype(float) - u_mid[:, None]
+    slope, icpt = _robust_lines(cols, v_col, good)
+    med_v = masked_median(v_col, good)
+    spread = np.where(good, CI, -1).max(1) - np.where(good, CI, W_BIG).min(1)
+    few = (good.sum(1) < 4) | (spread <= 0) | (np.abs(slope) > st.max_slope)
+    slope, icpt = np.where(few, 0.0, slope), np.where(few, med_v, icpt)
 
     # the window above the edge ends short of the next edge up (a thin hull under a bright
     # superstructure): per column, the nearest gradient peak above at least half as strong
-    above_peak = peak & (ag >= 0.5 * ag[kk, ci][None, :]) & (np.arange(len(rows))[:, None] < kk[None, :] - 1)
-    has_up = above_peak[:, good].any(axis=0)
-    if has_up.any():
-        k_up = len(rows) - 1 - np.argmax(above_peak[::-1][:, good], axis=0)
-        dist = (kk[good] - k_up)[has_up]
-        if has_up.mean() >= 0.5:
-            up = float(np.clip(np.median(dist) - 1.0, 1.0, up))
+    above_peak = peak & (ag >= 0.5 * g0[:, None, :]) & (ri[None, :, None] < kk[:, None, :] - 1) & good[:, None, :]
+    has_up = above_peak.any(axis=1)  # (B, Cm), only good columns
+    k_up = Rm - 1 - np.argmax(above_peak[:, ::-1], axis=1)
+    n_good = np.maximum(good.sum(1), 1)
+    share_up = has_up.sum(1) / n_good
+    med_dist = masked_median((kk - k_up).astype(float), has_up)
+    up = np.where(has_up.any(1) & (share_up >= 0.5), np.clip(med_dist - 1.0, 1.0, up), up)
 
-    # samples relative to the guide, fitted by the blurred-step model
-    guide = icpt + slope * (cols - u_mid)  # (C,)
-    d = rows[:, None] - guide[None, :]
-    valid = (d >= -up) & (d <= st.below_px)
-    dd, II, vv = d.T.reshape(1, -1), lin.T.reshape(1, -1), valid.T.reshape(1, -1)
-    if vv.sum() < 12:
-        return _fallback((x0, y0, x1, y1), "too few samples")
-    window = max(up, st.below_px) + 1.0
-    delta, sig, blur, step, kink, noise, ok = fit_edges(dd, II, vv, np.zeros(1), window=window, blur0=1.0,
-                                                       n_iter=10, blur_max=st.max_blur)
-    delta, sig, blur, step, noise = float(delta[0]), float(sig[0]), float(blur[0]), float(step[0]), float(noise[0])
+    # samples relative to the guide, fitted by the blurred-step model (columns first, as one strip)
+    guide = icpt[:, None] + slope[:, None] * cols  # (B, Cm)
+    d = rows[:, :, None] - guide[:, None, :]  # (B, Rm, Cm)
+    valid = (d >= -up[:, None, None]) & (d <= st.below_px) & row_ok[:, :, None] & col_ok[:, None, :]
+    vv = valid.transpose(0, 2, 1).reshape(B, -1)
+    n_samp = vv.sum(1)
+    # only the samples in the window, moved to the front in their order (the model's cost is per
+    # sample, and most of a padded region lies outside the window)
+    order = np.argsort(~vv, axis=1, kind="stable")[:, :max(int(n_samp.max()), 1)]
+    dd = np.take_along_axis(d.transpose(0, 2, 1).reshape(B, -1), order, axis=1)
+    II = np.take_along_axis(lin.transpose(0, 2, 1).reshape(B, -1), order, axis=1)
+    vv = np.arange(order.shape[1])[None] < n_samp[:, None]
+    window = np.maximum(up, st.below_px) + 1.0
+    fit = np.flatnonzero(has.any(1) & (pol != 0) & np.isfinite(pol) & good.any(1) & (n_samp >= 12))
+    res = {}
+    if fit.size:
+        res = dict(zip(fit, zip(*fit_edges(dd[fit], II[fit], vv[fit], np.zeros(fit.size), window=window[fit],
+                                           blur0=1.0, n_iter=10, blur_max=st.max_blur))))
+    out = []
+    for j, roi in enumerate(rois):
+        b = roi.box
+        if not has[j].any():
+            out.append(_fallback(b, "no edge"))
+        elif not (pol[j] != 0 and np.isfinite(pol[j])):
+            out.append(_fallback(b, "no polarity"))
+        elif not good[j].any():
+            out.append(_fallback(b, "no edge of that polarity"))
+        elif n_samp[j] < 12:
+            out.append(_fallback(b, "too few samples"))
+        else:
+            out.append(_checked(b, roi.u_mid, float(icpt[j]), float(pol[j]), float(up[j]), res[j], st))
+    return out
+
+
+def _checked(box, u_mid, icpt, pol, up, fit, st: WaterlineSettings) -> Waterline:
+    """The waterline from one box's edge fit, or the fallback when a check of step 4 fails."""
+    delta, sig, blur, step, kink, noise, ok = fit
+    delta, sig, blur, step, noise = float(delta), float(sig), float(blur), float(step), float(noise)
     snr = abs(step) / max(noise, 1e-6)
-    checks = [(bool(ok[0]) and np.isfinite(sig), "fit failed"), (np.sign(step) == pol, "polarity changed"),
+    checks = [(bool(ok) and np.isfinite(sig), "fit failed"), (np.sign(step) == pol, "polarity changed"),
               (snr >= st.min_snr, "weak edge"), (0.3 <= blur <= st.max_blur, "blur out of range"),
               (-up + 0.5 <= delta <= st.below_px - 0.5, "edge at the window's end"),
               (sig <= st.max_sigma_px, "uncertain")]
     for passed, why in checks:
         if not passed:
-            return _fallback((x0, y0, x1, y1), why)
+            return _fallback(box, why)
     return Waterline(u=u_mid, v=icpt + delta, sigma_px=max(sig, 0.01), found=True, method="edge",
                      blur_px=blur, contrast=abs(step), snr=snr)
+
+
+def _robust_lines(x: np.ndarray, y: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``_robust_line`` of B point sets at once: rows of x, y (B, N) where ``mask``; returns the
+    slopes and intercepts (B,) (the median of y and slope 0 for a row with fewer than 3 points)."""
+    keep = mask.copy()
+    b = np.zeros(len(x))
+    a = masked_median(y, mask)
+    active = np.ones(len(x), bool)
+    for _ in range(3):
+        active &= keep.sum(1) >= 3
+        if not active.any():
+            break
+        w = keep.astype(float)
+        n = w.sum(1)
+        nz = np.maximum(n, 1)
+        mx, my = (w * x).sum(1) / nz, (w * y).sum(1) / nz
+        xc = np.where(keep, x - mx[:, None], 0.0)
+        sxx = (xc * xc).sum(1)
+        bb = np.where(sxx > 0, (xc * (y - my[:, None])).sum(1) / np.where(sxx > 0, sxx, 1.0), 0.0)
+        aa = my - bb * mx
+        a, b = np.where(active, aa, a), np.where(active, bb, b)
+        res = y - (a[:, None] + b[:, None] * x)
+        mad = 1.4826 * masked_median(np.abs(res), keep)
+        keep = np.where(active[:, None], mask & (np.abs(res) <= np.maximum(3 * mad, 0.5)[:, None]), keep)
+    return b, a
 
 
 def _robust_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
