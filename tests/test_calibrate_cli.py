@@ -54,7 +54,7 @@ def test_calibrate_writes_camera_with_covariance_and_report(tmp_path):
                "--detection-sigma-px", "0.3", "--report", str(tmp_path / "report"), "-q"])
     assert rc == 0
     cf = read_camera(tmp_path / "camera.json")
-    assert cf.covariance["parameters"] == ["f", "cx", "cy", "k1", "k2", "height", "pitch", "roll", "yaw"]
+    assert cf.covariance["parameters"] == ["f", "cx", "cy", "k1", "k2", "k3", "height", "pitch", "roll", "yaw"]
     assert abs(float(cf.camera.height_m) - 30.0) < 0.5
     fit = cf.fit
     assert {p["name"] for p in fit["parameters"]} >= {"height", "pitch"}

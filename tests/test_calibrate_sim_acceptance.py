@@ -8,11 +8,13 @@ the fitted lens against the true one over the image. Goals: |height| ≤ 0.3 m, 
 free — the look error is what ranges depend on) and prints the rest.
 
     .venv/bin/python -m pytest tests/test_calibrate_sim_acceptance.py -m slow -s
+    SEAEYE_ACCEPT_SEEDS=1,2 …   (a subset of the seeds)
 """
 
 from __future__ import annotations
 
 import json
+import os
 
 import jax.numpy as jnp
 import numpy as np
@@ -22,7 +24,7 @@ from seaeye_calib.camera_file import camera_from_dict
 from seaeye_calib.cli import main
 from seaeye_calib.geometry import camera as camgeom
 
-SEEDS = (1, 2, 3, 4, 5)
+SEEDS = tuple(int(s) for s in os.environ.get("SEAEYE_ACCEPT_SEEDS", "1,2,3,4,5").split(","))
 
 
 def _oracle_detections(ds, truth):
@@ -47,6 +49,20 @@ def look_error_px(fit, true, n=24):
     return float(np.nanmedian(d)), float(np.nanmax(d))
 
 
+def lens_diff_px(fit, true):
+    """Median and max of mrcal.projection_diff between the fitted and the true lens over the sea part
+    of the image, the rotation between them fitted by mrcal over the whole image (cx trades with yaw and cy with pitch, so the
+    lens alone is compared after the best rotation): the "distortion reproduces the lens" figure."""
+    import mrcal
+    models = [mrcal.cameramodel(intrinsics=(c.lensmodel, np.asarray(c.intrinsics, float)),
+                                imagersize=np.asarray(c.imagersize)) for c in (fit, true)]
+    w, h = true.imagersize
+    difflen, _, q0, _ = mrcal.projection_diff(models, use_uncertainties=False, focus_radius=max(w, h), gridn_width=40)
+    s, _ = camgeom.uv_to_range_bearing(true, jnp.asarray(q0[..., 0]), jnp.asarray(q0[..., 1]))
+    sea = np.isfinite(np.asarray(s))   # where observations can be: the sea (the sky corners are never seen)
+    return float(np.median(difflen[sea])), float(np.max(difflen[sea]))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("preset", ["thesis-sd", "fullhd"])
 def test_fit_on_simulated_datasets(preset, tmp_path, request):
@@ -67,22 +83,26 @@ def test_fit_on_simulated_datasets(preset, tmp_path, request):
         sig = dict(zip(fit["covariance"]["parameters"], np.sqrt(np.diag(fit["covariance"]["matrix"]))))
         fc, trc = camera_from_dict(fit).camera, camera_from_dict(tc).camera
         med, mx = look_error_px(fc, trc)
+        lens_med, lens_max = lens_diff_px(fc, trc)
         r = {"seed": seed, "n_ais": fit["fit"]["residuals"]["ais"]["count"],
              "height": fit["mount"]["height_m"] - tc["mount"]["height_m"],
              "pitch": fit["mount"]["pitch_deg"] - tc["mount"]["pitch_deg"],
              "roll": fit["mount"]["roll_deg"] - tc["mount"]["roll_deg"],
              "yaw": fit["mount"]["yaw_deg"] - tc["mount"]["yaw_deg"],
              "f_rel": fit["intrinsics"][0] / tc["intrinsics"][0] - 1,
-             "look_med_px": med, "look_max_px": mx, "sigma": sig}
+             "look_med_px": med, "look_max_px": mx, "lens_med_px": lens_med, "lens_max_px": lens_max,
+             "horizon_bias_px": fit["fit"]["residuals"].get("horizon_bias_px"), "sigma": sig}
         rows.append(r)
     capman = request.config.pluginmanager.getplugin("capturemanager")
     with capman.global_and_fixture_disabled():
-        print(f"\n{preset}: seed  n_AIS  Δheight(σ)  Δpitch°(σ)  Δroll°(σ)  Δyaw°(σ)  Δf%  look median/max px")
+        print(f"\n{preset}: seed  n_AIS  Δheight(σ)  Δpitch°(σ)  Δroll°(σ)  Δyaw°(σ)  Δf%  look median/max px"
+              "  lens median/max px  horizon bias px")
         for r in rows:
             s = r["sigma"]
             print(f"  {r['seed']:>4} {r['n_ais']:>6}  {r['height']:+.3f}({s['height']:.3f})  {r['pitch']:+.3f}({s['pitch']:.3f})"
                   f"  {r['roll']:+.4f}({s['roll']:.4f})  {r['yaw']:+.3f}({s['yaw']:.3f})  {100 * r['f_rel']:+.2f}"
-                  f"  {r['look_med_px']:.2f}/{r['look_max_px']:.2f}")
+                  f"  {r['look_med_px']:.2f}/{r['look_max_px']:.2f}  {r['lens_med_px']:.2f}/{r['lens_max_px']:.2f}"
+                  f"  {r['horizon_bias_px'] if r['horizon_bias_px'] is not None else float('nan'):+.3f}")
     for r in rows:
         assert r["n_ais"] >= 20
         assert abs(r["height"]) <= 1.0

@@ -29,7 +29,6 @@ import sys
 from pathlib import Path
 
 HELP = "fit height, attitude, yaw and lens from horizons and AIS points, with uncertainty"
-DEFAULT_FREE = "f,cx,cy,k1,k2,height,pitch,roll,yaw"
 AUTO_HEIGHT_PRIOR_M = 2.0
 
 
@@ -62,8 +61,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", metavar="camera.json", required=True, help="the fitted camera")
     p.add_argument("--matches", metavar="M.csv", help="AIS-matched waterline points (seaeye match)")
     p.add_argument("--horizon", metavar="H.csv", help="horizon points (seaeye horizon)")
-    p.add_argument("--free", type=_free, default=_free(DEFAULT_FREE),
-                   help=f"parameters to fit (default {DEFAULT_FREE}); the others stay at INIT")
+    p.add_argument("--free", type=_free, default=None,
+                   help="parameters to fit (default f,cx,cy,k1,k2,k3,height,pitch,roll,yaw; k3 when the lens "
+                        "model has it); the others stay at INIT")
     p.add_argument("--prior", type=_prior, action="append", default=[], metavar="NAME=VALUE±SIGMA",
                    help="a prior on a parameter in file units, e.g. height=29.5±0.1 (repeatable)")
     p.add_argument("--prior-intrinsics", metavar="FILE.cameramodel",
@@ -122,6 +122,9 @@ def run(args) -> int:
         raise InputFileError(dataset, "not a folder (expected a commissioning DATASET)")
     init_cf = read_init(args.init)
     init = init_cf.camera
+    if args.free is None:
+        from seaeye_calib.fit.solve import default_free
+        args.free = default_free(init.lensmodel)
     say = (lambda m: None) if args.quiet else (lambda m: print(f"calibrate: {m}", file=sys.stderr, flush=True))
     priors = dict(args.prior)
     if args.prior_intrinsics:

@@ -30,7 +30,7 @@ from seaeye_calib.fit.observations import Observations
 from seaeye_calib.fit.problem import (FRAME_SCALE_RAD, HORIZON_BIAS_SCALE_PX, Problem, Settings, ais_pixels,
                                       horizon_bias_px, make_problem, residual_parts, residuals, unpack)
 from seaeye_calib.geometry.camera import Camera
-from seaeye_calib.geometry.parameters import UNITS, get_params
+from seaeye_calib.geometry.parameters import UNITS, check_names, get_params
 
 
 @dataclass
@@ -84,6 +84,23 @@ def _lm_solve(problem: Problem, x0, max_steps: int):
 
 
 LATE_NAMES = frozenset({"k3", "k4", "k5", "k6", "p1", "p2"})
+DEFAULT_FREE = ("f", "cx", "cy", "k1", "k2", "k3", "height", "pitch", "roll", "yaw")
+
+
+def default_free(lensmodel: str) -> tuple[str, ...]:
+    """The globals fitted when the user names none: one focal length (fy = f · pixel_aspect: fx and
+    fy together slide along the fy·h valley), the principal point, k1, k2 and — when the lens model
+    has it — k3, height and the mount attitude. k3 because a wide sea-watch lens needs it: on the
+    simulated 82° thesis lens, k1 and k2 alone left the lens 1.1 px off (median over the sea, 7 px
+    at the corners); with k3, 0.7 / 0.9 px. p1 and p2 stay off: they trade with cx and cy
+    (σ(cy) 2 → 19 px on the same data)."""
+    def has(name):
+        try:
+            check_names((name,), lensmodel)
+            return True
+        except ValueError:
+            return False
+    return tuple(x for x in DEFAULT_FREE if has(x))
 
 _lm_solve_jit = jax.jit(_lm_solve, static_argnames=("max_steps",))
 _jac = jax.jit(jax.jacfwd(residuals))

@@ -94,10 +94,13 @@ class ClassicalSettings:
     k_high_wide: float = 5.0  # … and seed thresholds
     rel_peak: float = 0.25  # a component keeps its pixels with ≥ this share of its peak contrast
     rough_exponent: float = 0.5  # roughness factor e = max(1, σ / σ_ref)^this
+    peak_radius: int = 5  # trimming compares a pixel with the peak contrast within this many work px
+    rel_peak_global: float = 0.1  # … and with this share of its whole component's peak
     k_coherent: float = 4.0  # |mean residual| ≥ this × the coherent (block-level) noise
     min_sharpness: float = 0.3  # median |∇I| / |r| on the outline, per px
     # grouping
-    merge_gap_px: float = 2.0  # side-by-side parts merge across at most this gap
+    merge_gap_px: float = 2.0  # side-by-side parts merge across at most this gap …
+    side_bottom: float = 0.2  # … when their bottoms differ by at most this share of the taller part
     split_step: float = 0.25  # cut a group where its bottom outline jumps by this share of its height
     # plausibility (full-res px and metres)
     hull_down_px: float = 2.0  # the bottom may lie this far above the horizon
@@ -108,6 +111,7 @@ class ClassicalSettings:
     max_length_m: float = 420.0
     near_range_m: float = 1500.0  # nearer than this a vessel needs …
     near_min_contrast: float = 0.15  # … a Weber contrast (mean |residual| / background) ≥ this
+    near_peak_z: float = 18.0  # … or a peak |z| ≥ this × roughness (a hull much larger than its contrast)
     snr_min: float = 10.0  # matched-filter SNR a group needs (× roughness)
     # output
     snr_scale: float = 20.0  # score = 1 − exp(−SNR / (roughness · snr_scale))
@@ -273,7 +277,7 @@ class ClassicalDetector:
         zw = rw / up(Sw)
         zw[~inside] = 0.0
         _, lab1, _, seeded1 = _components((z < -s.k_low) | (zw < -s.k_low_wide), (z < -s.k_high) | (zw < -s.k_high_wide),
-                                          -np.minimum(r, rw), s.rel_peak)
+                                          -np.minimum(r, rw), s.rel_peak, s.peak_radius, s.rel_peak_global)
         dark = np.isin(lab1, seeded1)
         if dark.any():
             # pass 2: block statistics without the pixels of the dark objects; blocks mostly covered by
@@ -295,8 +299,8 @@ class ClassicalDetector:
                                    dark1=dark)
 
         # ---- hysteresis components, one polarity at a time
-        n_d, lab_d, st_d, keep_d = _components(z < -s.k_low, z < -s.k_high, -r, s.rel_peak)
-        n_b, lab_b, st_b, keep_b = _components(z > s.k_low_bright, z > s.k_high_bright, r, s.rel_peak)
+        n_d, lab_d, st_d, keep_d = _components(z < -s.k_low, z < -s.k_high, -r, s.rel_peak, s.peak_radius, s.rel_peak_global)
+        n_b, lab_b, st_b, keep_b = _components(z > s.k_low_bright, z > s.k_high_bright, r, s.rel_peak, s.peak_radius, s.rel_peak_global)
         lab = np.where(lab_d > 0, lab_d, np.where(lab_b > 0, lab_b + n_d, 0))
         stats = np.concatenate([st_d, st_b])
         cand = np.concatenate([keep_d, keep_b + n_d]).astype(np.int64)
@@ -330,7 +334,7 @@ class ClassicalDetector:
         for k in cand:
             x, y, bwid, bh, _ = stats[k]
             blobs.append(_Blob(int(y), int(y + bh - 1), int(x), int(x + bwid - 1), [int(k)], dark=bool(k < n_d)))
-        blobs = _merge(blobs, s.merge_gap_px)
+        blobs = _merge(blobs, s.merge_gap_px, s.side_bottom)
         lut = np.zeros(n_d + n_b, np.int64)
         for i, bl in enumerate(blobs):
             lut[bl.labels] = i + 1
@@ -375,7 +379,12 @@ class ClassicalDetector:
                 # (Weber contrast of its mean |residual|); swell bands and cloud reflections do not
                 rng = np.asarray(scene.range_m(uc, vq), float)
                 weber = f_g["mean_abs_r"] / np.maximum(f_g["bg"], 1.0)
-                faint = ok & (rng < s.near_range_m) & (weber < s.near_min_contrast)
+                # … unless its peak stands out by far more than any sea clutter does (a big hull
+                # mostly as bright as the sea, a small boat: their darkest or brightest part is
+                # clear; a wave trough or cloud reflection is faint all over)
+                e_n = np.maximum(1.0, f_g["sigma"] / ref) ** s.rough_exponent
+                peak_z = np.maximum(-f_g["z_min"], f_g["z_max"]) / e_n
+                faint = ok & (rng < s.near_range_m) & (weber < s.near_min_contrast) & (peak_z < s.near_peak_z)
                 reason[faint] = "faint near"
                 ok &= ~faint
         e = np.maximum(1.0, f_g["sigma"] / ref) ** s.rough_exponent
@@ -522,7 +531,8 @@ def _features_(index, lab, r, z, sig, sig_c, grad, bg) -> dict:
     return out
 
 
-def _components(low: np.ndarray, seeds: np.ndarray, contrast: np.ndarray, alpha: float):
+def _components(low: np.ndarray, seeds: np.ndarray, contrast: np.ndarray, alpha: float, radius: int = 0,
+                alpha_global: float = 0.0):
     """Hysteresis components of ``low`` (after a 3×3 closing) trimmed to the pixels whose
     ``contrast`` is at least ``alpha`` × their component's peak, relabelled.
 
@@ -538,12 +548,18 @@ def _components(low: np.ndarray, seeds: np.ndarray, contrast: np.ndarray, alpha:
         sel[lab[seeds & (lab > 0)]] = True
         sel[0] = False
         m = sel[lab]
-        peak = np.full(n, np.inf, np.float32)
         if alpha > 0 and m.any():
-            li = lab[m]
-            peak[sel] = 0.0
-            np.maximum.at(peak, li, contrast[m].astype(np.float32))
-            low = m & (contrast >= alpha * peak[lab])
+            c = np.where(m, contrast, 0.0).astype(np.float32)
+            pk = np.zeros(n, np.float32)
+            np.maximum.at(pk, lab[m], c[m])
+            if radius > 0:
+                # the peak near each pixel, not only the component's: a very dark hull must not trim
+                # away the fainter hull of a vessel touching it (or its own low-contrast bow); a
+                # looser share of the component's peak still drops the faint halo around a hull
+                peak = cv2.dilate(c, np.ones((2 * radius + 1, 2 * radius + 1), np.uint8))
+                low = m & (c >= alpha * peak) & (c >= alpha_global * pk[lab])
+            else:
+                low = m & (c >= alpha * pk[lab])
         else:
             low = m
         low = cv2.morphologyEx(low.astype(np.uint8), cv2.MORPH_CLOSE, ker)
@@ -607,7 +623,7 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
     return new, nblobs
 
 
-def _merge(blobs: list[_Blob], gap: float) -> list[_Blob]:
+def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf) -> list[_Blob]:
     """Single-linkage merge of blob parts, pair by pair on the parts' own boxes (so that a merged
     box does not swallow a vessel behind it): boxes that overlap, parts stacked vertically
     (superstructure on hull: columns overlapping by half the narrower, vertical gap ≤
@@ -631,7 +647,10 @@ def _merge(blobs: list[_Blob], gap: float) -> list[_Blob]:
         crossing = (ov_u > 0) & (ov_d > 0)
         stacked = (ov_u >= 0.5 * np.minimum(ww[:, None], ww[None])) & (
             -ov_d <= np.maximum(1.0, 0.35 * np.maximum(hh[:, None], hh[None])))
-        side = (ov_d >= 0.5 * np.minimum(hh[:, None], hh[None])) & (-ov_u <= gap)
+        # side by side only on one waterline (the bottoms within a fifth of the taller part): two
+        # vessels next to each other in the image are at different ranges
+        side = (ov_d >= 0.5 * np.minimum(hh[:, None], hh[None])) & (-ov_u <= gap) & (
+            np.abs(d1[:, None] - d1[None]) <= np.maximum(1.0, side_bottom * np.maximum(hh[:, None], hh[None])))
         touching = (-ov_u <= 1) & (-ov_d <= 1)  # corner to corner
         link = np.triu(crossing | stacked | side | touching, 1)
         for i, j in zip(*np.nonzero(link)):
