@@ -2,8 +2,9 @@
 scene drawn here with a different sea (not the simulator's), and the API's edge cases.
 
 The default run uses small datasets (thesis-sd, 8 frames; fullhd, 3 frames) made once per session;
-``-m slow`` runs the acceptance figures of docs/detector.md on larger ones (both presets, two seeds
-each). Numbers are printed (``-s``) and repeated in assertion messages.
+``-m slow`` runs the acceptance figures of docs/detector.md on larger ones (both presets, four seeds
+each; two of them, with 14 targets, seeds the detector was not tuned on). Numbers are printed
+(``-s``) and repeated in assertion messages.
 """
 
 from __future__ import annotations
@@ -269,11 +270,24 @@ _NEAR_FERRY = pytest.mark.xfail(strict=False, reason=(
     "comes out in fragments (false detections) and hides a fishing boat in front of it"))
 
 
+_FAR_CARGO_NEAR_PLEASURE = pytest.mark.xfail(strict=False, reason=(
+    "known limits (docs/detector.md): a cargo ship at 2.7-2.9 km right beside a darker nearer vessel "
+    "is merged with it or cut short, and a pleasure boat at 365-450 m (Weber contrast 0.08, peak 15-20 sigma) "
+    "falls to the near-range contrast test"))
+_GLITTER_TUG = pytest.mark.xfail(strict=False, reason=(
+    "known limits (docs/detector.md): a dark tug at 340-390 m in sun glitter stays below the "
+    "roughness-scaled seed threshold, and a cargo ship at 4 km merges with a nearer vessel"))
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("preset,frames,seed", [("thesis-sd", 40, 11), ("thesis-sd", 30, 21), ("fullhd", 20, 12),
-                                                pytest.param("fullhd", 12, 3, marks=_NEAR_FERRY)])
-def test_acceptance_recall_and_false_detections(sim_base, preset, frames, seed):
-    ds = cached_dataset(sim_base, preset, frames, seed)
+@pytest.mark.parametrize("preset,frames,seed,targets", [
+    ("thesis-sd", 40, 11, None), ("thesis-sd", 30, 21, None), ("fullhd", 20, 12, None),
+    pytest.param("fullhd", 12, 3, None, marks=_NEAR_FERRY),
+    # seeds the detector was not tuned on, 14 targets
+    ("thesis-sd", 24, 12, 14), pytest.param("thesis-sd", 24, 13, 14, marks=_FAR_CARGO_NEAR_PLEASURE),
+    pytest.param("fullhd", 16, 11, 14, marks=_GLITTER_TUG), ("fullhd", 16, 13, 14)])
+def test_acceptance_recall_and_false_detections(sim_base, preset, frames, seed, targets):
+    ds = cached_dataset(sim_base, preset, frames, seed, **({} if targets is None else {"targets": targets}))
     r = score_dataset(ds)
     msg = _fmt(f"{preset} seed {seed}", r)
     print("\n" + msg)
