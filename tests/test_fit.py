@@ -181,3 +181,25 @@ def test_ais_points_beyond_the_horizon_keep_the_cost_continuous_in_height():
         costs.append(float(ais @ ais))
     steps = np.abs(np.diff(costs))
     assert steps.max() < 5 * np.median(steps) + 1e-9
+
+
+def test_intrinsics_prior_pins_pitch_and_yaw():
+    """cy trades with pitch and cx with yaw (DESIGN §5): with the lens free the mount angles are
+    known to a few tenths of a degree; a chessboard prior on the intrinsics (σ 0.3 px, as
+    ``--prior-intrinsics`` gives) pins them (here σ(pitch) 0.26° → 0.04°; on a simulated thesis-sd
+    recording, 100 frames: pitch −0.002°, yaw +0.010°)."""
+    scene = make_scene(frames=30, ais_points=150, seed=1)
+    truth = np.asarray(get_params(scene.truth, NAMES))
+    lens_names = ("f", "cx", "cy", "k1", "k2")
+    sig = {"f": 0.3, "cx": 0.3, "cy": 0.3, "k1": 0.005, "k2": 0.005}
+    rng = np.random.default_rng(5)
+    priors = {n: (float(truth[NAMES.index(n)]) + rng.normal(0, sig[n]), sig[n]) for n in lens_names}
+    free = fit_camera(scene.init, scene.obs, NAMES, settings=HONEST)
+    held = fit_camera(scene.init, scene.obs, NAMES, priors=priors, settings=HONEST)
+    err = lambda r, n: abs(float(np.asarray(get_params(r.camera, (n,)))[0]) - truth[NAMES.index(n)])
+    print({n: (round(err(free, n), 4), round(free.sigma()[n], 4), round(err(held, n), 4), round(held.sigma()[n], 4))
+           for n in ("pitch", "yaw", "height")})
+    assert held.sigma()["pitch"] < 0.3 * free.sigma()["pitch"]
+    assert held.sigma()["yaw"] < 0.5 * free.sigma()["yaw"]
+    for n in ("pitch", "yaw", "height"):
+        assert err(held, n) < 3 * held.sigma()[n]
