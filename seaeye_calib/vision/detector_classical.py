@@ -20,8 +20,9 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    running-median smoothed over ``noise_blocks`` blocks × 5 rows, floored at ``noise_floor`` grey
    levels; z = residual / σ. A coherent noise σ_c (spread of the block-level residuals) is kept too.
 5. **Components.** Dark (z < −``k_low``) and bright (z > ``k_low_bright``) pixels form separate
-   8-connected components (3×3 closing), trimmed to the pixels with ≥ ``rel_peak`` of their own
-   peak contrast (a faint swell trough touching a hull falls away). A component is kept when it is
+   8-connected components (3×3 closing), trimmed to the pixels with ≥ ``rel_peak`` of the peak
+   contrast within ``peak_radius`` px and ≥ ``rel_peak_global`` of their component's peak (a faint
+   swell trough touching a hull falls away, a fainter hull touching a dark one stays). A component is kept when it is
    *strong* (a pixel past ``k_high``, or ``k_high_bright`` for bright ones, × the roughness factor
    e = max(1, σ/σ_ref)^``rough_exponent``, σ_ref the frame's smoothest σ: rough sea is heavy
    tailed), *coherent* (|mean residual| ≥ ``k_coherent``·σ_c) and *sharp* (median |∇I|/|r| on its
@@ -29,15 +30,17 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
 6. **One box per vessel.** Parts are linked pairwise (single linkage on their own boxes): boxes
    that overlap or touch corner to corner, parts stacked vertically (columns overlapping by half
    the narrower, gap ≤ max(1, 0.35·taller)), side by side (rows overlapping by half, gap ≤
-   ``merge_gap_px``), and a part standing on a group's top within its columns (a superstructure
-   over a low-contrast hull). A group whose bottom outline jumps by more than ``split_step`` of its
-   height is cut there (a far vessel behind a near one: different waterline rows).
+   ``merge_gap_px``, bottoms within ``side_bottom`` of the taller: one waterline), and a part
+   standing on a group's top within its columns (a superstructure over a low-contrast hull). A
+   group whose bottom outline jumps by more than ``split_step`` of its height is cut there (a far
+   vessel behind a near one: different waterline rows).
 7. **Plausibility** of each group: the bottom below the horizon (or ≤ ``hull_down_px`` above: a
    hull-down ship is cut by it); ``min_aspect`` ≤ width/height ≤ ``max_aspect``; in metres from
    ``FrameScene.px_per_m`` at the bottom centre: height in [``min_height_m``, ``max_height_m``],
    width ≤ ``max_length_m``; nearer than ``near_range_m`` a Weber contrast ≥ ``near_min_contrast``
-   (no haze there to excuse a faint blob); not touching the band's bottom edge (own ship's bow and
-   rails, the nearest sea); matched-filter SNR = Σ|r| / (σ √n) ≥ ``snr_min``·e.
+   (no haze there to excuse a faint blob) or a peak |z| ≥ ``near_peak_z``·e; not touching the
+   band's bottom edge (own ship's bow and rails, the nearest sea); matched-filter SNR =
+   Σ|r| / (σ √n) ≥ ``snr_min``·e.
 8. **Score** = 1 − exp(−SNR / (e · ``snr_scale``)), halved for a box touching the frame's left or
    right edge (own-ship structure, cut vessels); kept when ≥ ``min_score``.
 
@@ -276,8 +279,9 @@ class ClassicalDetector:
         rw = Rs - up(Bw)
         zw = rw / up(Sw)
         zw[~inside] = 0.0
+        trim = (s.rel_peak, s.peak_radius, s.rel_peak_global)  # component trimming (step 5)
         _, lab1, _, seeded1 = _components((z < -s.k_low) | (zw < -s.k_low_wide), (z < -s.k_high) | (zw < -s.k_high_wide),
-                                          -np.minimum(r, rw), s.rel_peak, s.peak_radius, s.rel_peak_global)
+                                          -np.minimum(r, rw), *trim)
         dark = np.isin(lab1, seeded1)
         if dark.any():
             # pass 2: block statistics without the pixels of the dark objects; blocks mostly covered by
@@ -299,8 +303,8 @@ class ClassicalDetector:
                                    dark1=dark)
 
         # ---- hysteresis components, one polarity at a time
-        n_d, lab_d, st_d, keep_d = _components(z < -s.k_low, z < -s.k_high, -r, s.rel_peak, s.peak_radius, s.rel_peak_global)
-        n_b, lab_b, st_b, keep_b = _components(z > s.k_low_bright, z > s.k_high_bright, r, s.rel_peak, s.peak_radius, s.rel_peak_global)
+        n_d, lab_d, st_d, keep_d = _components(z < -s.k_low, z < -s.k_high, -r, *trim)
+        n_b, lab_b, st_b, keep_b = _components(z > s.k_low_bright, z > s.k_high_bright, r, *trim)
         lab = np.where(lab_d > 0, lab_d, np.where(lab_b > 0, lab_b + n_d, 0))
         stats = np.concatenate([st_d, st_b])
         cand = np.concatenate([keep_d, keep_b + n_d]).astype(np.int64)
@@ -534,7 +538,8 @@ def _features_(index, lab, r, z, sig, sig_c, grad, bg) -> dict:
 def _components(low: np.ndarray, seeds: np.ndarray, contrast: np.ndarray, alpha: float, radius: int = 0,
                 alpha_global: float = 0.0):
     """Hysteresis components of ``low`` (after a 3×3 closing) trimmed to the pixels whose
-    ``contrast`` is at least ``alpha`` × their component's peak, relabelled.
+    ``contrast`` is at least ``alpha`` × their component's peak (``radius`` > 0: × the peak within
+    ``radius`` px, and at least ``alpha_global`` × the component's peak), relabelled.
 
     A faint appendix of a strong object (a swell trough touching a hull) then falls away and a
     box follows the object's half-contrast outline rather than the noise level. Returns
