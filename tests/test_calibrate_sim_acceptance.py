@@ -79,7 +79,9 @@ def test_fit_on_simulated_datasets(preset, tmp_path, request):
         init["pixel_aspect"] = tc["intrinsics"][1] / tc["intrinsics"][0]
         (ds / "init.json").write_text(json.dumps(init))
         out = tmp_path / f"cam_{preset}_{seed}.json"
-        assert main(["calibrate", str(ds), "--init", str(ds / "init.json"), "-o", str(out), "-q"]) == 0
+        # the truth boxes' waterlines are exact: better than the horizon, so its bias is fitted
+        assert main(["calibrate", str(ds), "--init", str(ds / "init.json"), "-o", str(out), "-q",
+                     "--horizon-bias-sigma-px", "1"]) == 0
         fit = json.loads(out.read_text())
         sig = dict(zip(fit["covariance"]["parameters"], np.sqrt(np.diag(fit["covariance"]["matrix"]))))
         fc, trc = camera_from_dict(fit).camera, camera_from_dict(tc).camera

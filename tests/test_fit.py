@@ -148,7 +148,7 @@ def test_horizon_detector_bias_is_fitted_not_paid_for_with_the_height():
     obs = scene.obs
     obs.h_q[:, 1] += 0.25
     names = NAMES
-    r = fit_camera(scene.init, obs, names, settings=HONEST)
+    r = fit_camera(scene.init, obs, names, settings=Settings(detection_sigma_px=0.3, horizon_bias_sigma_px=1.0))
     sig = r.sigma()
     b, sb = r.stats["horizon_bias_px"], r.stats["horizon_bias_sigma_px"]
     dh = float(r.camera.height_m - scene.truth.height_m)

@@ -71,9 +71,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--prior-intrinsics-sigma-px", type=float, default=1.0,
                    help="σ of the --prior-intrinsics focal length and principal point (default 1 px)")
     p.add_argument("--horizon-sigma-px", type=float, default=0.3, help="σ of a horizon point of weight 1 (px)")
-    p.add_argument("--horizon-bias-sigma-px", type=float, default=1.0,
-                   help="prior σ of the horizon detector's bias, fitted when there are ≥ 20 AIS points (px; "
-                        "0: assume none). In haze the sea-sky edge is found below the true horizon")
+    p.add_argument("--horizon-bias-sigma-px", type=float, default=0.0,
+                   help="fit the horizon detector's bias with this prior σ (px; needs ≥ 20 AIS points; default "
+                        "0: not fitted). In haze the sea-sky edge is found ~0.1-0.2 px below the true horizon; "
+                        "fitting it makes the AIS waterlines set the pitch, so use it only when they are exact "
+                        "(hand-labelled), not with detector waterlines")
     p.add_argument("--detection-sigma-px", type=float, default=0.5, help="σ of a detected waterline pixel (px)")
     p.add_argument("--vessel-offset-sigma-m", type=float, default=10.0,
                    help="prior σ of each AIS vessel's constant position offset (m; 0: no offsets)")

@@ -10,11 +10,15 @@ typical scale):
   the AIS reference point's place on its hull hold for minutes, so its ~100 reports over a
   commissioning run share one error; treated as independent they would pull the fit by √100 times
   their weight (seen: one near boat's +7 m moved the fitted height along the fy·h valley);
-* with AIS points, the horizon detector's bias b (px, > 0: the detected horizon lies below the
-  geometric one), x_b = b / 1 px, with a prior σ (``Settings.horizon_bias_sigma_px``). In haze the
-  far sea fades into the sky, so the sea–sky edge is found below the true horizon (0.1–0.2 px on
-  simulated frames). Horizon points alone cannot tell b from the mount pitch; held at 0, b became
-  a pitch error that the AIS points then paid for with the height (−0.7 m, 5σ, on 4 of 5 seeds).
+* on request (``Settings.horizon_bias_sigma_px`` > 0, with AIS points), the horizon detector's bias
+  b (px, > 0: the detected horizon lies below the geometric one), x_b = b / 1 px, with that prior
+  σ. In haze the far sea fades into the sky, so the sea–sky edge is found below the true horizon
+  (0.1–0.2 px on simulated frames). Horizon points alone cannot tell b from the mount pitch: with b
+  free, the pitch comes from the AIS points. That pays only when their waterlines are better than
+  the horizon: with exact waterlines (simulated truth boxes) held at 0, b became a pitch error that
+  the AIS points paid for with the height (−0.7 m, 5σ, on 4 of 5 seeds; fitted: 0.01–0.06 m); with
+  the detector's waterlines (biased by a pixel or more) fitting b moved the height of the fullhd
+  demo from −0.18 to −1.60 m. Hence off by default.
 
 Residuals (every one normalised by its σ, so that an honest model gives χ²/dof ≈ 1):
 
@@ -69,7 +73,7 @@ class Settings:
     horizon_points_per_frame: int = 16  # horizon points kept per frame for the fit
     vessel_offset_sigma_m: float = 10.0  # prior σ of each vessel's constant offset; 0: no offsets
     vessel_offset_min_points: int = 5    # a vessel with fewer AIS points gets no offset (its error is white)
-    horizon_bias_sigma_px: float = 1.0   # prior σ of the horizon detector's bias; 0: not fitted
+    horizon_bias_sigma_px: float = 0.0   # prior σ of the horizon detector's bias; 0: not fitted
     horizon_bias_min_ais: int = 20       # fitted only with at least this many AIS points
 
 
