@@ -8,6 +8,8 @@ The loop (DESIGN §6, "refit and re-associate"):
 3. match AIS to the detections with the INIT camera → WORK/matches_0.csv; a bootstrap fit of the
    few parameters a datasheet INIT gets most wrong and the first matches can carry (f, k1, pitch,
    roll, yaw — or only the attitude when the first matches come from too few vessels);
+   matches whose waterline is the box-bottom fallback (no hull–sea edge) are not fitted
+   (WORK/matches_k_fit.csv): they are biased by pixels;
 4. re-match with the fitted camera (a tighter prediction, so more and surer pairs) → matches_k.csv;
    refit; stop when the set of (frame, MMSI) pairs changes by at most 1% (pairs at the gate's
    edge flip), or after ``max_rounds``.
@@ -23,6 +25,7 @@ import sys
 from pathlib import Path
 from typing import Callable
 
+from seaeye_calib.atomic import atomic_open
 from seaeye_calib.camera_file import CameraFile, write_camera
 from seaeye_calib.errors import RefusedError
 
@@ -47,6 +50,47 @@ def detect_horizons(dataset: Path, out_csv: Path, camera=None, progress: bool = 
                      for (u, v), w, s in zip(res.points, res.weights, res.sigma_px)]
     hio.write_csv(out_csv, rows)
     return found, len(refs)
+
+
+def _box_bottom_points(dets: Path) -> set[tuple[str, float, float]]:
+    """(frame, u, v) of the detections whose waterline is the box-bottom fallback (no hull–sea edge
+    found, estimate/runner), rounded to 0.01 px."""
+    import json
+    out = set()
+    with open(dets) as f:
+        for line in f:
+            try:
+                d = json.loads(line)
+                if d.get("waterline") == "box-bottom":
+                    out.add((str(d["frame"]), round(float(d["u"]), 2), round(float(d["v"]), 2)))
+            except (json.JSONDecodeError, AttributeError, KeyError, TypeError, ValueError):
+                continue   # match reports and counts a bad line itself
+    return out
+
+
+def _without_box_bottoms(mcsv: Path, fallback: set, out: Path, say, min_kept: int = 20) -> Path:
+    """The matches whose waterline is a hull–sea edge (→ ``out``), or ``mcsv`` itself when none is
+    a fallback or too few would remain.
+
+    A box-bottom fallback is not the waterline: on the simulated thesis-sd demo it lies +1.6 px
+    (far) to +4.3 px (< 1 km) below the true one (median), while edge waterlines are unbiased
+    (|median| ≤ 0.12 px); near AIS points fix the height, so biased ones moved it by a metre and
+    more. They are matched (leaving them out of matching gave their AIS targets to wrong
+    detections) but not fitted.
+    """
+    with open(mcsv, newline="") as f:
+        rows = list(csv.DictReader(f))
+        fields = list(rows[0].keys()) if rows else []
+    keep = [r for r in rows if (r["frame"], round(float(r["u"]), 2), round(float(r["v"]), 2)) not in fallback]
+    if len(keep) == len(rows) or len(keep) < min_kept:
+        return mcsv
+    with atomic_open(out, newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(keep)
+    say(f"auto: {len(rows) - len(keep)} of {len(rows)} matches have no hull–sea edge (box-bottom waterline): "
+        f"not fitted → {out.name}")
+    return out
 
 
 def _pairs(matches_csv: Path) -> set[tuple[str, str]]:
@@ -80,6 +124,7 @@ def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Pa
         s = run_estimate([str(dataset)], init_cf, output=str(dets), detector=make_detector("classical"),
                          settings=RunnerSettings(), progress=progress)
         say(f"auto: {s.detections} vessel detections in {s.frames} frames (classical detector, INIT camera) → {dets}")
+    fallback = _box_bottom_points(dets)
     cam_path, rounds = init_path, []
     result = cf = None
     prev = None
@@ -99,11 +144,12 @@ def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Pa
             # a pair or two at the gate's edge may flip each round; that does not move the fit
             say(f"auto: the matches changed by {len(pairs ^ prev)} pairs (≤ 1%): converged after {k} refits")
             break
+        fit_csv = _without_box_bottoms(mcsv, fallback, work / f"matches_{k}_fit.csv", say)
         if k == 0:
-            result, cf = _bootstrap(fit, hcsv, mcsv, free, say)
+            result, cf = _bootstrap(fit, hcsv, fit_csv, free, say)
             prev = None  # the bootstrap camera is not the answer: always re-match and fit everything
         else:
-            result, cf = fit(hcsv, mcsv, free)
+            result, cf = fit(hcsv, fit_csv, free)
             prev = pairs
         cam_path = work / f"camera_{k + 1}.json"
         write_camera(cam_path, cf)
