@@ -200,3 +200,27 @@ def test_runner_falls_back_to_last_attitude(sim_sd, thesis_camera):
         found=False, points=np.zeros((0, 2)), sigma_px=np.zeros(0), reason="fog", curve=None),
         refine_waterline=lambda *a, **k: None)
     assert r2.process(img).attitude == "nominal"
+
+
+def test_box_bottom_fallbacks_move_by_the_median_edge_offset(thesis_camera):
+    """A detector's box bottom is not the waterline: once enough edges were found, a fallback is
+    moved up by their median (box bottom − edge) offset; hull-down ones stay at the box bottom."""
+    from seaeye_calib.camera_file import CameraFile
+    from seaeye_calib.estimate.runner import Runner, RunnerSettings
+    from seaeye_calib.vision.waterline import Waterline
+    runner = Runner(CameraFile(thesis_camera), detector=None, settings=RunnerSettings(box_offset_min=5))
+    box = lambda y1: Detection((100.0, y1 - 8.0, 120.0, y1), 1.0)
+    edge = lambda y1, off: Waterline(u=110.0, v=y1 - off, sigma_px=0.1, found=True, method="edge")
+    fall = lambda y1, why="weak edge": Waterline(u=110.0, v=y1, sigma_px=1.0, found=False, method="box-bottom",
+                                                 reason=why)
+    rng = np.random.default_rng(0)
+    offs = 1.6 + rng.normal(0, 0.2, 4)
+    dets = [box(200.0 + i) for i in range(4)] + [box(300.0)]
+    out = runner._offset_fallbacks(dets, [edge(200.0 + i, o) for i, o in enumerate(offs)] + [fall(300.0)])
+    assert out[-1].method == "box-bottom" and out[-1].v == 300.0   # 4 edges: not yet enough
+    dets2 = [box(210.0), box(310.0), box(320.0)]
+    out = runner._offset_fallbacks(dets2, [edge(210.0, 1.5), fall(310.0), fall(320.0, "hull-down")])
+    med = float(np.median(list(offs) + [1.5]))
+    assert out[1].method == "box-offset" and out[1].v == pytest.approx(310.0 - med)
+    assert out[2].method == "box-bottom" and out[2].v == 320.0
+    assert out[0].method == "edge"

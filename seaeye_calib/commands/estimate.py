@@ -2,7 +2,8 @@
 
 Per frame: the horizon is found and this frame's pitch and roll fitted to it (unless
 --no-horizon-correction); the detector finds vessels; each box is refined to its waterline pixel
-(the hull–sea edge, sub-pixel; the box bottom when no edge is found, flagged "box-bottom"); the
+(the hull–sea edge, sub-pixel; when no edge is found, the box bottom moved up by the detector's
+median box-to-edge offset, flagged "box-offset", or the box bottom itself, "box-bottom"); the
 camera model turns the waterline pixel into range, the range interval of its pixel footprint, 1-σ
 (calibration covariance + waterline σ + this frame's attitude σ) and relative bearing.
 
@@ -13,7 +14,7 @@ Output (-o): detections.jsonl, one JSON object per detection (INTERFACES.md): fr
 [x0, y0, x1, y1], score, class, u, v (waterline pixel), range_m, range_near_m, range_far_m (null:
 the footprint reaches the horizon), range_sigma_m, rel_bearing_deg (clockwise from the bow),
 bearing_sigma_deg, pitch_deg, roll_deg (the ship attitude used), attitude ("horizon",
-"last-horizon" or "nominal"), waterline ("edge" or "box-bottom"). `-o -` streams to stdout.
+"last-horizon" or "nominal"), waterline ("edge", "box-offset" or "box-bottom"). `-o -` streams to stdout.
 
 --detector classical (default; no weights needed) or onnx:PATH (a YOLOv5/v8/v11 ONNX model run by
 OpenCV DNN; COCO class "boat"). --annotate DIR writes each frame with boxes, waterline points and

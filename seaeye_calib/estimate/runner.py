@@ -16,6 +16,8 @@ truth.json (docs/conventions.md).
 
 from __future__ import annotations
 
+import collections
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -39,13 +41,20 @@ class RunnerSettings:
         tracked from it (vision.horizon.track_horizon: the fine stage only, ~5× faster); after this
         many tracked frames in a row the next frame gets the full detection again (which also
         re-measures the rival edges and the sea texture above that tracking carries over).
-        0: never track."""
+        0: never track.
+    box_offset_window, box_offset_min: a box-bottom fallback waterline is moved up by the median
+        (box bottom − edge waterline) of the last ``box_offset_window`` detections whose edge was
+        found, once there are ``box_offset_min`` of them (method "box-offset"). A detector's box
+        bottom is not the waterline: the classical one's lies +1.3 … +1.9 px below it on
+        simulated frames (its work image is downsampled), edge found or not. 0: no correction."""
 
     horizon_correction: bool = True
     sigma_u_px: float = 0.5
     max_attitude_deg: float = 20.0
     max_horizon_rms_px: float = 2.0
     horizon_track_frames: int = 25
+    box_offset_window: int = 200
+    box_offset_min: int = 20
 
 
 @dataclass
@@ -115,6 +124,28 @@ class Runner:
         self._last = None  # (pitch, roll, cov) of the last frame with a good horizon
         self._prior = None  # last found HorizonResult (narrows the next search)
         self.counts = {"horizon": 0, "last-horizon": 0, "nominal": 0}
+        self._box_offsets = collections.deque(maxlen=max(self.settings.box_offset_window, 1))
+
+    # -- waterline ----------------------------------------------------------------------------
+    def _offset_fallbacks(self, dets, wls):
+        """Box-bottom fallbacks moved up by this detector's median box-bottom-to-edge offset
+        (RunnerSettings.box_offset_window); the found edges of this frame update that median."""
+        st = self.settings
+        if st.box_offset_window <= 0:
+            return wls
+        for d, wl in zip(dets, wls):
+            if wl.method == "edge":
+                self._box_offsets.append(float(d.box[3]) - float(wl.v))
+        if len(self._box_offsets) < st.box_offset_min:
+            return wls
+        off = float(np.median(self._box_offsets))
+        out = []
+        for d, wl in zip(dets, wls):
+            if wl.method == "box-bottom" and wl.reason != "hull-down" and dataclasses.is_dataclass(wl):
+                wl = dataclasses.replace(wl, v=float(d.box[3]) - off, method="box-offset",
+                                         reason=f"{wl.reason}; box bottom − {off:.2f} px (median edge offset)")
+            out.append(wl)
+        return out
 
     # -- attitude -----------------------------------------------------------------------------
     def _attitude(self, image):
@@ -177,6 +208,7 @@ class Runner:
             wls = self._batch_waterline(image, [d.box for d in dets], horizon_v=scene.horizon_v, scene=scene)
         else:
             wls = [self.refine_waterline(image, d.box, horizon_v=scene.horizon_v, scene=scene) for d in dets]
+        wls = self._offset_fallbacks(dets, wls)
         t2 = time.perf_counter()
         records = []
         if dets:

@@ -54,14 +54,15 @@ def detect_horizons(dataset: Path, out_csv: Path, camera=None, progress: bool = 
 
 def _box_bottom_points(dets: Path) -> set[tuple[str, float, float]]:
     """(frame, u, v) of the detections whose waterline is the box-bottom fallback (no hull–sea edge
-    found, estimate/runner), rounded to 0.01 px."""
+    found; "box-offset" when estimate/runner moved it by the detector's median box offset),
+    rounded to 0.01 px."""
     import json
     out = set()
     with open(dets) as f:
         for line in f:
             try:
                 d = json.loads(line)
-                if d.get("waterline") == "box-bottom":
+                if d.get("waterline") in ("box-bottom", "box-offset"):
                     out.add((str(d["frame"]), round(float(d["u"]), 2), round(float(d["v"]), 2)))
             except (json.JSONDecodeError, AttributeError, KeyError, TypeError, ValueError):
                 continue   # match reports and counts a bad line itself
