@@ -44,7 +44,8 @@ class RunnerSettings:
         0: never track.
     box_offset_window, box_offset_min: a box-bottom fallback waterline is moved up by the median
         (box bottom − edge waterline) of the last ``box_offset_window`` detections whose edge was
-        found, once there are ``box_offset_min`` of them (method "box-offset"). A detector's box
+        found — those with boxes of about its height when there are ``box_offset_min`` of them —,
+        once there are ``box_offset_min`` in all (method "box-offset"). A detector's box
         bottom is not the waterline: the classical one's lies +1.3 … +1.9 px below it on
         simulated frames (its work image is downsampled), edge found or not. 0: no correction."""
 
@@ -128,20 +129,24 @@ class Runner:
 
     # -- waterline ----------------------------------------------------------------------------
     def _offset_fallbacks(self, dets, wls):
-        """Box-bottom fallbacks moved up by this detector's median box-bottom-to-edge offset
-        (RunnerSettings.box_offset_window); the found edges of this frame update that median."""
+        """Box-bottom fallbacks moved up by this detector's median box-bottom-to-edge offset among
+        found edges of boxes of about the same height (×/÷ 1.5; all of them when too few), over
+        the last ``box_offset_window`` found edges; this frame's edges update them first."""
         st = self.settings
         if st.box_offset_window <= 0:
             return wls
         for d, wl in zip(dets, wls):
             if wl.method == "edge":
-                self._box_offsets.append(float(d.box[3]) - float(wl.v))
+                self._box_offsets.append((float(d.box[3]) - float(d.box[1]), float(d.box[3]) - float(wl.v)))
         if len(self._box_offsets) < st.box_offset_min:
             return wls
-        off = float(np.median(self._box_offsets))
+        hs, offs = np.array(self._box_offsets).T
         out = []
         for d, wl in zip(dets, wls):
             if wl.method == "box-bottom" and wl.reason != "hull-down" and dataclasses.is_dataclass(wl):
+                h = max(float(d.box[3]) - float(d.box[1]), 1e-6)
+                like = (hs >= h / 1.5) & (hs <= h * 1.5)   # a box's overhang grows with its size
+                off = float(np.median(offs[like] if like.sum() >= st.box_offset_min else offs))
                 wl = dataclasses.replace(wl, v=float(d.box[3]) - off, method="box-offset",
                                          reason=f"{wl.reason}; box bottom − {off:.2f} px (median edge offset)")
             out.append(wl)

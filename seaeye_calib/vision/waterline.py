@@ -78,8 +78,8 @@ class WaterlineSettings:
     above_max_px: float = 3.0  # … and ≤ this (the hull above its waterline is rarely uniform)
     below_px: float = 3.5  # rows below the guide fitted
     search_px: float = 3.0  # the waterline is searched this far above and below the box bottom …
-    search_share: float = 0.2  # … and down to this share of the box height below it …
-    search_max_px: float = 6.0  # … but never further (waves below a big hull)
+    search_share: float = 0.2  # … and this share of the box height above and below it …
+    search_max_px: float = 6.0  # … but never further (waves below a big hull; never above half the box)
     lowest_edge_share: float = 0.5  # the lowest edge at least this strong (× the column's strongest) wins
     max_slope: float = 0.5  # |dv/du| of the guide; steeper fits are replaced by a level guide
     max_blur: float = 4.0
@@ -207,8 +207,9 @@ def refine_waterlines(image: np.ndarray, boxes, *, horizon_v: np.ndarray | None 
         if cols.size > st.max_columns:
             cols = np.unique(np.round(np.linspace(c_lo, c_hi, st.max_columns)).astype(int))
         up = float(np.clip(st.above_share * bh, 1.5, st.above_max_px))
-        r0 = int(max(0, math.floor(y1 - up - st.search_px - 2)))
-        r1 = int(min(H, math.ceil(y1 + st.below_px + min(max(st.search_px, st.search_share * bh), st.search_max_px)) + 2))
+        reach = min(max(st.search_px, st.search_share * bh), st.search_max_px)
+        r0 = int(max(0, math.floor(y1 - up - min(reach, 0.5 * bh) - 2)))
+        r1 = int(min(H, math.ceil(y1 + st.below_px + reach) + 2))
         if r1 - r0 < 5:
             out[i] = _fallback(b, "too few rows")
             continue
@@ -249,8 +250,11 @@ def _refine_batch(img, rois: list[_Roi], st: WaterlineSettings) -> list[Waterlin
     inner = (ri[None] >= 1) & (ri[None] <= nR[:, None] - 2)  # rows with a central difference
     g *= inner[:, :, None]
     ag = np.abs(g)
-    lo = y1 - 0.5 - np.minimum(st.search_px, 0.5 * bh)
-    hi = y1 - 0.5 + np.minimum(np.maximum(st.search_px, st.search_share * bh), st.search_max_px)
+    # a detector's box bottom may lie below the waterline as well as above it (the classical one's
+    # is +1.3 … +1.9 px low, a big near hull's up to +4 px): the search reaches as far both ways
+    reach = np.minimum(np.maximum(st.search_px, st.search_share * bh), st.search_max_px)
+    lo = y1 - 0.5 - np.minimum(reach, 0.5 * bh)
+    hi = y1 - 0.5 + reach
     win = ((rows >= lo[:, None]) & (rows <= hi[:, None]) & row_ok)[:, :, None]  # (B, Rm, 1)
     peak = np.zeros(ag.shape, bool)
     peak[:, 1:-1] = (ag[:, 1:-1] >= ag[:, :-2]) & (ag[:, 1:-1] >= ag[:, 2:])
