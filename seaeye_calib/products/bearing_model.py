@@ -27,10 +27,6 @@ def _exponents(degree, *, constant=True):
     return tuple((i, t - i) for t in range(0 if constant else 1, degree + 1) for i in range(t, -1, -1))
 
 
-def _monomials(x, y, exps):
-    return np.stack([x ** i * y ** j for i, j in exps], axis=-1)
-
-
 def _poly(x, y, exps, coef):
     """Σ c_k x^i y^j, accumulated from cached powers (no (N, K) matrix: fast on whole images)."""
     deg = max((i + j for i, j in exps), default=0)
@@ -78,14 +74,6 @@ class BearingModel:
         y = (np.asarray(v, float) - self.cy) / self.height
         P = _poly(x, y, _exponents(self.degree), self.p)
         Q = 1.0 + _poly(x, y, _exponents(self.degree, constant=False), self.q)
-        return np.degrees(np.arctan2(P, Q))
-
-    def on_grid(self) -> np.ndarray:
-        """Bearing (deg) at every pixel of the W×H image (same values as ``self(u, v)``)."""
-        xs = (np.arange(self.width, dtype=float) - self.cx) / self.width
-        ys = (np.arange(self.height, dtype=float) - self.cy) / self.height
-        P = _poly_grid(xs, ys, _exponents(self.degree), self.p)
-        Q = 1.0 + _poly_grid(xs, ys, _exponents(self.degree, constant=False), self.q)
         return np.degrees(np.arctan2(P, Q))
 
     def to_dict(self) -> dict:
@@ -186,6 +174,9 @@ def fit_bearing_samples(u, v, bearing_deg, cx: float, cy: float, width: int, hei
                         max_error_deg=best_err, rms_error_deg=best_rms)
 
 
+_F32_MARGIN_DEG = 1e-4   # float32 rounding of the error is ~2e-5° at 1080p
+
+
 def measure_on_map(model: BearingModel, bearing_deg: np.ndarray, mask: np.ndarray) -> BearingModel:
     """``model`` with its max and RMS |model − map| (deg) over every pixel of the map in ``mask``
     (the sea: finite bearings; beyond ±89°, where the fit takes no samples, too).
@@ -198,17 +189,7 @@ def measure_on_map(model: BearingModel, bearing_deg: np.ndarray, mask: np.ndarra
     rows = np.flatnonzero(mask.any(axis=1))
     if rows.size == 0:
         raise ValueError("too few sea pixels to fit a bearing model")
-    max_err, sum_sq, n = _errors_in_rows(model, bearing_deg, mask, int(rows[0]), int(rows[-1]) + 1)
-    if n < 100:
-        raise ValueError("too few sea pixels to fit a bearing model")
-    return BearingModel(**{**model.__dict__, "max_error_deg": max_err, "rms_error_deg": float(np.sqrt(sum_sq / n))})
-
-
-_F32_MARGIN_DEG = 1e-4
-
-
-def _errors_in_rows(model: BearingModel, bearing_deg, mask, r0: int, r1: int):
-    """(max |error|, Σ error², count) over the masked pixels of rows r0 … r1 − 1."""
+    r0, r1 = int(rows[0]), int(rows[-1]) + 1
     xs = ((np.arange(model.width) - model.cx) / model.width).astype(np.float32)
     ys = ((np.arange(r0, r1) - model.cy) / model.height).astype(np.float32)
     P = _poly_grid(xs, ys, _exponents(model.degree), np.asarray(model.p, np.float32))
@@ -219,9 +200,14 @@ def _errors_in_rows(model: BearingModel, bearing_deg, mask, r0: int, r1: int):
     err -= bearing_deg[r0:r1]
     np.abs(err, out=err)
     np.copyto(err, np.float32(0.0), where=~mask[r0:r1])   # (not a product: NaN · 0 is NaN)
+    n = int(np.count_nonzero(mask[r0:r1]))
+    if n < 100:
+        raise ValueError("too few sea pixels to fit a bearing model")
     max_err = float(err.max(initial=0.0))
     vv, uu = np.nonzero(err >= max_err - _F32_MARGIN_DEG)
     if max_err > 0.0 and vv.size:
         max_err = float(np.abs(model(uu, vv + r0) - bearing_deg[vv + r0, uu].astype(float)).max())
     flat = err.ravel()
-    return max_err, float(np.dot(flat, flat)), int(np.count_nonzero(mask[r0:r1]))
+    return BearingModel(**{**model.__dict__, "max_error_deg": max_err,
+                           "rms_error_deg": float(np.sqrt(np.dot(flat, flat) / n))})
+
