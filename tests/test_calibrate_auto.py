@@ -60,27 +60,22 @@ def test_automatic_chain_needs_frames(tmp_path, capsys):
 
 
 def test_box_bottom_waterlines_are_matched_but_not_fitted(tmp_path):
-    """Matches whose waterline is a detector's box-bottom fallback are biased by pixels: the
-    automatic chain fits only edge waterlines (and those given without a method), unless too few
-    would remain."""
+    """Matches whose waterline is a detector's fallback (matches.csv's ``waterline`` column, carried
+    from detections.jsonl by match) are not fitted; those given without a method are; nothing is
+    dropped when too few would remain."""
     import csv
-    import json
-    from seaeye_calib.fit.auto import _box_bottom_points, _without_box_bottoms
-    dets = tmp_path / "d.jsonl"
-    dets.write_text("".join(json.dumps({"frame": f"f{i}.png", "u": 10.0 + i, "v": 100.25, "box": [0, 0, 1, 1],
-                                        **({"waterline": "box-bottom"} if i < 5 else {"waterline": "edge"} if i < 28 else {})})
-                            + "\n" for i in range(30)) + "{not json\n")
-    fallback = _box_bottom_points(dets)
-    assert len(fallback) == 5
+    from seaeye_calib.fit.auto import _without_box_bottoms
     m = tmp_path / "m.csv"
+    methods = ["box-bottom"] * 3 + ["box-offset"] * 2 + ["edge"] * 23 + [""] * 2
     with open(m, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["frame", "mmsi", "u", "v", "range_m"])
-        for i in range(30):
-            w.writerow([f"f{i}.png", 100 + i, f"{10.0 + i:.3f}", "100.250", 1000.0])
+        w.writerow(["frame", "mmsi", "u", "v", "range_m", "waterline"])
+        for i, meth in enumerate(methods):
+            w.writerow([f"f{i}.png", 100 + i, f"{10.0 + i:.3f}", "100.250", 1000.0, meth])
     said = []
-    out = _without_box_bottoms(m, fallback, tmp_path / "m_fit.csv", said.append)
+    out = _without_box_bottoms(m, tmp_path / "m_fit.csv", said.append)
     rows = list(csv.DictReader(open(out)))
     assert out != m and len(rows) == 25 and all(int(r["mmsi"]) >= 105 for r in rows)
     assert "5 of 30" in said[0]
-    assert _without_box_bottoms(m, fallback, tmp_path / "m2.csv", said.append, min_kept=26) == m
+    assert _without_box_bottoms(m, tmp_path / "m2.csv", said.append, min_kept=26) == m
+

@@ -21,24 +21,30 @@ def _simulate(root, preset, frames, seed):
 
 def _truth_detections(root):
     truth = json.loads((root / "truth.json").read_text())
-    lines, label = [], {}
+    lines, label, method = [], {}, {}
     for f in truth["frames"]:
         for t in f["targets"]:
             if t["visible"] and t["u"] is not None:
-                lines.append(json.dumps({"frame": f["file"], "u": t["u"], "v": t["v"], "score": 1.0}))
-                label[(f["file"], round(t["u"], 3), round(t["v"], 3))] = t["mmsi"]
+                # a waterline method on some records, none on others: match must carry it as given
+                m = ("edge", "box-bottom", None)[len(lines) % 3]
+                lines.append(json.dumps({"frame": f["file"], "u": t["u"], "v": t["v"], "score": 1.0,
+                                         **({"waterline": m} if m else {})}))
+                key = (f["file"], round(t["u"], 3), round(t["v"], 3))
+                label[key], method[key] = t["mmsi"], m or ""
     (root / "detections.jsonl").write_text("\n".join(lines) + "\n")
-    return truth, label
+    return truth, label, method
 
 
 def _check(root, camera_file, tmp_path, min_right=0.99):
     from seaeye_calib.nav.job import run_match_job
     from seaeye_calib.nav.timeutil import parse_iso_utc
-    truth, label = _truth_detections(root)
+    truth, label, method = _truth_detections(root)
     out = tmp_path / "matches.csv"
     job = run_match_job(root, camera_file, out)
     rows = list(csv.DictReader(out.open()))
-    lab = [label[(r["frame"], round(float(r["u"]), 3), round(float(r["v"]), 3))] for r in rows]
+    keys = [(r["frame"], round(float(r["u"]), 3), round(float(r["v"]), 3)) for r in rows]
+    lab = [label[k] for k in keys]
+    assert [r["waterline"] for r in rows] == [method[k] for k in keys]   # the detection's method, carried
     n_ais = sum(1 for m in label.values() if m)
     right = sum(1 for r, m in zip(rows, lab) if m == int(r["mmsi"]))
     no_ais = sum(1 for m in lab if m is None)

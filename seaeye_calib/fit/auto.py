@@ -52,37 +52,23 @@ def detect_horizons(dataset: Path, out_csv: Path, camera=None, progress: bool = 
     return found, len(refs)
 
 
-def _box_bottom_points(dets: Path) -> set[tuple[str, float, float]]:
-    """(frame, u, v) of the detections whose waterline is the box-bottom fallback (no hull–sea edge
-    found; "box-offset" when estimate/runner moved it by the detector's median box offset),
-    rounded to 0.01 px."""
-    import json
-    out = set()
-    with open(dets) as f:
-        for line in f:
-            try:
-                d = json.loads(line)
-                if d.get("waterline") in ("box-bottom", "box-offset"):
-                    out.add((str(d["frame"]), round(float(d["u"]), 2), round(float(d["v"]), 2)))
-            except (json.JSONDecodeError, AttributeError, KeyError, TypeError, ValueError):
-                continue   # match reports and counts a bad line itself
-    return out
+FALLBACK_WATERLINES = frozenset({"box-bottom", "box-offset"})
 
 
-def _without_box_bottoms(mcsv: Path, fallback: set, out: Path, say, min_kept: int = 20) -> Path:
+def _without_box_bottoms(mcsv: Path, out: Path, say, min_kept: int = 20) -> Path:
     """The matches whose waterline is a hull–sea edge (→ ``out``), or ``mcsv`` itself when none is
-    a fallback or too few would remain.
+    a fallback (matches.csv's ``waterline`` column) or too few would remain.
 
     A box-bottom fallback is not the waterline: on the simulated thesis-sd demo it lies +1.6 px
     (far) to +4.3 px (< 1 km) below the true one (median), while edge waterlines are unbiased
     (|median| ≤ 0.12 px); near AIS points fix the height, so biased ones moved it by a metre and
     more. They are matched (leaving them out of matching gave their AIS targets to wrong
-    detections) but not fitted.
+    detections) but not fitted. Waterlines given without a method (by hand, from truth) are kept.
     """
     with open(mcsv, newline="") as f:
-        rows = list(csv.DictReader(f))
-        fields = list(rows[0].keys()) if rows else []
-    keep = [r for r in rows if (r["frame"], round(float(r["u"]), 2), round(float(r["v"]), 2)) not in fallback]
+        reader = csv.DictReader(f)
+        fields, rows = reader.fieldnames or [], list(reader)
+    keep = [r for r in rows if r.get("waterline", "") not in FALLBACK_WATERLINES]
     if len(keep) == len(rows) or len(keep) < min_kept:
         return mcsv
     with atomic_open(out, newline="") as f:
@@ -125,7 +111,6 @@ def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Pa
         s = run_estimate([str(dataset)], init_cf, output=str(dets), detector=make_detector("classical"),
                          settings=RunnerSettings(), progress=progress)
         say(f"auto: {s.detections} vessel detections in {s.frames} frames (classical detector, INIT camera) → {dets}")
-    fallback = _box_bottom_points(dets)
     cam_path, rounds = init_path, []
     result = cf = None
     prev = None
@@ -145,7 +130,7 @@ def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Pa
             # a pair or two at the gate's edge may flip each round; that does not move the fit
             say(f"auto: the matches changed by {len(pairs ^ prev)} pairs (≤ 1%): converged after {k} refits")
             break
-        fit_csv = _without_box_bottoms(mcsv, fallback, work / f"matches_{k}_fit.csv", say)
+        fit_csv = _without_box_bottoms(mcsv, work / f"matches_{k}_fit.csv", say)
         if k == 0:
             result, cf = _bootstrap(fit, hcsv, fit_csv, free, say)
             prev = None  # the bootstrap camera is not the answer: always re-match and fit everything

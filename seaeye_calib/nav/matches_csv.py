@@ -6,7 +6,8 @@ range_sigma_m`` first, then ``bearing_sigma_deg`` (read by the fit when present)
 pixel), ``d2`` (its Mahalanobis distance² to the detection), the frame's estimated ``pitch_deg``,
 ``roll_deg`` and ``heading_offset_deg``, ``target_lat_deg``, ``target_lon_deg`` (the hull reference
 point), ``own_lat_deg``, ``own_lon_deg``, ``own_heading_deg``, ``heading_source``, ``hull_shifted``
-(0/1), ``length_m``. Pixels with 3 decimals, metres with 3, degrees with 6 (1e-6° of bearing is
+(0/1), ``length_m``, ``waterline`` (the detection's waterline method, when its record gives one).
+Pixels with 3 decimals, metres with 3, degrees with 6 (1e-6° of bearing is
 0.02 m at 1 km), positions with 8.
 """
 
@@ -23,7 +24,8 @@ from seaeye_calib.nav.timeutil import format_iso_utc
 MATCH_COLUMNS = ["frame", "time_utc", "mmsi", "u", "v", "range_m", "rel_bearing_deg", "range_sigma_m",
                  "bearing_sigma_deg", "extrapolated", "mode", "report_age_s", "pred_u", "pred_v", "d2",
                  "pitch_deg", "roll_deg", "heading_offset_deg", "target_lat_deg", "target_lon_deg",
-                 "own_lat_deg", "own_lon_deg", "own_heading_deg", "heading_source", "hull_shifted", "length_m"]
+                 "own_lat_deg", "own_lon_deg", "own_heading_deg", "heading_source", "hull_shifted", "length_m",
+                 "waterline"]
 
 CANDIDATE_COLUMNS = ["frame", "time_utc", "mmsi", "range_m", "rel_bearing_deg", "range_sigma_m", "bearing_sigma_deg",
                      "mode", "report_age_s", "pred_u", "pred_v", "waterline_in_image", "matched", "target_lat_deg",
@@ -45,7 +47,7 @@ def write_matches_csv(path: str | os.PathLike, rows: list[MatchRow]) -> None:
                         _f(r.d2, 3), _f(r.pitch_deg, 6), _f(r.roll_deg, 6), _f(r.heading_offset_deg, 6),
                         _f(r.target_lat_deg, 8), _f(r.target_lon_deg, 8), _f(r.own_lat_deg, 8),
                         _f(r.own_lon_deg, 8), _f(r.own_heading_deg, 6), r.heading_source, int(r.hull_shifted),
-                        _f(r.length_m, 1)])
+                        _f(r.length_m, 1), r.waterline])
 
 
 def write_candidates_csv(path: str | os.PathLike, rows: list[CandidateRow]) -> None:

@@ -73,6 +73,7 @@ class MatchRow:
     heading_source: str
     hull_shifted: bool
     length_m: float
+    waterline: str = ""      # the detection's waterline method ("edge", "box-offset", "box-bottom"; "" not given)
 
     @property
     def extrapolated(self) -> bool:
@@ -212,10 +213,12 @@ def match(camera, log: NavLog, frames: list[Frame], detections: Detections,
             if i in matched:
                 j, d2 = matched[i]
                 u, v = inp.det_px[j]
+                method = str(detections.records[fr.index][j].get("waterline") or "")
                 rows.append(MatchRow(fr.file, fr.time_s, c.mmsi, float(u), float(v), c.range_m, c.rel_bearing_deg,
                                      c.range_sigma_m, c.bearing_sigma_deg, c.mode, c.age_s, float(q[i, 0]),
                                      float(q[i, 1]), d2, pitch, roll, dh, c.lat_deg, c.lon_deg, st.lat_deg,
-                                     st.lon_deg, st.heading_deg, st.heading_source, c.shifted, c.length_m))
+                                     st.lon_deg, st.heading_deg, st.heading_source, c.shifted, c.length_m,
+                                     method))
                 summary.matched += 1
                 summary.matched_extrapolated += c.mode == "extrapolated"
             elif inside[i]:
