@@ -170,6 +170,18 @@ def _newton_step(x, y, xd_target, yd_target, d):
     return x - (c * ex - b * ey) / det_safe, y - (a * ey - b * ex) / det_safe, det
 
 
+def _newton_inverse(xd, yd, d):
+    """Undistorted (x, y) of the distorted normalised (xd, yd): the radial-only inverse as the
+    start (scaled along the ray), then ``_N_NEWTON`` Newton steps of the full distortion."""
+    rd = jnp.sqrt(xd * xd + yd * yd)
+    r0 = _radial_inverse(rd, d, _N_RADIAL)
+    scale = jnp.where(rd > 0.0, r0 / jnp.where(rd > 0.0, rd, 1.0), 1.0)
+    x, y = xd * scale, yd * scale
+    for _ in range(_N_NEWTON):
+        x, y, _ = _newton_step(x, y, xd, yd, d)
+    return x, y
+
+
 def _radial_inverse(rd, d, n_iter):
     """r ≥ 0 with r·radial(r²) = rd, by scalar Newton from r = rd.
 
@@ -228,12 +240,7 @@ def unproject_xy(u_px, v_px, lensmodel: str, intrinsics):
     xd_t, yd_t = jax.lax.stop_gradient(xn), jax.lax.stop_gradient(yn)
 
     d = _distortion(lensmodel, ic)
-    r0 = _radial_inverse(jnp.sqrt(xd_t * xd_t + yd_t * yd_t), d, _N_RADIAL)
-    rd = jnp.sqrt(xd_t * xd_t + yd_t * yd_t)
-    scale = jnp.where(rd > 0.0, r0 / jnp.where(rd > 0.0, rd, 1.0), 1.0)
-    x, y = xd_t * scale, yd_t * scale
-    for _ in range(_N_NEWTON):
-        x, y, _ = _newton_step(x, y, xd_t, yd_t, d)
+    x, y = _newton_inverse(xd_t, yd_t, d)
     x, y = jax.lax.stop_gradient(x), jax.lax.stop_gradient(y)
 
     # A last Newton step, differentiable: distortion evaluated with the traced intrinsics and
@@ -369,12 +376,7 @@ def unproject_xy_diagnostics(u_px, v_px, lensmodel: str, intrinsics):
         return xn, yn, jnp.sqrt(xn * xn + yn * yn), jnp.inf, one, jnp.zeros_like(xn)
     r_fold = fold_radius(lensmodel, intrinsics)
     d = _distortion(lensmodel, intrinsics)
-    r0 = _radial_inverse(jnp.sqrt(xn * xn + yn * yn), d, _N_RADIAL)
-    rd = jnp.sqrt(xn * xn + yn * yn)
-    scale = jnp.where(rd > 0.0, r0 / jnp.where(rd > 0.0, rd, 1.0), 1.0)
-    x, y = xn * scale, yn * scale
-    for _ in range(_N_NEWTON):
-        x, y, _ = _newton_step(x, y, xn, yn, d)
+    x, y = _newton_inverse(xn, yn, d)
     _, _, a, b, c = _distort_and_jacobian(x, y, d)
     det = a * c - b * b
     det_safe = jnp.where(det != 0.0, det, 1.0)
