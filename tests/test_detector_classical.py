@@ -92,17 +92,10 @@ def hd_small(sim_base):
 
 # ------------------------------------------------------------------------------ simulated frames
 
-def test_recall_and_false_detections_thesis_sd(sd_small):
-    r = score_dataset(sd_small)
-    msg = _fmt("thesis-sd seed 11", r)
-    print("\n" + msg)
-    assert r["recall_2px"] >= 0.85, msg
-    assert r["fp_rate"] <= 0.08, msg
-
-
-def test_recall_and_false_detections_fullhd(hd_small):
-    r = score_dataset(hd_small)
-    msg = _fmt("fullhd seed 12", r)
+@pytest.mark.parametrize("dataset, name", [("sd_small", "thesis-sd seed 11"), ("hd_small", "fullhd seed 12")])
+def test_recall_and_false_detections(dataset, name, request):
+    r = score_dataset(request.getfixturevalue(dataset))
+    msg = _fmt(name, r)
     print("\n" + msg)
     assert r["recall_2px"] >= 0.85, msg
     assert r["fp_rate"] <= 0.08, msg

@@ -138,7 +138,7 @@ class Runner:
         for d, wl in zip(dets, wls):
             if wl.method == "edge":
                 self._box_offsets.append((float(d.box[3]) - float(d.box[1]), float(d.box[3]) - float(wl.v)))
-        if len(self._box_offsets) < st.box_offset_min:
+        if len(self._box_offsets) < st.box_offset_min or all(wl.method != "box-bottom" for wl in wls):
             return wls
         hs, offs = np.array(self._box_offsets).T
         out = []
