@@ -12,6 +12,9 @@ of the thesis would, computing only range and bearing — far less than the prod
 
 from __future__ import annotations
 
+import contextlib
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -48,6 +51,18 @@ def _best(f, n=9):
     return min(ts)
 
 
+@contextlib.contextmanager
+def _cpu_hog():
+    """A busy-looping child process for the duration of the block."""
+    proc = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.3)
+        yield
+    finally:
+        proc.kill()
+        proc.wait()
+
+
 def _load() -> str:
     try:
         with open("/proc/loadavg") as f:
@@ -76,11 +91,17 @@ def run():
     t_no_sigma = _best(lambda: compute_products(cam, None))
     t_model = _best(lambda: bearing_model(p))
     t_peer = _best(lambda: thesis_numpy(1920, 1080, 91.6, 60.0, 30.0, -4.0))
+    with _cpu_hog():   # a shared host: another process keeps one of the two cores busy
+        t_hog = _best(lambda: products(COV))
+        t_peer_hog = _best(lambda: thesis_numpy(1920, 1080, 91.6, 60.0, 30.0, -4.0))
     peer = {"peer": "thesis map, plain numpy", "peer_value": t_peer * 1e3}
     load = _load()
     return [
         {"figure": "all products 1920×1080 (warm, incl. σ and bearing model)", "value": t_warm * 1e3, "unit": "ms",
          "goal": "< 50 ms", "ok": t_warm < 0.05, **peer, "ratio": t_peer / t_warm},
+        {"figure": "all products, one core kept busy by another process", "value": t_hog * 1e3, "unit": "ms",
+         "goal": "< 50 ms", "ok": t_hog < 0.05, "peer": "thesis map, same load", "peer_value": t_peer_hog * 1e3,
+         "ratio": t_peer_hog / t_hog},
         {"figure": f"compute_products: range, near/far, bearing, σ (warm; {load})", "value": t_products * 1e3,
          "unit": "ms", "goal": "< 50 ms", "ok": t_products < 0.05, **peer, "ratio": t_peer / t_products},
         {"figure": "range+near/far+bearing 1920×1080 (warm, no σ)", "value": t_no_sigma * 1e3, "unit": "ms",

@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 
 def _exponents(degree, *, constant=True):
@@ -53,7 +54,9 @@ def _poly_grid(xs, ys, exps, coef):
     C = np.zeros((deg + 1, deg + 1), dtype)
     for (i, j), c in zip(exps, coef):
         C[j, i] += c
-    return Y @ (C @ X.T)
+    # einsum's own loops, not Y @ (C @ X.T): a BLAS product this size runs on OpenBLAS's threads,
+    # which busy-wait; on a shared 2-core host that cost up to 20 ms per bearing model
+    return np.einsum("hj,jw->hw", Y, np.einsum("ji,wi->jw", C, X))
 
 
 @dataclass(frozen=True)
@@ -159,10 +162,9 @@ def fit_bearing_samples(u, v, bearing_deg, cx: float, cy: float, width: int, hei
         ep, eq = _exponents(degree), _exponents(degree, constant=False)
         Mp = np.stack([xp[i] * yp[j] for i, j in ep], axis=-1)
         Mq = np.stack([xp[i] * yp[j] for i, j in eq], axis=-1)
-        A = np.concatenate([Mp[:n_fit], -t[:, None] * Mq[:n_fit]], axis=1)
-        coef, *_ = np.linalg.lstsq(A, t, rcond=None)
+        coef = _least_squares(np.concatenate([Mp[:n_fit], -t[:, None] * Mq[:n_fit]], axis=1), t)
         cp, cq = coef[:len(ep)], coef[len(ep):]
-        err = np.abs(np.degrees(np.arctan2(Mp @ cp, 1.0 + Mq @ cq)) - b)
+        err = np.abs(np.degrees(np.arctan2(np.einsum("nk,k->n", Mp, cp), 1.0 + np.einsum("nk,k->n", Mq, cq))) - b)
         e = float(err.max())
         if e < best_err:
             best, best_err, best_rms = (degree, cp, cq), e, float(np.sqrt(np.mean(err ** 2)))
@@ -172,6 +174,22 @@ def fit_bearing_samples(u, v, bearing_deg, cx: float, cy: float, width: int, hei
     return BearingModel(degree=degree, p=tuple(float(c) for c in cp), q=tuple(float(c) for c in cq),
                         cx=float(cx), cy=float(cy), width=int(width), height=int(height),
                         max_error_deg=best_err, rms_error_deg=best_rms)
+
+
+def _least_squares(A, b):
+    """argmin |A c − b|: normal equations of the column-equilibrated A by Cholesky (~10× faster
+    than an SVD here; with unit columns of monomials in |x|, |y| ≤ ½ their condition number stays
+    far from float64's limit), an SVD solve when Cholesky finds them not positive definite. A poor
+    solve cannot go unnoticed: the caller measures every candidate's error."""
+    scale = np.sqrt(np.einsum("ij,ij->j", A, A))
+    scale[scale == 0.0] = 1.0
+    As = A / scale
+    try:   # (einsum, not As.T @ As: no BLAS threads, see _poly_grid)
+        c = scipy.linalg.cho_solve(scipy.linalg.cho_factor(np.einsum("ni,nj->ij", As, As), check_finite=False),
+                                   np.einsum("ni,n->i", As, b), check_finite=False)
+    except np.linalg.LinAlgError:
+        c = np.linalg.lstsq(As, b, rcond=None)[0]
+    return c / scale
 
 
 _F32_MARGIN_DEG = 1e-4   # float32 rounding of the error is ~2e-5° at 1080p
@@ -203,11 +221,16 @@ def measure_on_map(model: BearingModel, bearing_deg: np.ndarray, mask: np.ndarra
     n = int(np.count_nonzero(mask[r0:r1]))
     if n < 100:
         raise ValueError("too few sea pixels to fit a bearing model")
-    max_err = float(err.max(initial=0.0))
-    vv, uu = np.nonzero(err >= max_err - _F32_MARGIN_DEG)
+    row_max = err.max(axis=1, initial=0.0)
+    max_err = float(row_max.max(initial=0.0))
+    # the candidates from the rows that hold one: a comparison and np.nonzero over the whole map
+    # cost more than the rest of the measure
+    near = np.flatnonzero(row_max >= max_err - _F32_MARGIN_DEG)
+    vv, uu = np.nonzero(err[near] >= max_err - _F32_MARGIN_DEG)
+    vv = near[vv]
     if max_err > 0.0 and vv.size:
         max_err = float(np.abs(model(uu, vv + r0) - bearing_deg[vv + r0, uu].astype(float)).max())
     flat = err.ravel()
     return BearingModel(**{**model.__dict__, "max_error_deg": max_err,
-                           "rms_error_deg": float(np.sqrt(np.dot(flat, flat) / n))})
+                           "rms_error_deg": float(np.sqrt(np.einsum("i,i->", flat, flat) / n))})
 

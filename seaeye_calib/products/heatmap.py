@@ -677,38 +677,43 @@ def compute_products(cam: Camera, covariance: dict | None = None, *,
     notes = []
     if covariance is None:
         notes.append("range_sigma_m is NaN everywhere: the camera has no covariance (run calibrate to get one)")
-    accept, knots = False, None
+    accept, model = False, None
     if min(_n_knots(w), _n_knots(h)) >= 3:   # the cubic seeds need 4 knots per axis (≥ 17 px)
         outs, accept, knots = _fast_products(cam, names, cov, _n_asin_terms(cam), pool=_POOL)
+        if accept and bearing_tolerance_deg is not None:
+            # fitted on the host while XLA still computes the pixel stage (dispatched asynchronously)
+            model = _fit_on_knots(cam, knots, bearing_tolerance_deg)
         if accept:   # numpy views of the (H', W) buffers, cut to H rows (no copy)
             s, near, far, b, sig = (None if o is None else np.asarray(o)[:h] for o in outs)
     if not accept:
         s, near, far, b, sig = (None if o is None else np.asarray(o) for o in _exact_products(cam, covariance))
     if sig is None:
         sig = _nan_image(h, w)
-    model = None
     if bearing_tolerance_deg is not None:
-        model = _bearing_model(cam, b, np.isfinite(s), knots, bearing_tolerance_deg)
+        sea = np.isfinite(s)
+        if model is None:   # the exact path, or too few sea knots: fitted to samples of the map
+            cx, cy = (float(c) for c in np.asarray(cam.intrinsics)[2:4])
+            model = fit_bearing_model(b, sea, cx, cy, tolerance_deg=bearing_tolerance_deg)
+        else:
+            model = measure_on_map(model, b, sea)
     return Products(range_m=s, range_near_m=near, range_far_m=far, range_sigma_m=sig, bearing_deg=b, notes=notes,
                     bearing_model=model)
 
 
-def _bearing_model(cam: Camera, bearing_deg, sea, knots, tolerance_deg: float) -> BearingModel:
-    """The compact bearing model of the map ``bearing_deg`` (sea: the pixels it is for), fitted to
-    the knot stage's exact bearings when there are knots (no samples to gather from the map),
-    its errors measured on the whole map."""
+def _fit_on_knots(cam: Camera, knots, tolerance_deg: float) -> BearingModel | None:
+    """The compact bearing model fitted to the knot stage's exact bearings at the knots that see
+    the sea (no samples to gather from the map); None when fewer than 100 do. Its stated errors
+    are those at the samples until ``measure_on_map`` measures them on the whole map."""
     w, h = cam.imagersize
     cx, cy = (float(c) for c in np.asarray(cam.intrinsics)[2:4])
-    if knots is not None:
-        kb, ks = (np.asarray(k) for k in knots)
-        ku, kv = -0.5 + _STEP * np.arange(kb.shape[1]), -0.5 + _STEP * np.arange(kb.shape[0])
-        # the knots are pixel corners: those on the image's outer edge (u = −½, W − ½) belong to it
-        use = ks & (np.abs(kb) < 89.0) & (kv <= h - 0.5)[:, None] & (ku <= w - 0.5)[None, :]
-        vi, ui = np.nonzero(use)
-        if vi.size >= 100:
-            model = fit_bearing_samples(ku[ui], kv[vi], kb[vi, ui], cx, cy, w, h, tolerance_deg=tolerance_deg)
-            return measure_on_map(model, bearing_deg, sea)
-    return fit_bearing_model(bearing_deg, sea, cx, cy, tolerance_deg=tolerance_deg)
+    kb, ks = (np.asarray(k) for k in knots)
+    ku, kv = -0.5 + _STEP * np.arange(kb.shape[1]), -0.5 + _STEP * np.arange(kb.shape[0])
+    # the knots are pixel corners: those on the image's outer edge (u = −½, W − ½) belong to it
+    use = ks & (np.abs(kb) < 89.0) & (kv <= h - 0.5)[:, None] & (ku <= w - 0.5)[None, :]
+    vi, ui = np.nonzero(use)
+    if vi.size < 100:
+        return None
+    return fit_bearing_samples(ku[ui], kv[vi], kb[vi, ui], cx, cy, w, h, tolerance_deg=tolerance_deg)
 
 
 @functools.lru_cache(maxsize=4)
