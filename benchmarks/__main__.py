@@ -9,6 +9,10 @@ or None when the row has no goal). ``python -m benchmarks [NAME…]`` runs a sub
 
 from __future__ import annotations
 
+# first, before numpy: the benchmarks measure the configuration every ``seaeye`` command runs in
+# (one OpenBLAS thread, float64 JAX, the compilation cache; seaeye_calib/__init__.py)
+import seaeye_calib  # noqa: F401,I001
+
 import importlib
 import pkgutil
 import sys

@@ -13,10 +13,9 @@ is a linear background plus a blurred step (b: sky/sea contrast) and a blurred c
 and σ (the blur) are fitted with a, b, c, e by Levenberg–Marquardt, batched over all columns. σ_δ
 comes from the Gauss–Newton covariance scaled by the residual variance.
 
-For speed (the detector runs per video frame): a strip is one image block, the model and its
-Jacobian are evaluated in float32 with the columns last (per-column parameters broadcast along
-rows), Φ comes from φ by Abramowitz & Stegun 26.2.17 (|error| < 7.5e-8), and the normal equations
-are solved in float64.
+For speed (the detector runs per video frame): a strip is one image block, and the whole batched
+fit is one jitted XLA computation (numpy's per-call overhead on these small arrays cost more than
+the arithmetic): the model and its Jacobian in float32, the normal equations solved in float64.
 
 Pixel (u, v) is the centre of the pixel (DESIGN §3): intensities are sampled at integer rows and the
 box integration of a pixel is a symmetric blur, which does not move δ.
@@ -24,14 +23,16 @@ box integration of a pixel is a symmetric blur, which does not move δ.
 
 from __future__ import annotations
 
-import threading
+import functools
+import math
 from dataclasses import dataclass
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-_SQRT2PI = float(np.sqrt(2 * np.pi))  # a Python float: float32 arithmetic stays float32
-
+from seaeye_calib.jaxconfig import padded_length
 
 @dataclass
 class ColumnFits:
@@ -117,167 +118,134 @@ def _sample_strips_px(grey, guides, u_cols, half_rows, K, sh):
     return d.reshape(m, -1), I.reshape(m, -1), valid.reshape(m, -1), v_c
 
 
-# Φ from φ (A&S 26.2.17, |error| < 7.5e-8): scipy's ndtr costs as much as the rest of the model
-_ZS_P = 0.2316419
-_ZS_B = (1.330274429, -1.821255978, 1.781477937, -0.356563782, 0.319381530)
-
-
-def _phi_Phi(t):
-    """Standard normal density φ(t) and CDF Φ(t) (Abramowitz & Stegun 26.2.17, absolute error of Φ
-    below 7.5e-8: a thousandth of a grey level for a 10⁴-level step)."""
-    phi = np.exp(-0.5 * t * t)
-    phi *= 1.0 / _SQRT2PI
-    k = np.abs(t)
-    k *= _ZS_P
-    k += 1.0
-    np.reciprocal(k, out=k)
-    q = _ZS_B[0] * k
-    for b in _ZS_B[1:]:
-        q += b
-        q *= k
-    q *= phi  # 1 − Φ(|t|)
-    np.subtract(0.5, q, out=q)  # Φ(|t|) − 1/2, then ± by the sign of t (branch-free: np.where is slow here)
-    np.copysign(q, t, out=q)
-    q += 0.5
-    return phi, q
-
-
-def _model(d, p, wgt, J):
-    """Model values f (S, N), and the weighted Jacobian wgt·∂f/∂p written into ``J`` (6, S, N),
-    for parameters p = (δ, log σ, a, b, c, e) (6, N); samples d and ``wgt`` (0 or 1) are (S, N)
-    (columns last, so that the per-column parameters broadcast along rows)."""
-    delta, ls, a, b, c, e = p
-    s = np.exp(ls)
+def _edge_model(d, p):
+    """Model values f (N, S) and ∂f/∂p (6, N, S) for parameters p = (δ, log σ, a, b, c, e) (6, N)
+    at offsets d (N, S); float32 (the samples are 8- or 16-bit grey levels about their mean and d
+    is a few pixels: 1e-7 relative is 1e-6 px)."""
+    delta, ls, a, b, c, e = (q[:, None] for q in p)
+    s = jnp.exp(ls)
     x = d - delta
-    t = x * (1.0 / s)
-    phi, Phi = _phi_Phi(t)
-    H = x * Phi
-    H += s * phi
-    f = c * x
-    f += a
-    f += b * Phi
-    f += e * H
-    np.multiply(-b / s, phi, out=J[0])
-    J[0] -= c
-    J[0] -= e * Phi
-    J[0] *= wgt
-    np.multiply(b, t, out=J[1])
-    np.subtract(e * s, J[1], out=J[1])
-    J[1] *= phi
-    J[1] *= wgt
-    J[2] = wgt  # (the same at every step)
-    np.multiply(Phi, wgt, out=J[3])
-    np.multiply(x, wgt, out=J[4])
-    np.multiply(H, wgt, out=J[5])
-    return f
+    t = x / s
+    phi = jnp.exp(-0.5 * t * t) * (1.0 / math.sqrt(2.0 * math.pi))
+    Phi = 0.5 + 0.5 * jax.lax.erf(t * (1.0 / math.sqrt(2.0)))
+    H = x * Phi + s * phi
+    f = a + c * x + b * Phi + e * H
+    J = jnp.stack([-(b / s) * phi - c - e * Phi, (e * s - b * t) * phi, jnp.ones_like(x), Phi, x, H])
+    return f, J
 
 
-_work = threading.local()
+def _spd_solve(A, b):
+    """x = A⁻¹ b for a batch of small symmetric positive definite A (n, k, k), b (n, k): Cholesky
+    unrolled over the entries and vectorised over the batch (XLA's batched solve is one LAPACK
+    call per matrix, slower here than the whole edge model). NaN where A is not positive definite."""
+    k = A.shape[-1]
+    L = [[None] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i + 1):
+            r = A[:, i, j] - sum((L[i][m] * L[j][m] for m in range(j)), jnp.zeros(()))
+            L[i][j] = jnp.sqrt(r) if i == j else r / L[j][j]
+    y = []
+    for i in range(k):
+        y.append((b[:, i] - sum((L[i][m] * y[m] for m in range(i)), jnp.zeros(()))) / L[i][i])
+    x = [None] * k
+    for i in reversed(range(k)):
+        x[i] = (y[i] - sum((L[m][i] * x[m] for m in range(i + 1, k)), jnp.zeros(()))) / L[i][i]
+    return jnp.stack(x, -1)
+
+
 _LOG_BLUR_MIN = float(np.log(0.25))
 
 
-def _buffers(shape):
-    """Per-thread work arrays (two float32 Jacobians (6, S, N)) reused from call to call: fresh
-    arrays of this size can cost more in page faults than the arithmetic."""
-    cache = getattr(_work, "bufs", None)
-    if cache is None:
-        cache = _work.bufs = {}
-    if shape not in cache:
-        if len(cache) >= 4:
-            cache.clear()
-        cache[shape] = (np.empty(shape, np.float32), np.empty(shape, np.float32))
-    return cache[shape]
+@functools.partial(jax.jit, static_argnames=("n_iter",))
+def _fit_edges_jit(d, I, valid, delta0, window, blur0, blur_max, n_iter: int):
+    """``fit_edges`` on padded (N, S) arrays: one XLA computation (per-column arithmetic only, so
+    padded columns and samples, with ``valid`` False, change nothing)."""
+    f32 = jnp.float32
+    w = valid & (jnp.abs(d - delta0[:, None]) <= window[:, None])
+    cnt = jnp.count_nonzero(w, axis=1).astype(float)
+    # each column's intensities about their mean (an offset of a: δ, σ, b, c, e and the residuals do
+    # not change), so that float32 keeps 1e-7 of the edge's contrast rather than of the grey level
+    mean = jnp.where(w, I, 0.0).sum(1) / jnp.maximum(cnt, 1.0)
+    wgt = w.astype(f32)
+    d = d.astype(f32)
+    I = (I - mean[:, None]).astype(f32)
+    # linear start: a, b from the means on either side of δ0, no slope terms
+    below = wgt * (d > delta0[:, None].astype(f32))
+    above = wgt - below
+    m_b = (I * below).sum(1, dtype=float) / jnp.maximum(below.sum(1, dtype=float), 1.0)
+    m_a = (I * above).sum(1, dtype=float) / jnp.maximum(above.sum(1, dtype=float), 1.0)
+    n = d.shape[0]
+    zero = jnp.zeros(n)
+    p = jnp.stack([delta0, zero + jnp.log(blur0), m_a, m_b - m_a, zero, zero])
+
+    def evaluate(p):
+        """Cost, Jᵀ W J (n, 6, 6) and Jᵀ W r (n, 6) at p (W binary): float32 products summed per
+        column, as 21 + 6 fused reductions (a batched dot is a small matrix call per column)."""
+        f, J = _edge_model(d, p.astype(f32))
+        J = J * wgt
+        r = (I - f) * wgt
+        ent = {}
+        for i in range(6):
+            for j in range(i + 1):
+                ent[i, j] = ent[j, i] = (J[i] * J[j]).sum(-1).astype(float)
+        A = jnp.stack([jnp.stack([ent[i, j] for j in range(6)], -1) for i in range(6)], -2)
+        g = jnp.stack([(J[i] * r).sum(-1).astype(float) for i in range(6)], -1)
+        return (r * r).sum(-1, dtype=float), A, g
+
+    def lm_step(_, state):
+        p, cost, A, g, lam = state
+        diag = jnp.diagonal(A, axis1=1, axis2=2)
+        step = _spd_solve(A + jnp.eye(6) * (lam[:, None] * (diag + 1e-9))[:, :, None], g).T
+        step = jnp.where(jnp.isfinite(step), step, 0.0)
+        step = step.at[0].set(jnp.clip(step[0], -0.5 * window, 0.5 * window))
+        step = step.at[1].set(jnp.clip(step[1], -0.7, 0.7))
+        p_new = p + step
+        p_new = p_new.at[1].set(jnp.clip(p_new[1], _LOG_BLUR_MIN, jnp.log(blur_max)))
+        cost_new, A_new, g_new = evaluate(p_new)
+        better = cost_new < cost   # per column: take the step, or keep the state and damp more
+        return (jnp.where(better, p_new, p), jnp.where(better, cost_new, cost),
+                jnp.where(better[:, None, None], A_new, A), jnp.where(better[:, None], g_new, g),
+                lam * jnp.where(better, 0.3, 10.0))
+
+    cost, A, g = evaluate(p)
+    p, cost, A, g, _ = jax.lax.fori_loop(0, n_iter, lm_step, (p, cost, A, g, jnp.full(n, 1e-2)))
+    s2 = cost / jnp.maximum(cnt - 6.0, 1.0)
+    cov00 = _spd_solve(A + 1e-9 * jnp.eye(6), jnp.broadcast_to(jnp.eye(6)[0], (n, 6)))[:, 0]
+    sig = jnp.sqrt(jnp.maximum(cov00, 0.0) * s2)
+    delta = p[0]
+    ok = (jnp.abs(delta - delta0) < window - 1.0) & jnp.isfinite(sig) & (cnt >= 12) & (cov00 > 0)
+    return delta, sig, jnp.exp(p[1]), p[3], p[5], jnp.sqrt(s2), ok
 
 
-def _normal(J, r):
-    """Jᵀ J (N, 6, 6) and Jᵀ r (N, 6) of weighted Jacobians J (6, S, N) and residuals r (S, N).
-
-    Many samples per column (a waterline: hundreds of samples, a few boxes) go faster as one
-    small matrix product per column (BLAS) than through einsum, which wins for many short columns
-    (the horizon's strips)."""
-    if J.shape[1] > 8 * J.shape[2]:
-        Jt = np.ascontiguousarray(J.transpose(2, 0, 1))  # (N, 6, S)
-        return np.matmul(Jt, Jt.transpose(0, 2, 1)), np.matmul(Jt, np.ascontiguousarray(r.T)[:, :, None])[..., 0]
-    return np.einsum("isn,jsn->nij", J, J), np.einsum("ksn,sn->nk", J, r)
+def _padded(a, shape, fill):
+    out = np.full(shape, fill, a.dtype)
+    out[tuple(slice(0, k) for k in a.shape)] = a
+    return out
 
 
 def fit_edges(d, I, valid, delta0, *, window, blur0: float = 1.0, n_iter: int = 6,
               blur_max: float = 8.0):
     """Batched LM fit of the edge model to samples with |d − δ0| ≤ window.
 
+    d, I, valid: (N, S) offsets (px), grey levels and which samples exist; delta0 (N,) the start.
     ``window`` (px): a scalar, or one per column (N,). Returns δ, σ_δ, blur, step b, kink e,
-    residual std, ok (all (N,)).
+    residual std, ok (all (N,) numpy arrays).
 
-    The model and its Jacobian are evaluated in float32 (the samples are 8- or 16-bit grey levels
-    and d is a few pixels: 1e-7 relative is 1e-6 px), the normal equations are solved and the
-    parameters kept in float64.
+    One jitted XLA computation (``_fit_edges_jit``), on arrays padded to N a power of two (≥ 8) and
+    S a multiple of 32, so that a video's varying column and sample counts reuse a few compiled
+    shapes. The model and its Jacobian are evaluated in float32, the normal equations solved and
+    the parameters kept in float64; each column's LM damping is its own (× 0.3 after a step that
+    lowers its cost, × 10 and no step otherwise).
     """
-    n = d.shape[0]
-    ft = np.float32
+    d = np.asarray(d, float)
+    n, S = d.shape
+    shape = (padded_length(n, 8), -(-S // 32) * 32)
     window = np.broadcast_to(np.asarray(window, float), (n,))
-    w64 = valid & (np.abs(d - delta0[:, None]) <= window[:, None])
-    # each column's intensities about their mean (an offset of a: δ, σ, b, c, e and the residuals do
-    # not change), so that float32 keeps 1e-7 of the edge's contrast rather than of the grey level
-    cnt = np.count_nonzero(w64, 1).astype(float)
-    mean = np.where(w64, I, 0.0).sum(1) / np.maximum(cnt, 1)
-    d = np.ascontiguousarray(d.T, ft)  # (S, N)
-    I = np.ascontiguousarray((I - mean[:, None]).T, ft)
-    wgt = np.ascontiguousarray(w64.T, ft)
-    # linear start: a, b from the means on either side of δ0, no slope terms
-    below = wgt * (d > delta0.astype(ft))
-    above = wgt - below
-    m_b = (I * below).sum(0, dtype=float) / np.maximum(below.sum(0, dtype=float), 1)
-    m_a = (I * above).sum(0, dtype=float) / np.maximum(above.sum(0, dtype=float), 1)
-    p = np.zeros((6, n))
-    p[0] = delta0
-    p[1] = np.log(blur0)
-    p[2] = m_a
-    p[3] = m_b - m_a
-    lam = np.full(n, 1e-2)
-    J, J_new = _buffers((6,) + d.shape)
-    f = _model(d, p.astype(ft), wgt, J)
-    r = (I - f) * wgt
-    cost = np.einsum("sn,sn->n", r, r, dtype=float)
-    eye = np.eye(6)[None]
-    for _ in range(n_iter):
-        A, g = _normal(J, r)  # Jᵀ W J and Jᵀ W (I − f) (W binary)
-        Al = A.astype(float)  # a fresh float64 copy: the damping is added to its diagonal
-        diag = Al.reshape(n, 36)[:, ::7]  # (a view)
-        diag += lam[:, None] * (diag + 1e-9)
-        g = g.astype(float)
-        try:
-            step = np.linalg.solve(Al, g[..., None])[..., 0].T
-        except np.linalg.LinAlgError:
-            step = np.array([np.linalg.lstsq(Al[i], g[i], rcond=None)[0] for i in range(n)]).T
-        # (np.minimum / np.maximum: the same as np.clip, without its overhead on small arrays)
-        np.minimum(np.maximum(step[0], -0.5 * window, out=step[0]), 0.5 * window, out=step[0])
-        np.minimum(np.maximum(step[1], -0.7, out=step[1]), 0.7, out=step[1])
-        p_new = p + step
-        np.minimum(np.maximum(p_new[1], _LOG_BLUR_MIN, out=p_new[1]), np.log(blur_max), out=p_new[1])
-        f_new = _model(d, p_new.astype(ft), wgt, J_new)
-        r_new = (I - f_new) * wgt
-        cost_new = np.einsum("sn,sn->n", r_new, r_new, dtype=float)
-        better = cost_new < cost
-        worse = np.flatnonzero(~better)  # usually few: keep their state, take the new one elsewhere
-        if worse.size:
-            p_new[:, worse] = p[:, worse]
-            r_new[:, worse] = r[:, worse]
-            J_new[..., worse] = J[..., worse]
-            cost_new[worse] = cost[worse]
-        p, r, cost = p_new, r_new, cost_new
-        J, J_new = J_new, J
-        lam = lam * np.where(better, 0.3, 10.0)
-    dof = np.maximum(cnt - 6, 1)
-    s2 = cost / dof
-    A = _normal(J, r)[0].astype(float) + 1e-9 * eye
-    try:
-        cov00 = np.linalg.solve(A, np.broadcast_to(np.eye(6)[:, :1], (n, 6, 1)))[:, 0, 0]
-    except np.linalg.LinAlgError:
-        cov00 = np.array([np.linalg.pinv(a)[0, 0] for a in A])
-    sig = np.sqrt(np.maximum(cov00, 0) * s2)
-    delta = p[0]
-    ok = (np.abs(delta - delta0) < window - 1.0) & np.isfinite(sig) & (cnt >= 12) & (cov00 > 0)
-    return delta, sig, np.exp(p[1]), p[3], p[5], np.sqrt(s2), ok
+    res = _fit_edges_jit(_padded(d, shape, 0.0), _padded(np.asarray(I, float), shape, 0.0),
+                         _padded(np.asarray(valid, bool), shape, False),
+                         _padded(np.asarray(delta0, float), shape[:1], 0.0), _padded(window, shape[:1], 1.0),
+                         float(blur0), float(blur_max), n_iter=int(n_iter))
+    return tuple(np.asarray(r)[:n].copy() for r in res)   # (writable: callers mask them in place)
 
 
 def initial_offsets(d, I, valid, half_rows, polarity, smooth: float = 1.0):
