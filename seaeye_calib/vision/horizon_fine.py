@@ -232,14 +232,15 @@ def fit_edges(d, I, valid, delta0, *, window, blur0: float = 1.0, n_iter: int = 
     residual std, ok (all (N,) numpy arrays).
 
     One jitted XLA computation (``_fit_edges_jit``), on arrays padded to N a power of two (≥ 8) and
-    S a multiple of 32, so that a video's varying column and sample counts reuse a few compiled
-    shapes. The model and its Jacobian are evaluated in float32, the normal equations solved and
+    S one of four counts per octave, so that a video's varying column and sample counts reuse a
+    few compiled shapes. The model and its Jacobian are evaluated in float32, the normal equations solved and
     the parameters kept in float64; each column's LM damping is its own (× 0.3 after a step that
     lowers its cost, × 10 and no step otherwise).
     """
     d = np.asarray(d, float)
     n, S = d.shape
-    shape = (padded_length(n, 8), -(-S // 32) * 32)
+    quantum = max(16, 1 << max(S.bit_length() - 3, 0))   # ≤ 4 sample counts per octave, ≤ 25% padding
+    shape = (padded_length(n, 8), -(-S // quantum) * quantum)
     window = np.broadcast_to(np.asarray(window, float), (n,))
     res = _fit_edges_jit(_padded(d, shape, 0.0), _padded(np.asarray(I, float), shape, 0.0),
                          _padded(np.asarray(valid, bool), shape, False),
