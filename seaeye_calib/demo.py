@@ -105,6 +105,7 @@ class PresetResult:
     fitted: dict      # camera.json of the fit
     truth: dict       # truth camera
     seconds: float
+    tracked: object = None   # evaluate.Metrics of the same detections' track ranges and bearings
 
 
 def run_preset(out: Path, preset: str, *, frames: int, targets: int, seed: int, log=sys.stderr,
@@ -148,7 +149,9 @@ def run_preset(out: Path, preset: str, *, frames: int, targets: int, seed: int, 
     thesis = ev.evaluate(th_recs, truth)
     ev.write_metrics(out / "evaluation_thesis", thesis)
     ev.write_plots(out / "evaluation_thesis", thesis, label=f"{preset}: thesis flat-sea model")
-    return PresetResult(preset, ours, thesis, fitted, tc, time.perf_counter() - t0)
+    tracked = ev.evaluate(ev.read_detections(out / "detections.jsonl", use_tracks=True), truth)
+    ev.write_metrics(out / "evaluation_tracked", tracked)
+    return PresetResult(preset, ours, thesis, fitted, tc, time.perf_counter() - t0, tracked)
 
 
 def _pct(x) -> str:
@@ -158,8 +161,10 @@ def _pct(x) -> str:
 def table(res: PresetResult) -> str:
     """The per-band comparison and the fitted-vs-true camera, as text."""
     lines = [f"== {res.preset}: median |range error| by true range (same detections) ==",
-             f"{'band':<9} {'n':>4} {'seaeye':>8} {'thesis':>8} {'±0.3px':>8} {'±1px':>8}  {'beats thesis':>12} {'≤1.2×0.3px':>10}"]
-    for i, (b, bt) in enumerate(zip(res.ours.bands, res.thesis.bands)):
+             f"{'band':<9} {'n':>4} {'seaeye':>8} {'thesis':>8} {'±0.3px':>8} {'±1px':>8}  {'beats thesis':>12} {'≤1.2×0.3px':>10}"
+             f"  {'tracked':>8}"]
+    tracked = res.tracked.bands if res.tracked is not None else [None] * len(res.ours.bands)
+    for i, (b, bt, btr) in enumerate(zip(res.ours.bands, res.thesis.bands, tracked)):
         if b.count == 0:
             lines.append(f"{BAND_NAMES[i]:<9} {0:>4}")
             continue
@@ -173,10 +178,14 @@ def table(res: PresetResult) -> str:
         if lo < 5000 and f03v is not None and ours is not None:
             floor_ok = "yes" if ours <= 1.2 * f03v else "NO"
         lines.append(f"{BAND_NAMES[i]:<9} {b.count:>4} {_pct(ours):>8} {_pct(th):>8} {_pct(f03v):>8} {_pct(f1v):>8}  "
-                     f"{beats if lo >= 2000 else '(n/a)':>12} {floor_ok:>10}")
+                     f"{beats if lo >= 2000 else '(n/a)':>12} {floor_ok:>10}"
+                     f"  {_pct(btr.median_abs_rel_error if btr is not None else None):>8}")
     o = res.ours
     lines.append(f"bearing MAE: seaeye {o.bearing_mae_deg:.3f}° (goal ≤ 0.1°: {'met' if o.bearing_mae_deg <= 0.1 else 'NOT met'}), "
                  f"thesis {res.thesis.bearing_mae_deg:.3f}°; recall {_pct(o.recall)}, precision {_pct(o.precision)}")
+    if res.tracked is not None:
+        lines.append("tracked: the same detections' frame-to-frame tracks (track_range_m, track_rel_bearing_deg: "
+                     f"a Kalman filter over the frames so far); bearing MAE {res.tracked.bearing_mae_deg:.3f}°")
     lines.append("camera: fitted vs true")
     fi, ti = res.fitted["intrinsics"], res.truth["intrinsics"]
     names = ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"]

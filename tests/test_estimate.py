@@ -158,6 +158,7 @@ def test_runner_reproduces_truth(sim_sd):
     runner = Runner(cf, oracle, refine_waterline=oracle.waterline, detect_horizon=oracle.horizon)
     by_file = {f["file"]: f for f in truth["frames"]}
     n = 0
+    tracks = {}
     for fr in iter_frames(list_frames([sim_sd])):
         oracle.cur = by_file[fr.ref.name]
         res = runner.process(fr.image, frame=fr.ref.name, time_utc=fr.ref.time_utc)
@@ -170,8 +171,15 @@ def test_runner_reproduces_truth(sim_sd):
             assert rec["rel_bearing_deg"] == pytest.approx(t["rel_bearing_deg"], abs=1e-5)
             assert rec["range_near_m"] <= rec["range_m"] and (rec["range_far_m"] is None or rec["range_far_m"] >= rec["range_m"])
             assert rec["range_sigma_m"] > 0 and rec["bearing_sigma_deg"] > 0
+            # exact waterlines: the track follows the vessel, one number each, at its true range
+            tracks.setdefault(t["vessel_id"], set()).add(rec["track"])
+            # (within its stated σ: the filter weighs each frame's range by the waterline's 0.2 px)
+            assert abs(rec["track_range_m"] - t["range_m"]) <= 3.0 * rec["track_range_sigma_m"]
+            assert abs(rec["track_rel_bearing_deg"] - t["rel_bearing_deg"]) <= 3.0 * rec["track_bearing_sigma_deg"]
             n += 1
     assert n >= 10
+    assert all(len(ids) == 1 for ids in tracks.values()), tracks
+    assert len({i for ids in tracks.values() for i in ids}) == len(tracks)
 
 
 def test_runner_falls_back_to_last_attitude(sim_sd, thesis_camera):

@@ -87,13 +87,17 @@ def test_dataset_onnx_ttm_annotate(sd, tmp_path):
     # one TTM per target per frame, parsed by pynmea2, range in NM, relative bearing in [0, 360)
     got = [rx.recv(4096).decode("ascii") for _ in range(2)]
     rx.close()
+    # with tracking each sentence carries the record's track: its number, filtered range and
+    # bearing, and "Q" (being acquired) in its first frames (the constant box lands on two different
+    # edges in the two frames, 1.9 km and 0.9 km: two tracks)
     for line, rec in zip(got, recs):
         msg = pynmea2.parse(line.strip())
         assert msg.sentence_type == "TTM"
         fields = msg.data
-        assert float(fields[1]) == pytest.approx(rec["range_m"] / 1852.0, abs=6e-4)
-        assert float(fields[2]) == pytest.approx(rec["rel_bearing_deg"] % 360.0, abs=0.06)
-        assert fields[3] == "R"
+        assert int(fields[0]) == rec["track"]
+        assert float(fields[1]) == pytest.approx(rec["track_range_m"] / 1852.0, abs=6e-4)
+        assert float(fields[2]) == pytest.approx(rec["track_rel_bearing_deg"] % 360.0, abs=0.06)
+        assert fields[3] == "R" and fields[11] == "Q"
     assert len(list((tmp_path / "ann").glob("*.png"))) == 2
 
 

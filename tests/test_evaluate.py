@@ -420,3 +420,15 @@ def test_library_writers(tmp_path, pinhole):
     assert strict_loads(p.read_text())["bands"][0]["median_abs_rel_error"] == pytest.approx(0.05)
     paths = write_plots(tmp_path / "new", m, camera=pinhole)
     assert [x.name for x in paths] == list(PLOT_FILES) and all(x.stat().st_size > 1000 for x in paths)
+
+
+def test_tracked_values_replace_the_frames_own(tmp_path):
+    p = tmp_path / "d.jsonl"
+    p.write_text(json.dumps(det(100.0, 600.0, 550.0, 1.0, track=3, track_range_m=510.0, track_rel_bearing_deg=0.5,
+                                track_range_sigma_m=9.0, track_bearing_sigma_deg=0.1)) + "\n"
+                 + json.dumps(det(300.0, 600.0, 880.0, 0.0)) + "\n")   # (no track: keeps its own)
+    t = truth([target(100.0, 600.0, 500.0, 0.0), target(300.0, 600.0, 800.0, 0.0)])
+    own, tracked = evaluate(read_detections(p), t), evaluate(read_detections(p, use_tracks=True), t)
+    assert own.bands[0].median_abs_rel_error == pytest.approx((0.1 + 0.1) / 2)
+    assert tracked.bands[0].median_abs_rel_error == pytest.approx((0.02 + 0.1) / 2)
+    assert own.bearing_mae_deg == pytest.approx(0.5) and tracked.bearing_mae_deg == pytest.approx(0.25)

@@ -15,11 +15,16 @@ Output (-o): detections.jsonl, one JSON object per detection (INTERFACES.md): fr
 the footprint reaches the horizon), range_sigma_m, rel_bearing_deg (clockwise from the bow),
 bearing_sigma_deg, pitch_deg, roll_deg (the ship attitude used), attitude ("horizon",
 "last-horizon" or "nominal"), waterline ("edge", "box-offset" or "box-bottom"). `-o -` streams to stdout.
+Each ranged detection is also followed from frame to frame (unless --no-tracking): track (its
+number, kept while the vessel is seen), track_updates, track_range_m, track_range_sigma_m,
+track_range_rate_mps, track_rel_bearing_deg, track_bearing_sigma_deg — a Kalman filter over the
+frames so far (a far waterline's noise averages out; the calibration's share of σ stays).
 
 --detector classical (default; no weights needed) or onnx:PATH (a YOLOv5/v8/v11 ONNX model run by
 OpenCV DNN; COCO class "boat"). --annotate DIR writes each frame with boxes, waterline points and
 "2.4 km, 12.3°" labels. --nmea-udp HOST:PORT sends one NMEA 0183 $RATTM sentence per target per
-frame (range in NM, bearing relative to the bow) for chart plotters such as OpenCPN.
+frame (range in NM, bearing relative to the bow) for chart plotters such as OpenCPN: with tracking,
+the track's number, filtered range and bearing, and status Q until its third update, then T.
 
 Exit status: 0 when the run finished (unreadable frames are listed and skipped), 1 when no frame
 could be processed or the job failed (bad camera file, input, model), 2 on bad arguments.
@@ -48,6 +53,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--nmea-udp", metavar="HOST:PORT", help="send NMEA 0183 TTM target sentences over UDP")
     p.add_argument("--no-horizon-correction", action="store_true",
                    help="use the calibrated nominal attitude instead of each frame's horizon")
+    p.add_argument("--no-tracking", action="store_true",
+                   help="no frame-to-frame tracks (no track* keys; TTM numbers are per frame)")
     p.add_argument("--start-time", metavar="ISO", help="UTC time of a video's first frame, e.g. 2020-06-01T10:00:00Z")
     p.add_argument("--fps", type=float, help="video frame rate when the container has none")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -65,7 +72,7 @@ def run(args) -> int:
     classes = None if args.classes.strip().lower() == "all" else tuple(
         c.strip() for c in args.classes.split(",") if c.strip())
     detector = make_detector(args.detector, classes=classes)
-    settings = RunnerSettings(horizon_correction=not args.no_horizon_correction)
+    settings = RunnerSettings(horizon_correction=not args.no_horizon_correction, tracking=not args.no_tracking)
     s = run_estimate(args.inputs, cf, output=args.output, detector=detector, settings=settings,
                      annotate_dir=args.annotate, nmea_udp=args.nmea_udp, start_time=args.start_time,
                      fps=args.fps, progress=not args.no_progress)

@@ -61,6 +61,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="comma-separated row offsets of the floors, px (default 0.3,1; 'none' for none)")
     p.add_argument("--only-detected-frames", action="store_true",
                    help="count misses only in frames with at least one detection (detector run on a subset)")
+    p.add_argument("--tracked", action="store_true",
+                   help="evaluate each detection's track range and bearing (track_range_m, track_rel_bearing_deg "
+                        "from seaeye estimate's tracking) instead of its frame's own")
     p.add_argument("--no-plots", action="store_true", help="write metrics.json and associations.csv only")
 
 
@@ -90,7 +93,7 @@ def run(args) -> int:
     from seaeye_calib.evaluate import (read_detections, read_matches, read_truth, truth_set, evaluate,
                                        write_associations, write_metrics, write_plots)
 
-    dets = read_detections(args.detections)
+    dets = read_detections(args.detections, use_tracks=args.tracked)
     camera = read_camera(args.camera).camera if args.camera else None
     if args.truth:
         t = read_truth(args.truth)

@@ -127,7 +127,8 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                     out.flush()
                 n_det += len(res.records)
                 if sender is not None:
-                    _send_ttm(sender, res.records, t_utc)
+                    _send_ttm(sender, res.records, t_utc, confirm=runner.tracker.settings.confirm_updates
+                              if runner.tracker is not None else 3)
                 if ann is not None:
                     ok, buf = cv2.imencode(".png", annotate(fr.image, res, frame=name))
                     if ok:
@@ -158,15 +159,26 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                            problems=problems)
 
 
-def _send_ttm(sender, records, t_utc):
+def _send_ttm(sender, records, t_utc, confirm: int = 3):
     from datetime import datetime, timezone
 
     from seaeye_calib.nav.ttm import ttm_sentence
     when = None
     if t_utc:
         when = datetime.fromtimestamp(parse_iso_utc(t_utc), tz=timezone.utc)
-    sentences = [ttm_sentence(rec["target"], rec["range_m"], rec["rel_bearing_deg"], reference="R",
-                              time_utc=when, name=f"CAM{rec['target']:02d}")
-                 for rec in records if rec.get("range_m") is not None and rec["target"] <= 99]
+    sentences = []
+    for rec in records:
+        if rec.get("range_m") is None:
+            continue
+        if rec.get("track") is not None:
+            # a tracked target: its number from frame to frame (1–99, then round again), its filtered
+            # range and bearing, "Q" (being acquired) until the filter has a few updates
+            number = (rec["track"] - 1) % 99 + 1
+            sentences.append(ttm_sentence(number, rec["track_range_m"], rec["track_rel_bearing_deg"], reference="R",
+                                          time_utc=when, name=f"CAM{number:02d}",
+                                          status="T" if rec["track_updates"] >= confirm else "Q"))
+        elif rec["target"] <= 99:
+            sentences.append(ttm_sentence(rec["target"], rec["range_m"], rec["rel_bearing_deg"], reference="R",
+                                          time_utc=when, name=f"CAM{rec['target']:02d}"))
     if sentences:
         sender.send(sentences)

@@ -28,12 +28,16 @@ from seaeye_calib.camera_file import CameraFile
 from seaeye_calib.estimate.attitude import attitude_from_horizon
 from seaeye_calib.estimate.ranging import range_points
 from seaeye_calib.estimate.scene import frame_scene
+from seaeye_calib.estimate.tracking import Tracker, TrackerSettings
+from seaeye_calib.nav.timeutil import parse_iso_utc
 from seaeye_calib.vision.detection import Detection, Detector, FrameScene
 
 
 @dataclass(frozen=True)
 class RunnerSettings:
     """horizon_correction: fit each frame's pitch/roll to its horizon (else the nominal mount).
+    tracking: follow the vessels from frame to frame (estimate/tracking.py): each ranged record
+        gets its track's number and filtered range and bearing (``track*`` keys).
     sigma_u_px: 1-σ of the waterline column (the hull's middle is not exactly the AIS reference).
     max_attitude_deg: a fitted |pitch| or |roll| beyond this is treated as a wrong horizon.
     max_horizon_rms_px: a horizon fitting the camera's dip cone worse than this is not used.
@@ -50,6 +54,7 @@ class RunnerSettings:
         simulated frames (its work image is downsampled), edge found or not. 0: no correction."""
 
     horizon_correction: bool = True
+    tracking: bool = True
     sigma_u_px: float = 0.5
     max_attitude_deg: float = 20.0
     max_horizon_rms_px: float = 2.0
@@ -103,7 +108,7 @@ class Runner:
     """
 
     def __init__(self, camera_file: CameraFile, detector: Detector, settings: RunnerSettings | None = None,
-                 *, refine_waterline=None, detect_horizon=None):
+                 *, refine_waterline=None, detect_horizon=None, tracker_settings: TrackerSettings | None = None):
         self.cf = camera_file
         self.cam = camera_file.camera
         self.detector = detector
@@ -126,6 +131,8 @@ class Runner:
         self._prior = None  # last found HorizonResult (narrows the next search)
         self.counts = {"horizon": 0, "last-horizon": 0, "nominal": 0}
         self._box_offsets = collections.deque(maxlen=max(self.settings.box_offset_window, 1))
+        self.tracker = Tracker(tracker_settings or TrackerSettings()) if self.settings.tracking else None
+        self._n_frames = 0
 
     # -- waterline ----------------------------------------------------------------------------
     def _offset_fallbacks(self, dets, wls):
@@ -151,6 +158,24 @@ class Runner:
                                          reason=f"{wl.reason}; box bottom − {off:.2f} px (median edge offset)")
             out.append(wl)
         return out
+
+    # -- tracking -----------------------------------------------------------------------------
+    def _track_records(self, records, rg, time_utc):
+        """Each ranged record gets its track (estimate/tracking.py): ``track`` (the number, stable
+        from frame to frame), ``track_updates``, ``track_range_m``, ``track_range_sigma_m``,
+        ``track_range_rate_mps``, ``track_rel_bearing_deg``, ``track_bearing_sigma_deg``."""
+        t = parse_iso_utc(time_utc) if time_utc else float(self._n_frames)   # (no time: 1 s a frame)
+        cal_s = np.sqrt(np.maximum(rg.range_sigma_m ** 2 - rg.range_sigma_frame_m ** 2, 0.0))
+        cal_b = np.sqrt(np.maximum(rg.bearing_sigma_deg ** 2 - rg.bearing_sigma_frame_deg ** 2, 0.0))
+        ests = self.tracker.update(t, rg.range_m, rg.range_sigma_frame_m, rg.rel_bearing_deg,
+                                   rg.bearing_sigma_frame_deg, cal_s, cal_b)
+        for rec, est in zip(records, ests):
+            if est is not None:
+                rec.update({"track": est.track, "track_updates": est.updates,
+                            "track_range_m": est.range_m, "track_range_sigma_m": est.range_sigma_m,
+                            "track_range_rate_mps": est.range_rate_mps,
+                            "track_rel_bearing_deg": est.rel_bearing_deg,
+                            "track_bearing_sigma_deg": est.bearing_sigma_deg})
 
     # -- attitude -----------------------------------------------------------------------------
     def _attitude(self, image):
@@ -248,6 +273,9 @@ class Runner:
                     "attitude": source,
                 })
                 records.append(rec)
+            if self.tracker is not None:
+                self._track_records(records, rg, time_utc)
+        self._n_frames += 1
         t3 = time.perf_counter()
         tm = self.timings
         tm.detector += t1 - t0

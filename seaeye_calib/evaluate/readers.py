@@ -107,8 +107,19 @@ class Detections:
     n_lines: int = 0
 
 
-def read_detections(path: str | os.PathLike) -> Detections:
-    """Read detections.jsonl; bad lines are kept in ``bad_lines``; no valid line is an InputFileError."""
+def tracked(record: dict) -> dict:
+    """A detections.jsonl record with its track's filtered range and bearing (``track_range_m``,
+    ``track_rel_bearing_deg``, ``track_range_sigma_m``, ``track_bearing_sigma_deg``, from
+    ``seaeye estimate``'s tracking) in place of the frame's own; unchanged without a track."""
+    if record.get("track_range_m") is None:
+        return record
+    return {**record, "range_m": record["track_range_m"], "rel_bearing_deg": record.get("track_rel_bearing_deg"),
+            "range_sigma_m": record.get("track_range_sigma_m"), "bearing_sigma_deg": record.get("track_bearing_sigma_deg")}
+
+
+def read_detections(path: str | os.PathLike, *, use_tracks: bool = False) -> Detections:
+    """Read detections.jsonl; bad lines are kept in ``bad_lines``; no valid line is an InputFileError.
+    ``use_tracks``: each record's track values in place of its frame's (``tracked``)."""
     path = os.fspath(path)
     try:
         f = open(path, encoding="utf-8", errors="replace")
@@ -126,6 +137,8 @@ def read_detections(path: str | os.PathLike) -> Detections:
             except json.JSONDecodeError as e:
                 out.bad_lines.append((n, f"not valid JSON: {e.msg} (column {e.colno})"))
                 continue
+            if use_tracks and isinstance(d, dict):
+                d = tracked(d)
             try:
                 parse_detection(d, n)
             except ValueError as e:

@@ -1,0 +1,109 @@
+"""Frame-to-frame tracks (estimate/tracking.py) against synthetic targets with known motion and noise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from seaeye_calib.estimate.tracking import Tracker, TrackerSettings, _Filter
+
+
+def _targets(n_frames=60, dt=2.0):
+    """Three vessels: (range m, bearing deg) at each frame time, straight-line relative motion."""
+    t = np.arange(n_frames) * dt
+    s = np.stack([800.0 - 4.0 * t, 2500.0 + 6.0 * t, 4200.0 - 3.0 * t], 1)
+    b = np.stack([-20.0 + 0.05 * t, 5.0 - 0.1 * t, 12.0 + 0.02 * t], 1)
+    return t, s, b
+
+
+def _run(tracker, t, s, b, sig_s, sig_b, rng, drop=None):
+    out = []
+    for k in range(len(t)):
+        keep = np.ones(s.shape[1], bool) if drop is None else ~drop[k]
+        zs = s[k] * (1.0 + sig_s * rng.standard_normal(s.shape[1]))
+        zb = b[k] + sig_b * rng.standard_normal(s.shape[1])
+        order = rng.permutation(np.flatnonzero(keep))   # detections come in any order
+        est = tracker.update(t[k], zs[order], sig_s * s[k][order], zb[order], np.full(order.size, sig_b))
+        row = [None] * s.shape[1]
+        for j, e in zip(order, est):
+            row[j] = e
+        out.append(row)
+    return out
+
+
+def test_filter_step_is_the_kalman_update():
+    f = _Filter(np.array([1.0, 0.5]), np.array([[0.2, 0.05], [0.05, 0.1]]))
+    p = f.predicted(2.0, 0.01)
+    F = np.array([[1, 2.0], [0, 1]])
+    Q = 0.01 * np.array([[8 / 3, 2], [2, 2]])
+    np.testing.assert_allclose(p.P, F @ f.P @ F.T + Q, rtol=1e-14)
+    u = p.updated(3.0, 0.3)
+    H = np.array([[1.0, 0.0]])
+    K = p.P @ H.T / (H @ p.P @ H.T + 0.3)
+    np.testing.assert_allclose(u.x, p.x + (K * (3.0 - p.x[0]))[:, 0], rtol=1e-14)
+    np.testing.assert_allclose(u.P, (np.eye(2) - K @ H) @ p.P, rtol=1e-12, atol=1e-15)
+
+
+def test_tracks_keep_their_numbers_and_average_the_noise():
+    rng = np.random.default_rng(3)
+    t, s, b = _targets()
+    out = _run(Tracker(), t, s, b, 0.05, 0.05, rng)
+    ids = np.array([[e.track for e in row] for row in out])
+    assert all(len(set(ids[:, j])) == 1 for j in range(3)), ids   # one number per vessel, throughout
+    assert len(set(ids[0])) == 3
+    est = np.array([[e.range_m for e in row] for row in out])
+    sig = np.array([[e.range_sigma_m for e in row] for row in out])
+    late = slice(15, None)
+    rel = est[late] / s[late] - 1.0
+    assert np.sqrt(np.mean(rel ** 2)) < 0.5 * 0.05, np.sqrt(np.mean(rel ** 2))   # raw: 5 % per frame
+    z = np.abs(est[late] - s[late]) / sig[late]
+    assert 0.85 <= np.mean(z <= 2.0) <= 1.0, np.mean(z <= 2.0)   # its σ covers the error as stated
+    brg = np.array([[e.rel_bearing_deg for e in row] for row in out])
+    # the bearing filter follows the own ship's yaw (a real change of every relative bearing, not
+    # noise: its process noise is large), so it smooths little; it must not be worse than a frame
+    assert np.sqrt(np.mean((brg[late] - b[late]) ** 2)) < 0.05
+    rate = np.array([[e.range_rate_mps for e in row] for row in out])
+    np.testing.assert_allclose(np.median(rate[late], 0), [-4.0, 6.0, -3.0], atol=1.5)
+
+
+def test_crossing_bearings_at_different_ranges_do_not_swap():
+    t = np.arange(40) * 2.0
+    s = np.stack([1000.0 + 0 * t, 3000.0 + 0 * t], 1)
+    b = np.stack([-5.0 + 0.125 * t, 5.0 - 0.125 * t], 1)   # they cross at t = 40 s
+    out = _run(Tracker(), t, s, b, 0.02, 0.02, np.random.default_rng(0))
+    ids = np.array([[e.track for e in row] for row in out])
+    assert len(set(ids[:, 0])) == 1 and len(set(ids[:, 1])) == 1 and ids[0, 0] != ids[0, 1], ids
+
+
+def test_a_gap_longer_than_the_coast_time_starts_a_new_track():
+    t, s, b = _targets(30)
+    drop = np.zeros((30, 3), bool)
+    drop[10:12, 0] = True   # 4 s unseen: within max_coast_s (10 s)
+    drop[15:22, 1] = True   # 14 s unseen: dropped, a new number afterwards
+    out = _run(Tracker(TrackerSettings(max_coast_s=10.0)), t, s, b, 0.02, 0.02, np.random.default_rng(1), drop)
+    ids0 = {row[0].track for row in out if row[0] is not None}
+    ids1 = [row[1].track for row in out if row[1] is not None]
+    assert len(ids0) == 1
+    assert len(set(ids1)) == 2 and ids1[0] != ids1[-1]
+    assert out[22][1].updates == 1
+
+
+def test_unranged_detections_are_not_tracked_and_calibration_sigma_stays():
+    tr = Tracker()
+    est = tr.update(0.0, [np.nan, 2000.0], [1.0, 50.0], [1.0, 2.0], [0.05, 0.05], sigma_cal_m=[0.0, 300.0],
+                    bearing_sigma_cal_deg=[0.0, 0.2])
+    assert est[0] is None and est[1].track == 1
+    for k in range(1, 30):
+        est = tr.update(2.0 * k, [np.nan, 2000.0], [1.0, 50.0], [1.0, 2.0], [0.05, 0.05], sigma_cal_m=[0.0, 300.0],
+                        bearing_sigma_cal_deg=[0.0, 0.2])
+    # the per-frame share averages down; the calibration's (300 m, 0.2°) is the same in every frame
+    assert 300.0 <= est[1].range_sigma_m < np.hypot(300.0, 50.0)
+    assert 0.2 <= est[1].bearing_sigma_deg < np.hypot(0.2, 0.05)
+    assert est[1].updates == 30 and len(tr.tracks) == 1
+
+
+@pytest.mark.parametrize("n", [0, 1])
+def test_empty_and_single_frames(n):
+    tr = Tracker()
+    est = tr.update(0.0, np.full(n, 1500.0), np.full(n, 30.0), np.zeros(n), np.full(n, 0.05))
+    assert len(est) == n and all(e.updates == 1 for e in est)
