@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from seaeye_calib.estimate.tracking import Tracker, TrackerSettings, _Filter
+from seaeye_calib.estimate.tracking import Tracker, TrackerSettings, _predict, _update
 
 
 def _targets(n_frames=60, dt=2.0):
@@ -31,17 +31,20 @@ def _run(tracker, t, s, b, sig_s, sig_b, rng, drop=None):
     return out
 
 
-def test_filter_step_is_the_kalman_update():
-    f = _Filter(np.array([1.0, 0.5]), np.array([[0.2, 0.05], [0.05, 0.1]]))
-    p = f.predicted(2.0, 0.01)
+def test_filter_steps_are_the_kalman_equations():
+    x, P = np.array([1.0, 0.5]), np.array([[0.2, 0.05], [0.05, 0.1]])
+    xp, Pp = _predict(x[None], np.array([[0.2, 0.05, 0.1]]), np.array([2.0]), np.array([0.01]))
     F = np.array([[1, 2.0], [0, 1]])
     Q = 0.01 * np.array([[8 / 3, 2], [2, 2]])
-    np.testing.assert_allclose(p.P, F @ f.P @ F.T + Q, rtol=1e-14)
-    u = p.updated(3.0, 0.3)
+    P_ref = F @ P @ F.T + Q
+    np.testing.assert_allclose(xp[0], F @ x, rtol=1e-14)
+    np.testing.assert_allclose(Pp[0], [P_ref[0, 0], P_ref[0, 1], P_ref[1, 1]], rtol=1e-14)
+    xu, Pu = _update(xp, Pp, np.array([3.0]), np.array([0.3]))
     H = np.array([[1.0, 0.0]])
-    K = p.P @ H.T / (H @ p.P @ H.T + 0.3)
-    np.testing.assert_allclose(u.x, p.x + (K * (3.0 - p.x[0]))[:, 0], rtol=1e-14)
-    np.testing.assert_allclose(u.P, (np.eye(2) - K @ H) @ p.P, rtol=1e-12, atol=1e-15)
+    K = P_ref @ H.T / (H @ P_ref @ H.T + 0.3)
+    P_upd = (np.eye(2) - K @ H) @ P_ref
+    np.testing.assert_allclose(xu[0], F @ x + (K * (3.0 - (F @ x)[0]))[:, 0], rtol=1e-14)
+    np.testing.assert_allclose(Pu[0], [P_upd[0, 0], P_upd[0, 1], P_upd[1, 1]], rtol=1e-12, atol=1e-15)
 
 
 def test_tracks_keep_their_numbers_and_average_the_noise():
@@ -99,7 +102,7 @@ def test_unranged_detections_are_not_tracked_and_calibration_sigma_stays():
     # the per-frame share averages down; the calibration's (300 m, 0.2°) is the same in every frame
     assert 300.0 <= est[1].range_sigma_m < np.hypot(300.0, 50.0)
     assert 0.2 <= est[1].bearing_sigma_deg < np.hypot(0.2, 0.05)
-    assert est[1].updates == 30 and len(tr.tracks) == 1
+    assert est[1].updates == 30 and tr.n_tracks == 1
 
 
 @pytest.mark.parametrize("n", [0, 1])

@@ -54,36 +54,27 @@ class TrackerSettings:
     confirm_updates: int = 3
 
 
-@dataclass
-class _Filter:
-    """One constant-velocity Kalman filter: state x = (value, rate), covariance P (2×2)."""
-
-    x: np.ndarray
-    P: np.ndarray
-
-    def predicted(self, dt: float, q: float) -> "_Filter":
-        """The state dt seconds later, white acceleration of spectral density q (units²/s³)."""
-        F = np.array([[1.0, dt], [0.0, 1.0]])
-        Q = q * np.array([[dt ** 3 / 3.0, dt ** 2 / 2.0], [dt ** 2 / 2.0, dt]])
-        return _Filter(F @ self.x, F @ self.P @ F.T + Q)
-
-    def updated(self, z: float, r: float) -> "_Filter":
-        """After a measurement z of the value with variance r."""
-        s = self.P[0, 0] + r
-        k = self.P[:, 0] / s
-        x = self.x + k * (z - self.x[0])
-        P = self.P - np.outer(k, self.P[0])
-        return _Filter(x, 0.5 * (P + P.T))
+def _predict(x, P, dt, q):
+    """Constant-velocity states x (T, 2) = (value, rate) with covariances P (T, 3) = (P₀₀, P₀₁, P₁₁),
+    ``dt`` (T,) seconds later under white acceleration of spectral density q (T,) (units²/s³):
+    x ← F x, P ← F P Fᵀ + q [[dt³/3, dt²/2], [dt²/2, dt]], F = [[1, dt], [0, 1]]. Written out
+    element by element (vectorised over the tracks: a frame's worth of 2×2 products as numpy
+    calls cost more than the rest of the runner's ranging)."""
+    a, b, c = P.T
+    x = np.stack([x[:, 0] + dt * x[:, 1], x[:, 1]], 1)
+    P = np.stack([a + dt * (2.0 * b + dt * c) + q * dt ** 3 / 3.0, b + dt * c + q * dt ** 2 / 2.0, c + q * dt], 1)
+    return x, P
 
 
-@dataclass
-class Track:
-    id: int
-    t: float                 # time of the state (s)
-    t_seen: float            # last update (s)
-    log_range: _Filter
-    bearing: _Filter
-    updates: int = 1
+def _update(x, P, z, r):
+    """The Kalman update of states (T, 2), covariances (T, 3) by measurements z (T,) of the value
+    with variances r (T,): gain k = P[:, 0] / (P₀₀ + r)."""
+    a, b, c = P.T
+    s = a + r
+    nu = z - x[:, 0]
+    x = np.stack([x[:, 0] + a / s * nu, x[:, 1] + b / s * nu], 1)
+    P = np.stack([a * r / s, b * r / s, c - b * b / s], 1)
+    return x, P
 
 
 @dataclass(frozen=True)
@@ -100,18 +91,35 @@ class TrackEstimate:
     bearing_sigma_deg: float
 
 
+def _wrap180(a):
+    return (a + 180.0) % 360.0 - 180.0
+
+
 @dataclass
 class Tracker:
-    """The tracks of one camera's frames, in time order. ``update`` once per frame."""
+    """The tracks of one camera's frames, in time order. ``update`` once per frame.
+
+    State, one row per track: ``ids``, ``t`` (time of the state, s), ``t_seen`` (last update),
+    ``updates``; ``L``, ``PL``: log-range filter (state, covariance); ``B``, ``PB``: bearing's."""
 
     settings: TrackerSettings = field(default_factory=TrackerSettings)
-    tracks: list[Track] = field(default_factory=list)
+    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    t_seen: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    updates: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    L: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    PL: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    B: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    PB: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     _next_id: int = 1
 
-    def _q(self, range_m: float) -> tuple[float, float]:
-        """Process noise densities of log-range and bearing for a target at ``range_m``."""
-        st = self.settings
-        return (st.accel_mps2 / max(range_m, 1.0)) ** 2, st.bearing_accel_dps2 ** 2
+    @property
+    def n_tracks(self) -> int:
+        return self.ids.size
+
+    def _keep(self, keep):
+        for name in ("ids", "t", "t_seen", "updates", "L", "PL", "B", "PB"):
+            setattr(self, name, getattr(self, name)[keep])
 
     def update(self, t: float, range_m, sigma_frame_m, bearing_deg, bearing_sigma_frame_deg,
                sigma_cal_m=None, bearing_sigma_cal_deg=None) -> list[TrackEstimate | None]:
@@ -121,53 +129,59 @@ class Tracker:
         ``sigma_frame_m`` / ``bearing_sigma_frame_deg``: the per-frame 1-σ (waterline, attitude);
         ``sigma_cal_m`` / ``bearing_sigma_cal_deg``: the calibration's (added to the track's σ)."""
         st = self.settings
-        s = np.asarray(range_m, float)
+        s = np.atleast_1d(np.asarray(range_m, float))
         n = s.size
-        ss, b, sb = (np.broadcast_to(np.asarray(a, float), (n,)) for a in
-                     (sigma_frame_m, bearing_deg, bearing_sigma_frame_deg))
-        sc = np.zeros(n) if sigma_cal_m is None else np.broadcast_to(np.asarray(sigma_cal_m, float), (n,))
-        bc = np.zeros(n) if bearing_sigma_cal_deg is None else np.broadcast_to(
-            np.asarray(bearing_sigma_cal_deg, float), (n,))
-        ok = np.isfinite(s) & (s > 0) & np.isfinite(ss) & (ss > 0) & np.isfinite(b) & np.isfinite(sb) & (sb > 0)
-        self.tracks = [tr for tr in self.tracks if t - tr.t_seen <= st.max_coast_s]
+        ss, b, sb, sc, bc = (np.broadcast_to(np.asarray(0.0 if a is None else a, float), (n,)) for a in
+                             (sigma_frame_m, bearing_deg, bearing_sigma_frame_deg, sigma_cal_m, bearing_sigma_cal_deg))
+        with np.errstate(invalid="ignore"):
+            ok = np.isfinite(s) & (s > 0) & np.isfinite(ss) & (ss > 0) & np.isfinite(b) & np.isfinite(sb) & (sb > 0)
+        self._keep(t - self.t_seen <= st.max_coast_s)
         idx = np.flatnonzero(ok)
         ell, r_ell = np.log(s[idx]), (ss[idx] / s[idx]) ** 2
         bb, r_b = b[idx], sb[idx] ** 2
-        pred = []
-        for tr in self.tracks:
-            dt = max(t - tr.t, 0.0)
-            q_ell, q_b = self._q(math.exp(tr.log_range.x[0]))
-            pred.append((tr.log_range.predicted(dt, q_ell), tr.bearing.predicted(dt, q_b)))
-        assigned: dict[int, int] = {}
-        if pred and idx.size:
-            d2 = np.empty((len(pred), idx.size))
-            for i, (fl, fb) in enumerate(pred):
-                db = (bb - fb.x[0] + 180.0) % 360.0 - 180.0
-                d2[i] = (ell - fl.x[0]) ** 2 / (fl.P[0, 0] + r_ell) + db ** 2 / (fb.P[0, 0] + r_b)
+        # every track predicted to this frame
+        dt = np.maximum(t - self.t, 0.0)
+        L, PL = _predict(self.L, self.PL, dt, (st.accel_mps2 / np.maximum(np.exp(self.L[:, 0]), 1.0)) ** 2)
+        B, PB = _predict(self.B, self.PB, dt, np.full(dt.shape, st.bearing_accel_dps2 ** 2))
+        tr_of = np.full(idx.size, -1)
+        if self.n_tracks and idx.size:
+            db = _wrap180(bb[None, :] - B[:, :1])
+            d2 = (ell[None, :] - L[:, :1]) ** 2 / (PL[:, :1] + r_ell) + db ** 2 / (PB[:, :1] + r_b)
             allowed = d2 <= st.gate ** 2
             rows, cols = linear_sum_assignment(np.where(allowed, d2, 1e12))
-            assigned = {int(c): int(r) for r, c in zip(rows, cols) if allowed[r, c]}
+            good = allowed[rows, cols]
+            tr_of[cols[good]] = rows[good]
+        # the paired tracks updated (the bearing measurement unwrapped next to the prediction) …
+        k = np.flatnonzero(tr_of >= 0)
+        i = tr_of[k]
+        self.L[i], self.PL[i] = _update(L[i], PL[i], ell[k], r_ell[k])
+        self.B[i], self.PB[i] = _update(B[i], PB[i], B[i, 0] + _wrap180(bb[k] - B[i, 0]), r_b[k])
+        self.t[i] = self.t_seen[i] = t
+        self.updates[i] += 1
+        # (a track not paired keeps its last state and time: predicted from there next frame)
+        # a new track for each detection left over
+        new = np.flatnonzero(tr_of < 0)
+        m = new.size
+        if m:
+            ids = np.arange(self._next_id, self._next_id + m)
+            self._next_id += m
+            rate_var = (st.rate_sigma_mps / s[idx[new]]) ** 2
+            self.ids = np.concatenate([self.ids, ids])
+            self.t = np.concatenate([self.t, np.full(m, t)])
+            self.t_seen = np.concatenate([self.t_seen, np.full(m, t)])
+            self.updates = np.concatenate([self.updates, np.ones(m, int)])
+            self.L = np.concatenate([self.L, np.stack([ell[new], np.zeros(m)], 1)])
+            self.PL = np.concatenate([self.PL, np.stack([r_ell[new], np.zeros(m), rate_var], 1)])
+            self.B = np.concatenate([self.B, np.stack([bb[new], np.zeros(m)], 1)])
+            self.PB = np.concatenate([self.PB, np.stack([r_b[new], np.zeros(m), np.full(m, st.bearing_rate_sigma_dps ** 2)], 1)])
+            tr_of[new] = self.n_tracks - m + np.arange(m)
         out: list[TrackEstimate | None] = [None] * n
+        rng = np.exp(self.L[tr_of, 0])
+        sig_s = np.hypot(rng * np.sqrt(self.PL[tr_of, 0]), sc[idx])
+        sig_b = np.hypot(np.sqrt(self.PB[tr_of, 0]), bc[idx])
         for k, j in enumerate(idx):
-            if k in assigned:
-                tr = self.tracks[assigned[k]]
-                fl, fb = pred[assigned[k]]
-                # the bearing measurement unwrapped next to the prediction
-                z_b = fb.x[0] + (bb[k] - fb.x[0] + 180.0) % 360.0 - 180.0
-                tr.log_range, tr.bearing = fl.updated(ell[k], r_ell[k]), fb.updated(z_b, r_b[k])
-                tr.t = tr.t_seen = t
-                tr.updates += 1
-            else:
-                q0 = st.rate_sigma_mps / s[j]
-                tr = Track(self._next_id, t, t, _Filter(np.array([ell[k], 0.0]), np.diag([r_ell[k], q0 ** 2])),
-                           _Filter(np.array([bb[k], 0.0]), np.diag([r_b[k], st.bearing_rate_sigma_dps ** 2])))
-                self._next_id += 1
-                self.tracks.append(tr)
-            rng = math.exp(tr.log_range.x[0])
-            out[j] = TrackEstimate(
-                track=tr.id, updates=tr.updates, range_m=rng,
-                range_sigma_m=math.hypot(rng * math.sqrt(tr.log_range.P[0, 0]), sc[j]),
-                range_rate_mps=rng * float(tr.log_range.x[1]),
-                rel_bearing_deg=float((tr.bearing.x[0] + 180.0) % 360.0 - 180.0),
-                bearing_sigma_deg=math.hypot(math.sqrt(tr.bearing.P[0, 0]), bc[j]))
+            r = int(tr_of[k])
+            out[j] = TrackEstimate(track=int(self.ids[r]), updates=int(self.updates[r]), range_m=float(rng[k]),
+                                   range_sigma_m=float(sig_s[k]), range_rate_mps=float(rng[k] * self.L[r, 1]),
+                                   rel_bearing_deg=float(_wrap180(self.B[r, 0])), bearing_sigma_deg=float(sig_b[k]))
         return out
