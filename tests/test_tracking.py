@@ -110,3 +110,66 @@ def test_empty_and_single_frames(n):
     tr = Tracker()
     est = tr.update(0.0, np.full(n, 1500.0), np.full(n, 30.0), np.zeros(n), np.full(n, 0.05))
     assert len(est) == n and all(e.updates == 1 for e in est)
+
+
+def test_vessels_at_one_range_are_told_apart_by_bearing():
+    t = np.arange(30) * 2.0
+    s = np.full((30, 2), 2000.0)
+    b = np.stack([-3.0 + 0.02 * t, 3.0 + 0.02 * t], 1)
+    out = _run(Tracker(), t, s, b, 0.02, 0.05, np.random.default_rng(5))
+    ids = np.array([[e.track for e in row] for row in out])
+    assert len(set(ids[:, 0])) == 1 and len(set(ids[:, 1])) == 1 and ids[0, 0] != ids[0, 1], ids
+
+
+def test_a_detection_outside_the_gate_starts_a_track():
+    tr = Tracker()
+    for k in range(10):
+        tr.update(2.0 * k, [3000.0], [30.0], [10.0], [0.05])
+    # twice the range (a wrong edge, another vessel behind): not this track
+    est = tr.update(20.0, [6000.0], [60.0], [10.0], [0.05])
+    assert est[0].track == 2 and est[0].updates == 1
+    # the same bearing off by 5° (100 σ): not this track either
+    est = tr.update(22.0, [3000.0], [30.0], [15.0], [0.05])
+    assert est[0].track == 3
+    est = tr.update(24.0, [3000.0], [30.0], [10.0], [0.05])
+    assert est[0].track == 1 and est[0].updates == 11
+
+
+def test_bearing_across_180_keeps_the_track():
+    t = np.arange(20) * 2.0
+    s = np.full((20, 1), 1500.0)
+    b = ((179.0 + 0.1 * t + 180.0) % 360.0 - 180.0)[:, None]   # 179° … −177.2°
+    out = _run(Tracker(), t, s, b, 0.01, 0.02, np.random.default_rng(2))
+    assert len({row[0].track for row in out}) == 1
+    brg = np.array([row[0].rel_bearing_deg for row in out])
+    err = (brg - b[:, 0] + 180.0) % 360.0 - 180.0
+    assert np.all(np.abs(err) < 0.1) and np.all((brg > -180.0) & (brg <= 180.0))
+
+
+def test_time_going_back_starts_afresh():
+    tr = Tracker()
+    for k in range(5):
+        tr.update(1000.0 + 2.0 * k, [3000.0], [30.0], [10.0], [0.05])
+    est = tr.update(1000.0, [2900.0], [30.0], [10.0], [0.05])   # a second clip from the same start time
+    assert est[0].track == 2 and est[0].updates == 1 and tr.n_tracks == 1
+
+
+def test_ttm_numbers_are_unique_and_reused():
+    from seaeye_calib.estimate.job import _TtmNumbers
+    nums = _TtmNumbers()
+    assert nums.numbers([5, 7], [7, 5]) == {7: 1, 5: 2}
+    assert nums.numbers([5, 7, 130], [130, 5]) == {130: 3, 5: 2}   # a live track keeps its number
+    assert nums.numbers([130, 131], [131]) == {131: 1}   # 7 and 5 gone: the lowest free number
+    many = list(range(200, 320))
+    got = nums.numbers(many, many)
+    assert len(got) == 99 and len(set(got.values())) == 99 and set(got.values()) == set(range(1, 100))
+
+
+def test_runner_frame_times():
+    from seaeye_calib.estimate.runner import Runner
+    r = Runner.__new__(Runner)
+    r._last_t = None
+    assert r._frame_time("2020-06-01T10:00:00Z", None) == 1591005600.0
+    assert r._frame_time("not a time", 5.0) == 5.0   # an unreadable time counts as none
+    assert r._frame_time(None, None) == 6.0          # 1 s after the last frame
+    assert r._frame_time("2020-06-01 10:00:00 UTC", float("nan")) == 7.0

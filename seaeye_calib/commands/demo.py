@@ -9,7 +9,8 @@ error| of this toolkit, of the thesis's flat-sea model on the same detections, a
 
 OUT (default demo_out/) keeps everything for a person to open: per preset the dataset,
 calibrate/ (horizon.csv, detections, matches per round), camera.json, report/index.html, products/ (range.npz, TIFFs, range_rings.png),
-annotated/ frames, evaluation/ and evaluation_thesis/ (metrics.json and plots), summary.txt.
+annotated/ frames, evaluation/ and evaluation_thesis/ (metrics.json and plots), evaluation_tracked/
+(metrics.json of the frame-to-frame tracks' ranges), summary.txt.
 A dataset already in OUT is reused (delete OUT to start afresh).
 """
 

@@ -52,12 +52,14 @@ def make_detector(spec: str, *, classes: tuple[str, ...] | None = ("boat",)):
 
 
 def _video_times(refs, start_time: str | None, fps: float | None):
-    """Frame time (UNIX s or None) per video frame: --start-time + index / frame rate."""
+    """Frame time per video frame, index / frame rate: ({id(ref): UNIX s} with --start-time added
+    (empty without it), {id(ref): s from the video's start} for the tracks (empty for a video
+    whose rate is unknown, without --start-time))."""
     t0 = parse_iso_utc(start_time) if start_time else None
     rates = {}
-    out = {}
+    out, rel = {}, {}
     for r in refs:
-        if r.video is None or t0 is None:
+        if r.video is None:
             continue
         if r.video not in rates:
             rate = fps
@@ -66,10 +68,36 @@ def _video_times(refs, start_time: str | None, fps: float | None):
                 rate = cap.get(cv2.CAP_PROP_FPS) if cap.isOpened() else 0.0
                 cap.release()
             if not rate or not math.isfinite(rate) or rate <= 0:
-                raise SeaeyeError(f"{r.video}: the video has no frame rate; give --fps")
+                if t0 is not None:
+                    raise SeaeyeError(f"{r.video}: the video has no frame rate; give --fps")
+                rate = None
             rates[r.video] = rate
-        out[id(r)] = t0 + r.index / rates[r.video]
-    return out
+        if rates[r.video] is not None:
+            rel[id(r)] = r.index / rates[r.video]
+            if t0 is not None:
+                out[id(r)] = t0 + rel[id(r)]
+    return out, rel
+
+
+class _TtmNumbers:
+    """TTM target numbers (1–99) for tracks: a track keeps its number while the tracker has it; a
+    new one takes the lowest free number (none free: it is not sent)."""
+
+    def __init__(self):
+        self.of: dict[int, int] = {}
+
+    def numbers(self, live_ids, track_ids) -> dict[int, int]:
+        live = set(int(i) for i in live_ids)
+        self.of = {k: n for k, n in self.of.items() if k in live}
+        used = set(self.of.values())
+        for k in track_ids:
+            if k not in self.of:
+                free = next((n for n in range(1, 100) if n not in used), None)
+                if free is None:
+                    continue
+                self.of[k] = free
+                used.add(free)
+        return {k: self.of[k] for k in track_ids if k in self.of}
 
 
 def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, detector=None,
@@ -87,7 +115,8 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
         except ValueError as e:
             raise SeaeyeError(f"--start-time: {e}") from None
     refs = hio.list_frames(inputs)
-    vtimes = _video_times(refs, start_time, fps)
+    vtimes, vrel = _video_times(refs, start_time, fps)
+    ttm_numbers = _TtmNumbers()
     runner = Runner(camera_file, detector if detector is not None else make_detector("classical"), settings)
     cam = camera_file.camera
     ann = Path(annotate_dir) if annotate_dir else None
@@ -105,6 +134,7 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
         nonlocal n_det, interrupted
         bar = tqdm(total=len(refs), unit="frame", file=sys.stderr, disable=(not progress) or None,
                    desc="estimate", leave=False, dynamic_ncols=True)
+        last_clip = None
         try:
             for fr in hio.iter_frames(refs):
                 bar.update(1)
@@ -120,15 +150,18 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                 t_utc = fr.ref.time_utc
                 if t_utc is None and id(fr.ref) in vtimes:
                     t_utc = format_iso_utc(vtimes[id(fr.ref)])
-                res = runner.process(fr.image, frame=name, time_utc=t_utc)
+                clip = fr.ref.video if fr.ref.video is not None else Path(name).parent
+                if clip != last_clip and last_clip is not None:
+                    runner.new_sequence()   # another video or folder: nothing carries over
+                last_clip = clip
+                res = runner.process(fr.image, frame=name, time_utc=t_utc, time_s=vrel.get(id(fr.ref)))
                 for rec in res.records:
                     out.write(jsonl_line(rec))
                 if to_stdout:
                     out.flush()
                 n_det += len(res.records)
                 if sender is not None:
-                    _send_ttm(sender, res.records, t_utc, confirm=runner.tracker.settings.confirm_updates
-                              if runner.tracker is not None else 3)
+                    _send_ttm(sender, res.records, t_utc, runner.tracker, ttm_numbers)
                 if ann is not None:
                     ok, buf = cv2.imencode(".png", annotate(fr.image, res, frame=name))
                     if ok:
@@ -159,7 +192,10 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                            problems=problems)
 
 
-def _send_ttm(sender, records, t_utc, confirm: int = 3):
+def _send_ttm(sender, records, t_utc, tracker=None, numbers: _TtmNumbers | None = None):
+    """One TTM per ranged record: with ``tracker``, per tracked record — its track's number
+    (``numbers``), filtered range and bearing, status Q until ``confirm_updates`` updates, then T —
+    and none for a ranged record without a track; without, the frame's own target number and values."""
     from datetime import datetime, timezone
 
     from seaeye_calib.nav.ttm import ttm_sentence
@@ -167,16 +203,19 @@ def _send_ttm(sender, records, t_utc, confirm: int = 3):
     if t_utc:
         when = datetime.fromtimestamp(parse_iso_utc(t_utc), tz=timezone.utc)
     sentences = []
+    num = {}
+    if tracker is not None:
+        num = numbers.numbers(tracker.ids, [rec["track"] for rec in records if rec.get("track") is not None])
     for rec in records:
         if rec.get("range_m") is None:
             continue
-        if rec.get("track") is not None:
-            # a tracked target: its number from frame to frame (1–99, then round again), its filtered
-            # range and bearing, "Q" (being acquired) until the filter has a few updates
-            number = (rec["track"] - 1) % 99 + 1
-            sentences.append(ttm_sentence(number, rec["track_range_m"], rec["track_rel_bearing_deg"], reference="R",
-                                          time_utc=when, name=f"CAM{number:02d}",
-                                          status="T" if rec["track_updates"] >= confirm else "Q"))
+        if tracker is not None:
+            number = num.get(rec.get("track"))
+            if number is not None:
+                sentences.append(ttm_sentence(
+                    number, rec["track_range_m"], rec["track_rel_bearing_deg"], reference="R", time_utc=when,
+                    name=f"CAM{number:02d}",
+                    status="T" if rec["track_updates"] >= tracker.settings.confirm_updates else "Q"))
         elif rec["target"] <= 99:
             sentences.append(ttm_sentence(rec["target"], rec["range_m"], rec["rel_bearing_deg"], reference="R",
                                           time_utc=when, name=f"CAM{rec['target']:02d}"))

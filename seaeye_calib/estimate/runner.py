@@ -132,7 +132,7 @@ class Runner:
         self.counts = {"horizon": 0, "last-horizon": 0, "nominal": 0}
         self._box_offsets = collections.deque(maxlen=max(self.settings.box_offset_window, 1))
         self.tracker = Tracker(tracker_settings or TrackerSettings()) if self.settings.tracking else None
-        self._n_frames = 0
+        self._last_t = None   # the last frame's time for the tracks (s)
 
     # -- waterline ----------------------------------------------------------------------------
     def _offset_fallbacks(self, dets, wls):
@@ -160,11 +160,33 @@ class Runner:
         return out
 
     # -- tracking -----------------------------------------------------------------------------
-    def _track_records(self, records, rg, time_utc):
-        """Each ranged record gets its track (estimate/tracking.py): ``track`` (the number, stable
+    def new_sequence(self) -> None:
+        """The next frame starts another clip: no tracks, horizon prior or last attitude carry over."""
+        if self.tracker is not None:
+            self.tracker.reset()
+        self._last_t = None
+        self._prior, self._last, self._n_tracked = None, None, 0
+
+    def _frame_time(self, time_utc, time_s) -> float:
+        """This frame's time for the tracks (s): its UTC time, else ``time_s`` (a video's index over
+        its frame rate), else 1 s after the last frame's (an unreadable time counts as none)."""
+        t = None
+        if time_utc:
+            try:
+                t = parse_iso_utc(time_utc)
+            except ValueError:
+                t = None
+        if t is None and time_s is not None and math.isfinite(time_s):
+            t = float(time_s)
+        if t is None:
+            t = self._last_t + 1.0 if self._last_t is not None else 0.0
+        self._last_t = t
+        return t
+
+    def _track_records(self, records, rg, t):
+        """Each ranged record gets its track (estimate/tracking.py): ``track`` (its number, kept
         from frame to frame), ``track_updates``, ``track_range_m``, ``track_range_sigma_m``,
         ``track_range_rate_mps``, ``track_rel_bearing_deg``, ``track_bearing_sigma_deg``."""
-        t = parse_iso_utc(time_utc) if time_utc else float(self._n_frames)   # (no time: 1 s a frame)
         cal_s = np.sqrt(np.maximum(rg.range_sigma_m ** 2 - rg.range_sigma_frame_m ** 2, 0.0))
         cal_b = np.sqrt(np.maximum(rg.bearing_sigma_deg ** 2 - rg.bearing_sigma_frame_deg ** 2, 0.0))
         ests = self.tracker.update(t, rg.range_m, rg.range_sigma_frame_m, rg.rel_bearing_deg,
@@ -213,8 +235,11 @@ class Runner:
         return res, "nominal", 0.0, 0.0, None
 
     # -- one frame ----------------------------------------------------------------------------
-    def process(self, image: np.ndarray, *, frame: str = "", time_utc: str | None = None) -> FrameResult:
-        """Detect, refine, range one frame; returns its detections.jsonl records."""
+    def process(self, image: np.ndarray, *, frame: str = "", time_utc: str | None = None,
+                time_s: float | None = None) -> FrameResult:
+        """Detect, refine, range one frame; returns its detections.jsonl records. ``time_s``: the
+        frame's time in seconds from any origin, for the tracks when it has no ``time_utc``."""
+        t_track = self._frame_time(time_utc, time_s) if self.tracker is not None else None
         hres, source, pitch, roll, att_cov = self._attitude(image)
         self.counts[source] += 1
         w = self.cam.imagersize[0]
@@ -274,8 +299,7 @@ class Runner:
                 })
                 records.append(rec)
             if self.tracker is not None:
-                self._track_records(records, rg, time_utc)
-        self._n_frames += 1
+                self._track_records(records, rg, t_track)
         t3 = time.perf_counter()
         tm = self.timings
         tm.detector += t1 - t0

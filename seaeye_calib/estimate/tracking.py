@@ -99,13 +99,13 @@ def _wrap180(a):
 class Tracker:
     """The tracks of one camera's frames, in time order. ``update`` once per frame.
 
-    State, one row per track: ``ids``, ``t`` (time of the state, s), ``t_seen`` (last update),
-    ``updates``; ``L``, ``PL``: log-range filter (state, covariance); ``B``, ``PB``: bearing's."""
+    State, one row per track: ``ids``, ``t`` (time of its state: its last update, s), ``updates``;
+    ``L``, ``PL``: log-range filter (state, covariance); ``B``, ``PB``: bearing's. Times must not
+    go back: a frame earlier than the last one starts afresh (a new clip, ``reset``)."""
 
     settings: TrackerSettings = field(default_factory=TrackerSettings)
     ids: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     t: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    t_seen: np.ndarray = field(default_factory=lambda: np.zeros(0))
     updates: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     L: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     PL: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
@@ -117,8 +117,12 @@ class Tracker:
     def n_tracks(self) -> int:
         return self.ids.size
 
+    def reset(self) -> None:
+        """No tracks (the numbering goes on: a number is never given twice)."""
+        self._keep(np.zeros(self.n_tracks, bool))
+
     def _keep(self, keep):
-        for name in ("ids", "t", "t_seen", "updates", "L", "PL", "B", "PB"):
+        for name in ("ids", "t", "updates", "L", "PL", "B", "PB"):
             setattr(self, name, getattr(self, name)[keep])
 
     def update(self, t: float, range_m, sigma_frame_m, bearing_deg, bearing_sigma_frame_deg,
@@ -135,7 +139,9 @@ class Tracker:
                              (sigma_frame_m, bearing_deg, bearing_sigma_frame_deg, sigma_cal_m, bearing_sigma_cal_deg))
         with np.errstate(invalid="ignore"):
             ok = np.isfinite(s) & (s > 0) & np.isfinite(ss) & (ss > 0) & np.isfinite(b) & np.isfinite(sb) & (sb > 0)
-        self._keep(t - self.t_seen <= st.max_coast_s)
+        if self.n_tracks and t < self.t.max():
+            self.reset()
+        self._keep(t - self.t <= st.max_coast_s)
         idx = np.flatnonzero(ok)
         ell, r_ell = np.log(s[idx]), (ss[idx] / s[idx]) ** 2
         bb, r_b = b[idx], sb[idx] ** 2
@@ -156,7 +162,7 @@ class Tracker:
         i = tr_of[k]
         self.L[i], self.PL[i] = _update(L[i], PL[i], ell[k], r_ell[k])
         self.B[i], self.PB[i] = _update(B[i], PB[i], B[i, 0] + _wrap180(bb[k] - B[i, 0]), r_b[k])
-        self.t[i] = self.t_seen[i] = t
+        self.t[i] = t
         self.updates[i] += 1
         # (a track not paired keeps its last state and time: predicted from there next frame)
         # a new track for each detection left over
@@ -168,7 +174,6 @@ class Tracker:
             rate_var = (st.rate_sigma_mps / s[idx[new]]) ** 2
             self.ids = np.concatenate([self.ids, ids])
             self.t = np.concatenate([self.t, np.full(m, t)])
-            self.t_seen = np.concatenate([self.t_seen, np.full(m, t)])
             self.updates = np.concatenate([self.updates, np.ones(m, int)])
             self.L = np.concatenate([self.L, np.stack([ell[new], np.zeros(m)], 1)])
             self.PL = np.concatenate([self.PL, np.stack([r_ell[new], np.zeros(m), rate_var], 1)])
