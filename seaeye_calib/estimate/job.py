@@ -201,7 +201,10 @@ def _send_ttm(sender, records, t_utc, tracker=None, numbers: _TtmNumbers | None 
     from seaeye_calib.nav.ttm import ttm_sentence
     when = None
     if t_utc:
-        when = datetime.fromtimestamp(parse_iso_utc(t_utc), tz=timezone.utc)
+        try:
+            when = datetime.fromtimestamp(parse_iso_utc(t_utc), tz=timezone.utc)
+        except ValueError:   # an unreadable frame time: the sentences go without one
+            when = None
     sentences = []
     num = {}
     if tracker is not None:
