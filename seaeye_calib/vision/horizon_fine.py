@@ -23,7 +23,6 @@ box integration of a pixel is a symmetric blur, which does not move δ.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
@@ -156,8 +155,8 @@ def _spd_solve(A, b):
 _LOG_BLUR_MIN = float(np.log(0.25))
 
 
-@functools.partial(jax.jit, static_argnames=("n_iter",))
-def _fit_edges_jit(d, I, valid, delta0, window, blur0, blur_max, n_iter: int):
+@jax.jit
+def _fit_edges_jit(d, I, valid, delta0, window, blur0, blur_max, n_iter):
     """``fit_edges`` on padded (N, S) arrays: one XLA computation (per-column arithmetic only, so
     padded columns and samples, with ``valid`` False, change nothing)."""
     f32 = jnp.float32
@@ -232,20 +231,22 @@ def fit_edges(d, I, valid, delta0, *, window, blur0: float = 1.0, n_iter: int = 
     residual std, ok (all (N,) numpy arrays).
 
     One jitted XLA computation (``_fit_edges_jit``), on arrays padded to N a power of two (≥ 8) and
-    S one of four counts per octave, so that a video's varying column and sample counts reuse a
-    few compiled shapes. The model and its Jacobian are evaluated in float32, the normal equations solved and
+    S one of two counts per octave, so that a video's varying column and sample counts reuse a few
+    compiled shapes (the iteration count is an argument, not a shape). The model and its Jacobian are evaluated in float32, the normal equations solved and
     the parameters kept in float64; each column's LM damping is its own (× 0.3 after a step that
     lowers its cost, × 10 and no step otherwise).
     """
     d = np.asarray(d, float)
     n, S = d.shape
-    quantum = max(16, 1 << max(S.bit_length() - 3, 0))   # ≤ 4 sample counts per octave, ≤ 25% padding
+    # few shapes: every new one costs ~1 s of compilation (a video's first frames, a test's);
+    # samples to two counts per octave (32, 48, 64, 96, …: ≤ 50 % padding), columns to powers of 2
+    quantum = max(16, 1 << max(S.bit_length() - 2, 0))
     shape = (padded_length(n, 8), -(-S // quantum) * quantum)
     window = np.broadcast_to(np.asarray(window, float), (n,))
     res = _fit_edges_jit(_padded(d, shape, 0.0), _padded(np.asarray(I, float), shape, 0.0),
                          _padded(np.asarray(valid, bool), shape, False),
                          _padded(np.asarray(delta0, float), shape[:1], 0.0), _padded(window, shape[:1], 1.0),
-                         float(blur0), float(blur_max), n_iter=int(n_iter))
+                         float(blur0), float(blur_max), np.int32(n_iter))
     return tuple(np.asarray(r)[:n].copy() for r in res)   # (writable: callers mask them in place)
 
 
