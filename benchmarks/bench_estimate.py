@@ -1,7 +1,7 @@
 """The detector runner: per-frame time by stage at 1920×1080, and memory over a 10 000-frame video.
 
 Stages (estimate/runner.py): horizon (+ this frame's attitude fit), detector (classical), waterline,
-ranging. Goal: everything but the detector < 10 ms per 1080p frame. Frames are 8 simulated fullhd
+ranging (+ the frame-to-frame tracks). Goal: everything but the detector < 10 ms per 1080p frame. Frames are 8 simulated fullhd
 frames rendered in memory (the truth camera is the runner's camera), processed in turn for a whole
 number of horizon-tracking cycles (``RunnerSettings.horizon_track_frames`` tracked frames and one
 full detection: the mean includes the full detections at their share); the first frames warm up
@@ -54,7 +54,9 @@ def _stage_rows():
         n_det = 0
         t0 = time.perf_counter()
         for k in range(n_frames):  # the frames in turn, again and again
-            n_det += len(runner.process(frames[k % len(frames)]).records)
+            if k % len(frames) == 0 and runner.tracker is not None:
+                runner.tracker.reset()   # (back to the first frame: the vessels jump back, a new clip)
+            n_det += len(runner.process(frames[k % len(frames)], time_s=2.0 * (k % len(frames))).records)
         wall = (time.perf_counter() - t0) / runner.timings.frames
         return runner.timings.per_frame_ms(), wall, n_det / runner.timings.frames
 

@@ -141,7 +141,9 @@ class Tracker:
             ok = np.isfinite(s) & (s > 0) & np.isfinite(ss) & (ss > 0) & np.isfinite(b) & np.isfinite(sb) & (sb > 0)
         if self.n_tracks and t < self.t.max():
             self.reset()
-        self._keep(t - self.t <= st.max_coast_s)
+        live = t - self.t <= st.max_coast_s
+        if not live.all():
+            self._keep(live)
         idx = np.flatnonzero(ok)
         ell, r_ell = np.log(s[idx]), (ss[idx] / s[idx]) ** 2
         bb, r_b = b[idx], sb[idx] ** 2
