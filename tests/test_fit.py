@@ -203,3 +203,105 @@ def test_intrinsics_prior_pins_pitch_and_yaw():
     assert held.sigma()["yaw"] < 0.5 * free.sigma()["yaw"]
     for n in ("pitch", "yaw", "height"):
         assert err(held, n) < 3 * held.sigma()[n]
+
+
+def _small_problem(pad=False, **kw):
+    """A small problem with every kind of unknown: globals, frames, vessel offsets (repeated
+    vessels and single-report ones), the horizon bias."""
+    from seaeye_calib.fit.problem import make_problem
+    scene = make_scene(frames=11, ais_points=75, seed=4)
+    obs = scene.obs.thin_horizon(8)
+    obs.a_mmsi[:] = obs.a_mmsi % 7
+    obs.a_mmsi[:2] = [900000001, 900000002]  # vessels too small for an offset
+    settings = Settings(horizon_bias_sigma_px=1.0, horizon_bias_min_ais=10)
+    pr = make_problem(scene.init, ("f", "cx", "k1", "height", "pitch", "roll", "yaw"), obs, settings=settings,
+                      priors={"height": (30.0, 1.0)}, pad=pad, **kw)
+    return scene, obs, pr
+
+
+def test_structured_normal_equations_equal_the_dense_jacobian_products():
+    """JᵀJ and Jᵀr built from the compressed Jacobian's blocks against the dense jacfwd J of the
+    same residuals (no custom JVP), at a random point, on a padded problem (padding rows and
+    unknowns included); and the prior/gauge part is linear, as the solver assumes when it computes
+    its normal matrix once per solve."""
+    import jax
+    import jax.numpy as jnp
+    from seaeye_calib.fit.problem import _obs_parts, _other_parts, normal_equations, other_normal_equations
+    _, _, pr = _small_problem(pad=True)
+    assert pr.n_vessels == 8 and pr.n_frames == 12 and pr.n_bias == 1
+    x = jnp.asarray(np.random.default_rng(1).normal(0, 0.3, pr.n_unknowns))
+    plain = lambda xx: jnp.concatenate([_obs_parts(xx, pr), _other_parts(xx, pr)])
+    J0, r0 = np.asarray(jax.jacfwd(plain)(x)), np.asarray(plain(x))
+    other = other_normal_equations(pr)
+    r, H, g = (np.asarray(a) for a in normal_equations(x, pr, other))
+    np.testing.assert_array_equal(r, r0)
+    np.testing.assert_allclose(H, J0.T @ J0, rtol=0, atol=1e-10 * np.abs(J0.T @ J0).max())
+    np.testing.assert_allclose(g, J0.T @ r0, rtol=0, atol=1e-10 * np.abs(J0.T @ r0).max())
+    J_other = np.asarray(jax.jacfwd(_other_parts)(x, pr))
+    np.testing.assert_allclose(np.asarray(other[0]), J_other, rtol=0, atol=1e-12 * np.abs(J_other).max())
+
+
+def test_fit_geometry_equals_the_camera_geometry():
+    """The fit's structure-of-arrays horizon and sea-point maths (per-frame rotations) against
+    geometry.camera's own functions, per point."""
+    import jax.numpy as jnp
+    from seaeye_calib.fit.problem import _sea_pixel, horizon_elevation_rad
+    from seaeye_calib.geometry import camera as camgeom
+    scene = make_scene(frames=5, ais_points=40, seed=6)
+    cam, obs, att = scene.truth, scene.obs, scene.attitude_rad + 0.01
+    R = camgeom.R_level_cam(cam, jnp.asarray(att[:, 0]), jnp.asarray(att[:, 1]))
+    f, q = obs.h_frame, jnp.asarray(obs.h_q)
+    np.testing.assert_allclose(np.asarray(horizon_elevation_rad(cam, q, R[f])),
+                               np.asarray(camgeom.horizon_elevation_residual_rad(cam, q, att[f, 0], att[f, 1])),
+                               rtol=0, atol=1e-15)
+    f = obs.a_frame
+    s, b = jnp.asarray(obs.a_range_m), jnp.asarray(obs.a_bearing_rad)
+    np.testing.assert_allclose(np.asarray(_sea_pixel(cam, s, b, R[f])),
+                               np.asarray(camgeom.range_bearing_to_pixel(cam, s, b, att[f, 0], att[f, 1])),
+                               rtol=0, atol=1e-9)
+
+
+def test_lm_follows_optimistix_levenberg_marquardt():
+    """The written-out LM is optimistix's LevenbergMarquardt step for step: the same steps and the
+    same minimum from the same start (the solver's reference, kept in solve.py)."""
+    import jax.numpy as jnp
+    from seaeye_calib.fit.problem import make_problem, residuals
+    from seaeye_calib.fit.solve import _lm_solve_jit, _lm_solve_optx_jit, _result_text
+    scene = make_scene(frames=8, ais_points=40, seed=3, horizon_columns=8)
+    scene.obs.a_mmsi[:] = scene.obs.a_mmsi % 5
+    pr = make_problem(scene.init, NAMES, scene.obs, settings=HONEST, cauchy_c=30.0)
+    x0 = jnp.zeros(pr.n_unknowns)
+    xa, ra, na = _lm_solve_jit(pr, x0, 200)
+    xb, rb, nb = _lm_solve_optx_jit(pr, x0, 200)
+    assert _result_text(ra) == _result_text(rb) == "converged"
+    assert abs(int(na) - int(nb)) <= 3   # the same steps; the endgame is rounding (see _lm_solve)
+    np.testing.assert_allclose(np.asarray(xa), np.asarray(xb), rtol=0, atol=1e-9)
+    ca, cb = (float(residuals(x, pr) @ residuals(x, pr)) for x in (xa, xb))
+    assert abs(ca - cb) < 1e-10 * cb
+
+
+def test_padding_and_held_unknowns_do_not_change_the_solve():
+    """Padded observations, frames and vessels (weight 0, held) and held names give the solve of
+    the problem without them: same minimum, and the held unknowns do not move."""
+    import jax.numpy as jnp
+    from seaeye_calib.fit.problem import make_problem
+    from seaeye_calib.fit.solve import _lm_solve_jit
+    scene, obs, pr = _small_problem(pad=False)
+    _, _, pp = _small_problem(pad=True)
+    assert pp.n_frames > pr.n_frames and pp.n_vessels > pr.n_vessels and pp.a_q.shape[0] > pr.a_q.shape[0]
+    x, _, _ = _lm_solve_jit(pr, jnp.zeros(pr.n_unknowns), 200)
+    xp, _, _ = _lm_solve_jit(pp, jnp.zeros(pp.n_unknowns), 200)
+    G, F, V = pr.n_globals, pr.n_frames, pr.n_vessels
+    xp = np.asarray(xp)
+    assert np.all(xp[G + 2 * F:G + 2 * pp.n_frames] == 0) and np.all(xp[G + 2 * pp.n_frames + 2 * V:-1] == 0)
+    got = np.r_[xp[:G + 2 * F], xp[G + 2 * pp.n_frames:G + 2 * pp.n_frames + 2 * V], xp[-1:]]
+    np.testing.assert_allclose(got, np.asarray(x), rtol=0, atol=1e-7)
+    # holding k1 and the offsets: they stay at their start values
+    names = pr.names
+    ph = make_problem(scene.init, names, obs, settings=Settings(horizon_bias_sigma_px=1.0, horizon_bias_min_ais=10),
+                      fit=tuple(n for n in names if n != "k1"), fit_offsets=False, pad=True)
+    x0 = np.zeros(ph.n_unknowns)
+    x0[names.index("k1")] = 0.5
+    xh, _, _ = _lm_solve_jit(ph, jnp.asarray(x0), 200)
+    xh = np.asarray(xh)
+    assert xh[names.index("k1")] == 0.5 and np.all(xh[G + 2 * ph.n_frames:] == 0)

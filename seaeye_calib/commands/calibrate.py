@@ -3,7 +3,8 @@
 Residuals: horizon points (elevation of the pixel's ray plus the dip, in px) and AIS points
 (projected sea point − detected waterline pixel), each weighted by its σ (an AIS range σ mapped to
 pixels), with a robust Cauchy loss; per-frame ship pitch and roll are fitted with the globals.
-Solved with optimistix Levenberg–Marquardt on float64 JAX residuals; the parameter covariance
+Solved by Levenberg–Marquardt (optimistix's algorithm, written out on the problem's block-structured
+Jacobian: fit/solve.py) on float64 JAX residuals; the parameter covariance
 (from JᵀJ and the residual scale) is written into camera.json with residual statistics per kind,
 rejected AIS points, per-frame attitude and conditioning. An ill-posed problem (no usable
 observations, all AIS points on one image row without a horizon, too few points for the free

@@ -48,6 +48,7 @@ import numpy as np
 
 from seaeye_calib.fit.observations import Observations
 from seaeye_calib.geometry import camera as camgeom
+from seaeye_calib.geometry import earth, lens, rotation
 from seaeye_calib.geometry.camera import Camera
 from seaeye_calib.geometry.parameters import check_names, get_params, with_params
 
@@ -78,38 +79,48 @@ class Settings:
 
 
 class Problem(eqx.Module):
-    """Static description of one solve: base camera, free names, priors, observation arrays."""
+    """Static description of one solve: base camera, free names, priors, observation arrays.
+
+    The arrays may be padded (``make_problem(pad=True)``) to bucketed lengths so that datasets of
+    similar size share one compiled solver: padded observations have weight 0 (no residual, no
+    Jacobian row), padded frames and vessels get unknowns that no observation sees, are held
+    (``free`` 0) and are left out of the attitude gauge (``f_weight`` 0).
+    """
 
     base: Camera
     names: tuple = eqx.field(static=True)
     scales: jnp.ndarray
     prior_mean: jnp.ndarray      # (G,) file units; NaN where no prior
     prior_sigma: jnp.ndarray     # (G,) file units; inf where no prior
-    n_frames: int = eqx.field(static=True)
+    n_frames: int = eqx.field(static=True)   # F, padding included
     h_frame: jnp.ndarray
     h_q: jnp.ndarray
     h_sigma_px: jnp.ndarray
+    h_weight: jnp.ndarray        # (N,) 1 for a horizon point, 0 for padding
     a_frame: jnp.ndarray
     a_q: jnp.ndarray
     a_range_m: jnp.ndarray
     a_bearing_rad: jnp.ndarray
     a_white: jnp.ndarray         # (M, 2, 2) whitening matrices of the AIS pixel residuals
-    a_weight: jnp.ndarray        # (M,) 1 for a used point, 0 for one excluded from the fit
+    a_weight: jnp.ndarray        # (M,) 1 for a used point, 0 for one excluded from the fit (or padding)
     f_scale_px: jnp.ndarray      # focal length that converts the horizon angle residual to pixels
     cauchy_c: jnp.ndarray        # robust-loss scale in σ (traced: graduated without recompiling)
     a_vessel: jnp.ndarray        # (M,) index of each AIS point's vessel offset, 0 … V−1; −1: none
     vessel_sigma_m: jnp.ndarray  # prior σ of the vessel offsets (m)
-    n_vessels: int = eqx.field(static=True)
+    n_vessels: int = eqx.field(static=True)  # V, padding included
     fit_frames: bool = eqx.field(static=True)
     horizon_bias_sigma_px: jnp.ndarray   # prior σ of the horizon bias (px)
     n_bias: int = eqx.field(static=True)  # 1: the horizon bias is an unknown (the last one)
+    f_weight: jnp.ndarray        # (F,) 1 for a frame of the data, 0 for padding (the gauge's weights)
+    v_weight: jnp.ndarray        # (V,) 1 for a vessel of the data, 0 for padding
+    free: jnp.ndarray            # (n_unknowns,) 1: solved for, 0: held at its start value
 
     def _replace_obs_empty(self) -> "Problem":
         """This problem without observations (for the prior and gauge residuals alone)."""
         z2, z1, zi = jnp.zeros((0, 2)), jnp.zeros(0), jnp.zeros(0, jnp.int32)
-        return eqx.tree_at(lambda p: (p.h_frame, p.h_q, p.h_sigma_px, p.a_frame, p.a_q, p.a_range_m,
-                                      p.a_bearing_rad, p.a_white, p.a_weight),
-                           self, (zi, z2, z1, zi, z2, z1, z1, jnp.zeros((0, 2, 2)), z1))
+        return eqx.tree_at(lambda p: (p.h_frame, p.h_q, p.h_sigma_px, p.h_weight, p.a_frame, p.a_q, p.a_range_m,
+                                      p.a_bearing_rad, p.a_white, p.a_weight, p.a_vessel),
+                           self, (zi, z2, z1, z1, zi, z2, z1, z1, jnp.zeros((0, 2, 2)), z1, zi))
 
     @property
     def n_globals(self) -> int:
@@ -124,19 +135,53 @@ class Problem(eqx.Module):
         return self.n_globals + self.n_frame_unknowns + 2 * self.n_vessels + self.n_bias
 
 
+PAD_MINIMUM = {"horizon": 64, "ais": 16, "frames": 8, "vessels": 8}  # smallest padded sizes
+
+
+def padded_size(n: int, minimum: int) -> int:
+    """``n`` rounded up to one of 4 sizes per octave (…, 64, 80, 96, 112, 128, 160, …), at least
+    ``minimum``; 0 stays 0.
+
+    Every array length is part of a compiled function's signature; rounding the observation and
+    unknown counts up to a few sizes lets datasets of similar size reuse one compilation (in the
+    process, and from JAX's persistent cache in the next one) at ≤ 25 % extra work — a power of two
+    would cost up to 100 %.
+    """
+    if n <= 0:
+        return 0
+    m = max(n, minimum)
+    step = 1 << max((m - 1).bit_length() - 3, 0)
+    return -(-m // step) * step
+
+
+def _pad(a: np.ndarray, n: int) -> np.ndarray:
+    """``a`` extended along axis 0 to length ``n`` with copies of its first row (a valid
+    observation, so that the padding evaluates to finite numbers; its weight makes it count 0)."""
+    a = np.asarray(a)
+    if len(a) == n or len(a) == 0:
+        return a
+    return np.concatenate([a, np.repeat(a[:1], n - len(a), axis=0)])
+
+
 def make_problem(base: Camera, names, obs: Observations, *, priors: dict | None = None,
                  settings: Settings = Settings(), fit_frames: bool = True,
                  a_weight: np.ndarray | None = None, white_camera: Camera | None = None,
                  white_attitude: np.ndarray | None = None, cauchy_c: float | None = None,
-                 horizon_bias: bool = True) -> Problem:
+                 horizon_bias: bool = True, fit: tuple | None = None, fit_offsets: bool = True,
+                 pad: bool = False) -> Problem:
     """Build the Problem. ``priors``: {name: (mean, σ)} in file units.
 
     ``horizon_bias``: fit the horizon detector's bias, when ``settings`` allow it and there are both
     horizon points and enough AIS points to tell it from the pitch.
 
     The AIS whitening is computed at ``white_camera`` (default ``base``) and per-frame attitude
-    ``white_attitude`` ((F, 2) rad): callers refresh it after a solve, since the pixel σ of a range σ
-    depends on where the point lands.
+    ``white_attitude`` ((F, 2) rad): callers refresh it after a solve, since the pixel σ of a range
+    σ depends on where the point lands.
+
+    ``fit``: the names among ``names`` that the solver moves (default all; the others are held at
+    their start value); ``fit_offsets`` False holds the vessel offsets and the horizon bias too.
+    Holding instead of leaving names out keeps every stage of ``fit_camera`` one compiled function.
+    ``pad``: pad observations, frames and vessels to ``padded_size`` (see ``Problem``).
     """
     names = tuple(names)
     check_names(names, base.lensmodel)
@@ -149,17 +194,39 @@ def make_problem(base: Camera, names, obs: Observations, *, priors: dict | None 
     vessel, n_vessels = vessel_index(obs.a_mmsi, settings)
     n_bias = int(horizon_bias and settings.horizon_bias_sigma_px > 0 and len(obs.h_frame) > 0
                  and len(obs.a_frame) >= settings.horizon_bias_min_ais)
-    return Problem(base=base, names=names, scales=jnp.array([SCALES[n] for n in names], float),
-                   prior_mean=jnp.asarray(pm), prior_sigma=jnp.asarray(ps), n_frames=obs.n_frames,
-                   h_frame=jnp.asarray(obs.h_frame, jnp.int32), h_q=jnp.asarray(obs.h_q, float),
-                   h_sigma_px=jnp.asarray(obs.h_sigma_px, float), a_frame=jnp.asarray(obs.a_frame, jnp.int32),
-                   a_q=jnp.asarray(obs.a_q, float), a_range_m=jnp.asarray(obs.a_range_m, float),
-                   a_bearing_rad=jnp.asarray(obs.a_bearing_rad, float), a_white=jnp.asarray(white),
-                   a_weight=jnp.asarray(np.ones(len(obs.a_frame)) if a_weight is None else a_weight, float),
-                   f_scale_px=jnp.asarray(float(base.intrinsics[1])), cauchy_c=jnp.asarray(float(cauchy_c or settings.cauchy_c)),
-                   a_vessel=jnp.asarray(vessel, jnp.int32), vessel_sigma_m=jnp.asarray(float(settings.vessel_offset_sigma_m)),
-                   n_vessels=n_vessels, fit_frames=fit_frames,
-                   horizon_bias_sigma_px=jnp.asarray(float(settings.horizon_bias_sigma_px)), n_bias=n_bias)
+    n_h, n_a, n_f = len(obs.h_frame), len(obs.a_frame), obs.n_frames
+    if pad:
+        N, M, F, V = (padded_size(n, PAD_MINIMUM[k]) for n, k in ((n_h, "horizon"), (n_a, "ais"), (n_f, "frames"),
+                                                                   (n_vessels, "vessels")))
+    else:
+        N, M, F, V = n_h, n_a, n_f, n_vessels
+    w_a = np.ones(n_a) if a_weight is None else np.asarray(a_weight, float)
+    fit = names if fit is None else tuple(fit)
+    free = np.concatenate([[float(n in fit) for n in names],
+                           np.repeat((np.arange(F) < n_f).astype(float), 2) if fit_frames else [],
+                           np.repeat((np.arange(V) < n_vessels) & fit_offsets, 2).astype(float),
+                           [float(fit_offsets)] * n_bias])
+    f64 = lambda a: _device(a, np.float64)
+    i32 = lambda a: _device(a, np.int32)
+    return Problem(base=base, names=names, scales=f64([SCALES[n] for n in names]),
+                   prior_mean=f64(pm), prior_sigma=f64(ps), n_frames=F,
+                   h_frame=i32(_pad(obs.h_frame, N)), h_q=f64(_pad(obs.h_q, N)),
+                   h_sigma_px=f64(_pad(obs.h_sigma_px, N)), h_weight=f64(np.arange(N) < n_h),
+                   a_frame=i32(_pad(obs.a_frame, M)), a_q=f64(_pad(obs.a_q, M)),
+                   a_range_m=f64(_pad(obs.a_range_m, M)), a_bearing_rad=f64(_pad(obs.a_bearing_rad, M)),
+                   a_white=f64(_pad(white, M)), a_weight=f64(np.concatenate([w_a, np.zeros(M - n_a)])),
+                   f_scale_px=f64(np.asarray(base.intrinsics)[1]), cauchy_c=f64(cauchy_c or settings.cauchy_c),
+                   a_vessel=i32(np.concatenate([vessel, np.full(M - n_a, -1)])),
+                   vessel_sigma_m=f64(settings.vessel_offset_sigma_m),
+                   n_vessels=V, fit_frames=fit_frames,
+                   horizon_bias_sigma_px=f64(settings.horizon_bias_sigma_px), n_bias=n_bias,
+                   f_weight=f64(np.arange(F) < n_f), v_weight=f64(np.arange(V) < n_vessels), free=f64(free))
+
+
+def _device(a, dtype):
+    """A numpy value as a JAX array of ``dtype``, converted on the host: ``jnp.asarray`` compiles a
+    small conversion kernel per new shape and dtype, 5–20 ms each in a fresh process."""
+    return jax.device_put(np.asarray(a, dtype))
 
 
 def vessel_index(mmsi: np.ndarray, settings: Settings) -> tuple[np.ndarray, int]:
@@ -179,14 +246,11 @@ def ais_whitening(cam: Camera, obs: Observations, attitude_rad: np.ndarray, dete
     """(M, 2, 2) W with Wᵀ W = C⁻¹, C the pixel covariance of each AIS point (see module docstring)."""
     if len(obs.a_frame) == 0:
         return np.zeros((0, 2, 2))
-    sp = jnp.asarray(attitude_rad[obs.a_frame, 0])
-    sr = jnp.asarray(attitude_rad[obs.a_frame, 1])
-
-    def q_of(s, b, p, r):
-        return _sea_pixel(cam, s, b, p, r)
-
-    J = jax.vmap(jax.jacfwd(q_of, argnums=(0, 1)))(jnp.asarray(obs.a_range_m), jnp.asarray(obs.a_bearing_rad), sp, sr)
-    J = np.stack([np.asarray(J[0]), np.asarray(J[1])], axis=-1)  # (M, 2, 2): d(u, v)/d(s, b)
+    M = len(obs.a_frame)
+    n = padded_size(M, PAD_MINIMUM["ais"])  # one compilation for similar counts
+    args = [_device(_pad(a, n), np.float64) for a in (obs.a_range_m, obs.a_bearing_rad, attitude_rad[obs.a_frame, 0],
+                                                      attitude_rad[obs.a_frame, 1])]
+    J = np.asarray(_pixel_by_range_bearing(cam, *args))[:M]  # (M, 2, 2): d(u, v)/d(s, b)
     D = np.zeros((len(obs.a_frame), 2, 2))
     D[:, 0, 0] = obs.a_range_sigma_m ** 2
     D[:, 1, 1] = obs.a_bearing_sigma_rad ** 2
@@ -194,6 +258,15 @@ def ais_whitening(cam: Camera, obs: Observations, attitude_rad: np.ndarray, dete
     C = np.where(np.isfinite(C), C, 1e12 * np.eye(2))  # a point that does not project: no weight
     L = np.linalg.cholesky(C)
     return np.linalg.inv(L)  # W = L⁻¹: |W r|² = rᵀ C⁻¹ r
+
+
+@jax.jit
+def _pixel_by_range_bearing(cam: Camera, s_m, b_rad, p, r):
+    """(M, 2, 2) d(u, v)/d(range, bearing) of each sea point's pixel."""
+    R = camgeom.R_level_cam(cam, p, r)
+    one = lambda s, b, R: _sea_pixel(cam, s[None], b[None], R[None])[0]
+    J = jax.vmap(jax.jacfwd(one, argnums=(0, 1)))(s_m, b_rad, R)
+    return jnp.stack(J, axis=-1)
 
 
 def unpack(problem: Problem, x):
@@ -234,16 +307,18 @@ def residual_parts(x, problem: Problem, robust: bool = True):
     cam, att = unpack(problem, x)
     out = {}
     if problem.h_q.shape[0]:
-        p, r = att[problem.h_frame, 0], att[problem.h_frame, 1]
-        e = camgeom.horizon_elevation_residual_rad(cam, problem.h_q, p, r) * problem.f_scale_px
+        e = horizon_elevation_rad(cam, problem.h_q, _frame_rotations(cam, att)[problem.h_frame]) * problem.f_scale_px
         e = (e + horizon_bias_px(problem, x)) / problem.h_sigma_px
         # a point whose ray became invalid (lens fold) costs as much as a gross outlier: never 0, or
         # the solver would learn to push observations out of the model's valid region
-        e = jnp.where(jnp.isfinite(e), e, INVALID_RESIDUAL)
+        e = jnp.where(jnp.isfinite(e), e, INVALID_RESIDUAL) * problem.h_weight
         out["horizon"] = _cauchy(e, problem.cauchy_c) if robust else e
     if problem.a_q.shape[0]:
         q = ais_pixels(x, problem)
-        d = jnp.einsum("mij,mj->mi", problem.a_white, q - problem.a_q)
+        e = q - problem.a_q
+        W = problem.a_white
+        # W e written out per component (a batched 2×2 product is slow on CPU: horizon_elevation_rad)
+        d = jnp.stack([W[:, 0, 0] * e[:, 0] + W[:, 0, 1] * e[:, 1], W[:, 1, 0] * e[:, 0] + W[:, 1, 1] * e[:, 1]], -1)
         d = jnp.where(jnp.isfinite(d), d, INVALID_RESIDUAL) * problem.a_weight[:, None]
         if robust:
             n = jnp.sqrt(jnp.sum(d * d, axis=-1))
@@ -257,8 +332,9 @@ def residual_parts(x, problem: Problem, robust: bool = True):
     out["prior"] = jnp.where(has, (p0 + problem.scales * g - jnp.where(has, problem.prior_mean, 0.0))
                              / jnp.where(has, problem.prior_sigma, 1.0), 0.0)
     if problem.fit_frames:
-        out["frames"] = jnp.concatenate([att.reshape(-1) / FRAME_PRIOR_SIGMA_RAD,
-                                         jnp.mean(att, axis=0) / GAUGE_SIGMA_RAD])
+        # the gauge: the mean attitude over the data's frames (padding frames have weight 0)
+        mean_att = jnp.sum(att * problem.f_weight[:, None], axis=0) / jnp.sum(problem.f_weight)
+        out["frames"] = jnp.concatenate([att.reshape(-1) / FRAME_PRIOR_SIGMA_RAD, mean_att / GAUGE_SIGMA_RAD])
     if problem.n_vessels:
         out["vessels"] = vessel_offsets_m(problem, x).reshape(-1) / problem.vessel_sigma_m
     if problem.n_bias:
@@ -266,30 +342,61 @@ def residual_parts(x, problem: Problem, robust: bool = True):
     return out
 
 
+def _frame_rotations(cam: Camera, att):
+    """(F, 3, 3) camera → level rotation of each frame (mount and that frame's ship attitude).
+
+    Built per frame and gathered per point: the residuals' derivatives by the mount angles and
+    the frames' attitude then pass through F rotations, not one per point (a third of the cost of
+    the horizon Jacobian at 16 points a frame).
+    """
+    return camgeom.R_level_cam(cam, att[:, 0], att[:, 1])
+
+
+def horizon_elevation_rad(cam: Camera, q_px, R):
+    """``camgeom.horizon_elevation_residual_rad`` — dip − depression of each pixel's ray — with
+    each point's rotation ``R`` (N, 3, 3) given, in the structure-of-arrays form of
+    ``camgeom.uv_to_azimuth_depression``: the (N, 3, 3) einsum of the array form is a batched
+    matrix product that XLA's CPU backend ran at 15 ms for 3 200 points, against 0.5 ms here."""
+    x, y = lens.unproject_xy(q_px[:, 0], q_px[:, 1], cam.lensmodel, cam.intrinsics)
+    lx = R[:, 0, 0] * x + R[:, 0, 1] * y + R[:, 0, 2]
+    ly = R[:, 1, 0] * x + R[:, 1, 1] * y + R[:, 1, 2]
+    lz = R[:, 2, 0] * x + R[:, 2, 1] * y + R[:, 2, 2]
+    return camgeom.dip_rad(cam) - jnp.arctan2(lz, jnp.sqrt(lx * lx + ly * ly))
+
+
 def ais_pixels(x, problem: Problem):
     """(M, 2) pixels where the model puts each AIS point (its vessel's offset applied), NaN where
     it cannot be seen."""
     cam, att = unpack(problem, x)
-    p, r = att[problem.a_frame, 0], att[problem.a_frame, 1]
     s_m, b_rad = problem.a_range_m, problem.a_bearing_rad
     if problem.n_vessels:
         has = problem.a_vessel >= 0
         off = jnp.where(has[:, None], vessel_offsets_m(problem, x)[jnp.maximum(problem.a_vessel, 0)], 0.0)
         s_m = s_m + off[:, 0]
         b_rad = b_rad + off[:, 1] / problem.a_range_m
-    return _sea_pixel(cam, s_m, b_rad, p, r)
+    return _sea_pixel(cam, s_m, b_rad, _frame_rotations(cam, att)[problem.a_frame])
 
 
-def _sea_pixel(cam: Camera, s_m, b_rad, p, r):
-    """``range_bearing_to_pixel`` with ranges beyond the horizon seen at it.
+def _sea_pixel(cam: Camera, s_m, b_rad, R):
+    """``camgeom.range_bearing_to_pixel`` with ranges beyond the horizon seen at it, each point's
+    rotation ``R`` (M, 3, 3) given.
 
     A sea point beyond the horizon has no pixel, and an invalid residual is a constant: the cost
     then steps as the height moves a far point across the horizon distance, and LM sat on that
     step (seen: the same height to 1e-7 m from any start, 0.6 m off). Such a point's hull is seen
     at the horizon: clamped there, its residual is continuous in every unknown.
+
+    The maths of ``range_bearing_to_pixel`` (tests hold them equal), with Rᵀ v written out per
+    component for the reason given in ``horizon_elevation_rad``.
     """
-    s_m = jnp.minimum(s_m, HORIZON_CLAMP * camgeom.horizon_distance_m(cam))
-    return camgeom.range_bearing_to_pixel(cam, s_m, b_rad, p, r)
+    s_h = camgeom.horizon_distance_m(cam)
+    s_m = jnp.minimum(s_m, HORIZON_CLAMP * s_h)
+    dep = earth.depression_of_range(s_m, cam.height_m, cam.r_eff_m)
+    v = rotation.v_level_from_azimuth_depression(b_rad, dep)
+    v_cam = jnp.stack([R[:, 0, k] * v[:, 0] + R[:, 1, k] * v[:, 1] + R[:, 2, k] * v[:, 2] for k in range(3)], -1)
+    q = lens.project(v_cam, cam.lensmodel, cam.intrinsics)
+    visible = (s_m > 0.0) & (s_m < s_h)
+    return jnp.where(visible[:, None], q, jnp.nan)
 
 
 def _obs_parts(x, problem: Problem):
@@ -300,6 +407,120 @@ def _obs_parts(x, problem: Problem):
 def _other_parts(x, problem: Problem):
     parts = residual_parts(x, problem._replace_obs_empty())
     return jnp.concatenate([parts[k] for k in ("prior", "frames", "vessels", "horizon_bias") if k in parts])
+
+
+def _row_frame_vessel(problem: Problem):
+    """Frame and vessel index (−1: none) of each observation residual (horizon rows, then u, v of
+    each AIS point)."""
+    zi = jnp.zeros(0, jnp.int32)
+    n_h = problem.h_q.shape[0]
+    frame = jnp.concatenate([problem.h_frame if n_h else zi,
+                             jnp.repeat(problem.a_frame, 2) if problem.a_q.shape[0] else zi])
+    vessel = jnp.concatenate([jnp.full(n_h, -1, jnp.int32),
+                              jnp.repeat(problem.a_vessel, 2) if problem.a_q.shape[0] else zi])
+    return frame, vessel
+
+
+def _seeds(problem: Problem):
+    """(K, n) tangents whose J·t are the K columns of the compressed observation Jacobian.
+
+    Rows: a unit vector per global; if frames are fitted, ones on every frame's pitch, then on
+    every frame's roll; if vessels, ones on every vessel's along-, then across-offset; the bias.
+    Each observation depends on one frame and at most one vessel, so J times "ones over all
+    frames' pitch" is, row by row, the derivative by that row's own frame's pitch (graph colouring
+    of a block-sparse Jacobian: K = G + 5 tangents instead of G + 2F + 2V + 1).
+    """
+    n, G, F, V = problem.n_unknowns, problem.n_globals, problem.n_frame_unknowns // 2, problem.n_vessels
+    rows = list(np.eye(G, n))
+    for start, count in ((G, F), (G + 2 * F, V)):
+        for k in range(2 if count else 0):
+            rows.append(np.zeros(n))
+            rows[-1][start + k:start + 2 * count:2] = 1.0
+    if problem.n_bias:
+        rows.append(np.eye(n)[-1])
+    return jnp.asarray(np.reshape(rows, (-1, n)))
+
+
+def obs_jacobian(x, problem: Problem):
+    """(r, C): the observation residuals (horizon, AIS) and their compressed Jacobian (rows, K).
+
+    Column blocks of C: the G globals; d/d(own frame's pitch, roll) if frames are fitted; d/d(own
+    vessel's along, across offset) if there are vessel offsets (0 on rows without one); d/d bias if
+    fitted. Computed as K = G + 5 forward-mode tangents (``_seeds``) in one batched pass.
+    """
+    r, lin = jax.linearize(lambda xx: _obs_parts(xx, problem), x)
+    return r, jax.vmap(lin)(_seeds(problem)).T
+
+
+def other_normal_equations(problem: Problem):
+    """(J, JᵀJ) of the prior, attitude-prior, gauge, vessel and bias residuals: (n_other, n), (n, n).
+
+    These are linear in x (x is an affine reparametrisation of the file-unit parameters, and each
+    of these residuals is a scaled difference or a mean of them), so both are constants of the
+    problem: the solver computes them once per solve (a test checks the linearity).
+    """
+    J = jax.jacfwd(_other_parts)(jnp.zeros(problem.n_unknowns), problem)
+    return J, J.T @ J
+
+
+def normal_equations(x, problem: Problem, other):
+    """(r, H, g): all residuals r (``residuals``), H = JᵀJ and g = Jᵀr, from the compressed Jacobian.
+
+    J's observation rows are nonzero only in the globals, their own frame's two columns and their
+    own vessel's two columns, so with C = [C_d | C_a | C_o] (dense columns: globals and bias; the
+    frame pair; the vessel pair) the blocks of JᵀJ are
+        dense–dense C_dᵀ C_d;  dense–frame f: Σ_{i∈f} C_d,iᵀ C_a,i;  frame f: Σ_{i∈f} C_a,iᵀ C_a,i
+    (block diagonal), the same for vessels, and frame f–vessel v: Σ_{i∈f,v} C_a,iᵀ C_o,i. Building
+    them costs O(rows·G²) instead of the O(rows·n²) of a dense JᵀJ (1.3 GFLOP at 200 frames).
+    ``other``: ``other_normal_equations(problem)``.
+    """
+    G, F, V, nb = problem.n_globals, problem.n_frame_unknowns // 2, problem.n_vessels, problem.n_bias
+    n = problem.n_unknowns
+    r_obs, C = obs_jacobian(x, problem)
+    frame, vessel = _row_frame_vessel(problem)
+    k = G
+    Ca = C[:, k:k + 2] if F else None
+    k += 2 if F else 0
+    Co = C[:, k:k + 2] if V else None
+    k += 2 if V else 0
+    Cd = jnp.concatenate([C[:, :G], C[:, k:k + nb]], axis=1)   # globals, then bias
+    D = G + nb
+    # blocks in the order (dense, frames, vessels); permuted to x's order (globals, frames,
+    # vessels, bias) at the end
+    blocks = [[Cd.T @ Cd]]
+    grads = [Cd.T @ r_obs]
+    seg = jax.ops.segment_sum
+    if F:
+        H_da = seg(Cd[:, :, None] * Ca[:, None, :], frame, F).transpose(1, 0, 2).reshape(D, 2 * F)
+        A = seg(Ca[:, :, None] * Ca[:, None, :], frame, F)                     # (F, 2, 2)
+        H_aa = (A[:, :, None, :] * jnp.eye(F)[:, None, :, None]).reshape(2 * F, 2 * F)
+        blocks[0].append(H_da)
+        blocks.append([H_da.T, H_aa])
+        grads.append(seg(Ca * r_obs[:, None], frame, F).reshape(-1))
+    if V:
+        v_id = jnp.where(vessel >= 0, vessel, V)  # rows without a vessel go to a dropped segment
+        H_do = seg(Cd[:, :, None] * Co[:, None, :], v_id, V + 1)[:V].transpose(1, 0, 2).reshape(D, 2 * V)
+        B = seg(Co[:, :, None] * Co[:, None, :], v_id, V + 1)[:V]
+        H_oo = (B[:, :, None, :] * jnp.eye(V)[:, None, :, None]).reshape(2 * V, 2 * V)
+        blocks[0].append(H_do)
+        if F:
+            fv = jnp.where(vessel >= 0, frame * V + vessel, F * V)
+            X = seg(Ca[:, :, None] * Co[:, None, :], fv, F * V + 1)[:F * V].reshape(F, V, 2, 2)
+            H_ao = X.transpose(0, 2, 1, 3).reshape(2 * F, 2 * V)
+            blocks[1].append(H_ao)
+            blocks.append([H_do.T, H_ao.T, H_oo])
+        else:
+            blocks.append([H_do.T, H_oo])
+        grads.append(seg(Co * r_obs[:, None], v_id, V + 1)[:V].reshape(-1))
+    H_obs = jnp.block(blocks)
+    g_obs = jnp.concatenate(grads)
+    # (dense, frames, vessels) → (globals, frames, vessels, bias)
+    perm = np.r_[np.arange(G), np.arange(D, n), np.arange(G, D)]
+    r_other = _other_parts(x, problem)
+    J_other, H_other = other
+    H = H_obs[perm][:, perm] + H_other
+    g = g_obs[perm] + J_other.T @ r_other
+    return jnp.concatenate([r_obs, r_other]), H, g
 
 
 @jax.custom_jvp
@@ -315,50 +536,30 @@ def residuals(x, problem: Problem):
 @residuals.defjvp
 def _residuals_jvp(primals, tangents):
     """J·t that knows the Jacobian's structure: an observation depends on the globals and on its own
-    frame's attitude only.
+    frame's attitude and own vessel's offsets only (``obs_jacobian``).
 
-    jacfwd pushes one tangent per unknown (G globals + 2F frame angles) through the whole model —
-    with 100 frames that is 200 passes through the lens unprojection that would give zeros but for
-    one frame each. Here the observation block is built from G + 2 passes (the globals, then every
-    frame's pitch and roll at once: each residual sees only its own frame, so a tangent of ones over
-    all frames yields each residual's own derivative), and the cheap prior/gauge part is
-    differentiated directly. Under jacfwd (vmap over t) these blocks do not depend on t, so they are
-    computed once, not once per tangent.
+    jacfwd pushes one tangent per unknown (G globals + 2F frame angles + …) through the whole
+    model — with 100 frames that is 200 passes through the lens unprojection that would give zeros
+    but for one frame each. Here the observation block comes from the K = G + 5 columns of the
+    compressed Jacobian, and the cheap prior/gauge part is differentiated directly. Under jacfwd
+    (vmap over t) the compressed Jacobian does not depend on t, so it is computed once.
     """
     x, problem = primals
     t, _ = tangents
-    y = residuals(x, problem)
-    g_n, f_n, v_n = problem.n_globals, problem.n_frame_unknowns, 2 * problem.n_vessels
-    _, dy_other = jax.jvp(lambda xx: _other_parts(xx, problem), (x,), (t,))
-    g, a, o, b = x[:g_n], x[g_n:g_n + f_n], x[g_n + f_n:g_n + f_n + v_n], x[g_n + f_n + v_n:]
-
-    def f_obs(gg, aa, oo, bb=b):
-        return _obs_parts(jnp.concatenate([gg, aa, oo, bb]), problem)
-
-    n_obs = y.shape[0] - dy_other.shape[0]
-    J_g = jax.jacfwd(f_obs, argnums=0)(g, a, o) if g_n else jnp.zeros((n_obs, 0))
-    dy_obs = J_g @ t[:g_n]
-    if f_n:
-        ones_p = jnp.zeros((problem.n_frames, 2)).at[:, 0].set(1.0).reshape(-1)
-        ones_r = jnp.zeros((problem.n_frames, 2)).at[:, 1].set(1.0).reshape(-1)
-        _, col_p = jax.jvp(lambda aa: f_obs(g, aa, o), (a,), (ones_p,))
-        _, col_r = jax.jvp(lambda aa: f_obs(g, aa, o), (a,), (ones_r,))
-        frame_of = jnp.concatenate([problem.h_frame if problem.h_q.shape[0] else jnp.zeros(0, jnp.int32),
-                                    jnp.repeat(problem.a_frame, 2) if problem.a_q.shape[0] else jnp.zeros(0, jnp.int32)])
-        t_a = t[g_n:g_n + f_n].reshape(problem.n_frames, 2)
-        dy_obs = dy_obs + col_p * t_a[frame_of, 0] + col_r * t_a[frame_of, 1]
-    if v_n:
-        # each AIS residual sees only its own vessel's offsets; horizon residuals none
-        ones_s = jnp.zeros((problem.n_vessels, 2)).at[:, 0].set(1.0).reshape(-1)
-        ones_c = jnp.zeros((problem.n_vessels, 2)).at[:, 1].set(1.0).reshape(-1)
-        _, col_s = jax.jvp(lambda oo: f_obs(g, a, oo), (o,), (ones_s,))
-        _, col_c = jax.jvp(lambda oo: f_obs(g, a, oo), (o,), (ones_c,))
-        n_h = problem.h_q.shape[0]
-        vessel_of = jnp.concatenate([jnp.zeros(n_h, jnp.int32), jnp.repeat(jnp.maximum(problem.a_vessel, 0), 2)])
-        t_o = t[g_n + f_n:g_n + f_n + v_n].reshape(problem.n_vessels, 2)
-        in_ais = jnp.arange(n_obs) >= n_h
-        dy_obs = dy_obs + jnp.where(in_ais, col_s * t_o[vessel_of, 0] + col_c * t_o[vessel_of, 1], 0.0)
-    if problem.n_bias:   # one column (horizon residuals only)
-        _, col_b = jax.jvp(lambda bb: f_obs(g, a, o, bb), (b,), (jnp.ones(1),))
-        dy_obs = dy_obs + col_b * t[-1]
-    return y, jnp.concatenate([dy_obs, dy_other])
+    G, F, V, nb = problem.n_globals, problem.n_frame_unknowns // 2, problem.n_vessels, problem.n_bias
+    r_obs, C = obs_jacobian(x, problem)
+    r_other, dy_other = jax.jvp(lambda xx: _other_parts(xx, problem), (x,), (t,))
+    frame, vessel = _row_frame_vessel(problem)
+    dy_obs = C[:, :G] @ t[:G]
+    k = G
+    if F:
+        t_a = t[G:G + 2 * F].reshape(F, 2)[frame]
+        dy_obs = dy_obs + C[:, k] * t_a[:, 0] + C[:, k + 1] * t_a[:, 1]
+        k += 2
+    if V:
+        t_o = jnp.where(vessel[:, None] >= 0, t[G + 2 * F:G + 2 * F + 2 * V].reshape(V, 2)[jnp.maximum(vessel, 0)], 0.0)
+        dy_obs = dy_obs + C[:, k] * t_o[:, 0] + C[:, k + 1] * t_o[:, 1]
+        k += 2
+    if nb:
+        dy_obs = dy_obs + C[:, k] * t[-1]
+    return jnp.concatenate([r_obs, r_other]), jnp.concatenate([dy_obs, dy_other])

@@ -1,6 +1,12 @@
-"""Solve the commissioning problem with optimistix Levenberg–Marquardt, and say how well it is known.
+"""Solve the commissioning problem by Levenberg–Marquardt, and say how well it is known.
 
-Stages (each a jit-compiled float64 LM solve from the previous stage's result):
+The LM is optimistix's ``LevenbergMarquardt`` written out (``_lm_solve``; optimistix itself is kept
+as the reference, ``_lm_solve_optx``), so that JᵀJ is built once per accepted step from the
+Jacobian's block structure (``problem.normal_equations``) and damping retries re-use it.
+
+Stages (each a jit-compiled float64 LM solve from the previous stage's result; all stages are one
+Problem structure with the unknowns a stage does not fit held, so one compiled solver serves the
+whole fit):
 
 1. attitude from the horizon alone: mount pitch and roll and every frame's ship attitude, all else
    at INIT (a good start whatever INIT's pitch error, as the horizon fixes it to a fraction of a
@@ -28,7 +34,8 @@ import optimistix as optx
 from seaeye_calib.errors import RefusedError
 from seaeye_calib.fit.observations import Observations
 from seaeye_calib.fit.problem import (FRAME_SCALE_RAD, HORIZON_BIAS_SCALE_PX, Problem, Settings, ais_pixels,
-                                      horizon_bias_px, make_problem, residual_parts, residuals, unpack)
+                                      make_problem, normal_equations, other_normal_equations, residual_parts,
+                                      residuals, unpack)
 from seaeye_calib.geometry.camera import Camera
 from seaeye_calib.geometry.parameters import UNITS, check_names, get_params
 
@@ -57,30 +64,135 @@ class FitResult:
         return self.covariance / np.outer(s, s)
 
 
+RESULT_TEXT = ("converged", "the maximum number of LM steps was reached")
+LM_RTOL = LM_ATOL = 1e-7
+COST_ROUNDING = 1e-14   # relative change of ½|r|² below which a step changes nothing (see _lm_solve)
+
+
 def _result_text(res) -> str:
-    """'converged', or optimistix's own message of why the solve stopped."""
+    """'converged', or why the solve stopped (``_lm_solve``'s code, or optimistix's RESULTS)."""
+    if isinstance(res, (int, np.integer)) or (hasattr(res, "shape") and np.ndim(res) == 0 and
+                                              np.issubdtype(np.asarray(res).dtype, np.integer)):
+        return RESULT_TEXT[int(res)]
     text = str(res).split("<", 1)[-1].rstrip(">")
     return text or "converged"
 
 
+def _jacobi_scale(H):
+    """Column norms of J (√diag JᵀJ), floored at 1e-8 of the largest: z = D x has unit columns."""
+    d = jnp.sqrt(jnp.diag(H))
+    return jnp.maximum(d, 1e-8 * jnp.max(d))
+
+
+# jitted inside the jitted solvers too: a nested jit is traced once for all its call sites (the
+# start, the accepted-step branch, the covariance), not once per call site
+_normal_equations = jax.jit(normal_equations)
+
+
 def _lm_solve(problem: Problem, x0, max_steps: int):
-    """optimistix Levenberg–Marquardt in Jacobi-scaled unknowns.
+    """Levenberg–Marquardt in Jacobi-scaled unknowns: (x, result code, number of steps).
 
-    LM damps with λI, so it is only as good as the scaling of the unknowns: with columns of J that
-    differ by orders of magnitude it stalls far from the minimum (seen: χ² 21 000 against 1 350).
-    Solving for z = D x, D the column norms of J at the start, gives it MINPACK's scale invariance.
+    The algorithm is optimistix's ``LevenbergMarquardt`` (``_lm_solve_optx``, kept as the
+    reference) step for step, written out so that J is built once per accepted step from its
+    block structure (``normal_equations``) and every damping retry re-uses it:
 
-    The damped step is solved by Cholesky on the normal equations, not QR: XLA's CPU QR of a
-    3 000 × 200 Jacobian took 0.46 s a step (Cholesky of the 200 × 200 normal matrix: a few ms), and
-    in Jacobi-scaled unknowns the condition number is ~10³, so squaring it costs nothing that
-    float64 cannot carry (problems above 10¹⁰ are refused anyway).
+    * unknowns z = D x, D the column norms of J at x0 (LM damps with λI, so it is only as good as
+      the scaling: with columns of J that differ by orders of magnitude it stalled far from the
+      minimum, χ² 21 000 against 1 350; this gives it MINPACK's scale invariance);
+    * step δ = −(JᵀJ + λI)⁻¹ Jᵀr by Cholesky, λ = 1/s, s the trust-region "step size" (start 1);
+    * ρ = (actual decrease of ½|r|²) / (predicted decrease −(gᵀδ + ½ δᵀJᵀJδ)): accept if ρ ≥ 0.01,
+      then s × 3.5 if ρ > 0.99; reject and s × 0.25 if ρ < 0.01 (optimistix's ClassicalTrustRegion);
+    * near the minimum the change of the cost is rounding noise (~1e-16 of it). optimistix's
+      predicted decrease ½(|Jδ + r|² − |r|²) is rounding noise there too, of either sign, so it
+      accepts such steps now and then and its Cauchy test ends the solve; the exact form
+      gᵀδ + ½ δᵀJᵀJδ used here stays negative, and the solve rejected step after step (up to 50
+      extra steps) until noise happened to lower the cost. A change within ``COST_ROUNDING`` of
+      the cost therefore counts as no change (accepted, the damping kept);
+    * stop after an accepted step with |δ_i| < atol + rtol |z_i| and |Δr_j| < atol + rtol |r_j|
+      for every i, j (optimistix's Cauchy termination, max norm), atol = rtol = 1e-7, or after
+      ``max_steps`` evaluations (the evaluation at x0 counts as one, as in optimistix).
+
+    Why not optimistix itself: its Gauss–Newton step linearises at every trial point, accepted or
+    not, and ``lx.Normal(lx.Cholesky())`` materialises J by one JVP per unknown and forms JᵀJ as a
+    dense product (1.3 GFLOP at 200 frames) on every step: 15 ms a step against 4 ms here
+    (benchmarks/bench_calibrate.py), and it takes twice as long to trace (2.3 s against 1.3 s, in
+    every new process: the persistent cache only skips the compile). Here a rejected step costs one
+    residual evaluation and one Cholesky of the (n × n) damped normal matrix.
+
+    Unknowns with ``problem.free`` = 0 are held at x0: their rows and columns of the damped matrix
+    are replaced by the identity and their gradient by 0, so their step is exactly 0.
     """
-    d = jnp.linalg.norm(jax.jacfwd(residuals)(x0, problem), axis=0)
-    d = jnp.maximum(d, 1e-8 * jnp.max(d))
-    solver = optx.LevenbergMarquardt(rtol=1e-7, atol=1e-7, linear_solver=lx.Normal(lx.Cholesky()))
-    sol = optx.least_squares(lambda z, args: residuals(z / d, args), solver, x0 * d, args=problem,
+    m = problem.free
+    other = other_normal_equations(problem)
+    r, H, g = _normal_equations(x0, problem, other)
+    d = _jacobi_scale(H)
+    n = x0.shape[0]
+    eye = jnp.eye(n)
+    hold = jnp.diag(1.0 - m)
+
+    def scaled(H, g):
+        """J's normal equations in z = D x, the held unknowns' rows and columns taken out."""
+        return H / jnp.outer(d, d) * jnp.outer(m, m) + hold, g / d * m
+
+    def converged(z, dz, r, dr):
+        small = lambda a, b: jnp.max(jnp.abs(a) / (LM_ATOL + LM_RTOL * jnp.abs(b)), initial=0.0) < 1.0
+        return small(dz, z) & small(dr, r)
+
+    Hz, gz = scaled(H, g)
+    z0 = x0 * d
+    state = (z0, r, 0.5 * r @ r, Hz, gz, jnp.asarray(1.0), jnp.asarray(1), converged(z0, 0 * z0, r, r))
+
+    def cond(state):
+        *_, n_steps, done = state
+        return ~done & (n_steps < max_steps)
+
+    def body(state):
+        z, r, cost, Hz, gz, s, n_steps, _ = state
+        tiny = s <= jnp.finfo(s.dtype).eps
+        lam = jnp.where(tiny, jnp.finfo(s.dtype).max, 1.0 / jnp.where(tiny, 1.0, s))
+        L = jnp.linalg.cholesky(Hz + lam * eye)
+        dz = -jax.scipy.linalg.cho_solve((L, True), gz)
+        z_t = z + dz
+        r_t = residuals(z_t / d, problem)
+        cost_t = 0.5 * r_t @ r_t
+        predicted = gz @ dz + 0.5 * dz @ (Hz @ dz)    # ½|J δ + r|² − ½|r|², < 0
+        # a change of the cost within its rounding counts as no change (see the docstring)
+        accept = cost_t - cost <= 0.01 * predicted + COST_ROUNDING * cost   # False for a NaN cost
+        good = (cost_t - cost < 0.99 * predicted) & (predicted < 0)
+        s = s * jnp.where(accept, jnp.where(good, 3.5, 1.0), 0.25)
+
+        def accepted(_):
+            _, H_t, g_t = _normal_equations(z_t / d, problem, other)
+            return (z_t, r_t, cost_t, *scaled(H_t, g_t), converged(z_t, dz, r_t, r_t - r))
+
+        def rejected(_):
+            return z, r, cost, Hz, gz, jnp.asarray(False)
+
+        z, r, cost, Hz, gz, done = jax.lax.cond(accept, accepted, rejected, None)
+        return z, r, cost, Hz, gz, s, n_steps + 1, done
+
+    z, *_, n_steps, done = jax.lax.while_loop(cond, body, state)
+    return z / d, jnp.where(done, 0, 1), n_steps
+
+
+def _lm_solve_optx(problem: Problem, x0, max_steps: int):
+    """The same solve by optimistix's LevenbergMarquardt (the reference ``_lm_solve`` follows).
+
+    Same Jacobi scaling and held unknowns; Cholesky on the normal equations, not QR (XLA's CPU QR
+    of a 3 000 × 200 Jacobian took 0.46 s a step; in Jacobi-scaled unknowns the condition number is
+    ~10³, so squaring it costs nothing that float64 cannot carry).
+    """
+    J = jax.jacfwd(residuals)(x0, problem)
+    d = _jacobi_scale(J.T @ J)
+    m = problem.free
+
+    def x_of(z):
+        return jnp.where(m > 0, z / d, x0)
+
+    solver = optx.LevenbergMarquardt(rtol=LM_RTOL, atol=LM_ATOL, linear_solver=lx.Normal(lx.Cholesky()))
+    sol = optx.least_squares(lambda z, args: residuals(x_of(z), args), solver, x0 * d, args=problem,
                              max_steps=max_steps, throw=False)
-    return sol.value / d, sol.result, sol.stats["num_steps"]
+    return x_of(sol.value), sol.result, sol.stats["num_steps"]
 
 
 LATE_NAMES = frozenset({"k3", "k4", "k5", "k6", "p1", "p2"})
@@ -103,6 +215,7 @@ def default_free(lensmodel: str) -> tuple[str, ...]:
     return tuple(x for x in DEFAULT_FREE if has(x))
 
 _lm_solve_jit = jax.jit(_lm_solve, static_argnames=("max_steps",))
+_lm_solve_optx_jit = jax.jit(_lm_solve_optx, static_argnames=("max_steps",))
 _jac = jax.jit(jax.jacfwd(residuals))
 
 
@@ -153,17 +266,35 @@ def fit_camera(init: Camera, obs: Observations, names, *, priors: dict | None = 
     _check_posed(obs, names, priors, fit_frames)
     say = progress or (lambda msg: None)
     steps = []
+    # Every stage is the same Problem structure — all of ``names``, all AIS points, padded sizes —
+    # with the unknowns a stage does not fit held (Problem.free) and the points it does not use
+    # weighted 0, so that the whole fit runs one compiled solver (tracing and compiling one LM
+    # costs seconds per new process even with the persistent cache, which only skips the compile).
+    n_f = obs.n_frames
+    p_init = np.asarray(_get_params_jit(init, names))
+
+    def start(prob, cam, att, tail):
+        """x0 of ``prob``: the globals and frames at ``cam`` / ``att``, the vessels and bias ``tail``."""
+        x0 = np.zeros(prob.n_unknowns)
+        G = len(names)
+        x0[:G] = (np.asarray(_get_params_jit(cam, names)) - p_init) / np.asarray(prob.scales)
+        if fit_frames:
+            x0[G:G + 2 * n_f] = (att / FRAME_SCALE_RAD).reshape(-1)
+        n_tail = prob.n_unknowns - G - prob.n_frame_unknowns
+        if tail is not None and n_tail:  # the vessels' offsets and the horizon bias carry over between stages
+            x0[-n_tail:] = tail[-n_tail:]
+        return jax.device_put(x0)
 
     # 1. attitude from the horizon
     cam = init
-    att = np.zeros((obs.n_frames, 2))
+    att = np.zeros((n_f, 2))
     if len(obs.h_frame) and fit_frames:
         att_names = tuple(n for n in ("pitch", "roll") if n in names)
-        pa = make_problem(cam, att_names, obs.select_ais(np.zeros(len(obs.a_frame), bool)), fit_frames=True,
-                          settings=settings, cauchy_c=30.0)
-        x, res, n = _lm_solve_jit(pa, jnp.zeros(pa.n_unknowns), max_steps)
-        cam, att_j = unpack(pa, x)
-        att = np.asarray(att_j)
+        pa = make_problem(init, names, obs, fit_frames=True, settings=settings, cauchy_c=30.0,
+                          a_weight=np.zeros(len(obs.a_frame)), fit=att_names, fit_offsets=False, pad=True)
+        x, res, n = _lm_solve_jit(pa, start(pa, cam, att, None), max_steps)
+        cam, att_j = _unpack_jit(pa, x)
+        att = np.asarray(att_j)[:n_f]
         steps.append({"stage": "horizon attitude", "free": list(att_names), "lm_steps": int(n),
                       "result": _result_text(res)})
         say(f"stage 1: attitude from the horizon ({int(n)} LM steps)")
@@ -177,22 +308,14 @@ def fit_camera(init: Camera, obs: Observations, names, *, priors: dict | None = 
     core = tuple(n for n in names if n not in LATE_NAMES)
     stages = [(30.0, core or names), (10.0, names), (settings.cauchy_c, names)]
     for it, (c, stage_names) in enumerate(stages):
-        prob = make_problem(init, stage_names, obs, priors={k: v for k, v in priors.items() if k in stage_names},
+        prob = make_problem(init, names, obs, priors={k: v for k, v in priors.items() if k in stage_names},
                             settings=settings, fit_frames=fit_frames, white_camera=cam, white_attitude=att,
-                            cauchy_c=c)
-        p_init = np.asarray(get_params(init, stage_names))
-        x0 = np.zeros(prob.n_unknowns)
-        x0[:len(stage_names)] = (np.asarray(get_params(cam, stage_names)) - p_init) / np.asarray(prob.scales)
-        if fit_frames:
-            x0[len(stage_names):len(stage_names) + prob.n_frame_unknowns] = (att / FRAME_SCALE_RAD).reshape(-1)
-        n_tail = prob.n_unknowns - len(stage_names) - prob.n_frame_unknowns
-        if x is not None and n_tail:  # the vessels' offsets and the horizon bias carry over between stages
-            x0[-n_tail:] = np.asarray(x)[-n_tail:]
-        x, res, n = _lm_solve_jit(prob, jnp.asarray(x0), max_steps)
+                            cauchy_c=c, fit=stage_names, pad=True)
+        x, res, n = _lm_solve_jit(prob, start(prob, cam, att, None if x is None else np.asarray(x)), max_steps)
         if not np.all(np.isfinite(np.asarray(x))):
             raise RefusedError("the fit diverged (non-finite parameters); check INIT and the observations")
-        cam, att_j = unpack(prob, x)
-        att = np.asarray(att_j)
+        cam, att_j = _unpack_jit(prob, x)
+        att = np.asarray(att_j)[:n_f]
         steps.append({"stage": f"full fit, robust scale {c:g} sigma", "free": list(stage_names), "lm_steps": int(n),
                       "result": _result_text(res)})
         say(f"stage {it + 2}: {'core ' if stage_names != names else ''}fit, robust scale {c:g} σ ({int(n)} LM steps)")
@@ -226,62 +349,113 @@ def _check_plausible(result: "FitResult", init: Camera) -> None:
                            "matches are mostly wrong or INIT is far off; check matches.csv (pred_u/pred_v) and INIT")
 
 
+def _finish_arrays(prob: Problem, x):
+    """Everything ``_finish`` needs from JAX, in one compiled call: residuals, JᵀJ, the unrobust
+    residual parts, the AIS pixels, the camera and attitude."""
+    r, H, _ = _normal_equations(x, prob, other_normal_equations(prob))
+    q = ais_pixels(x, prob) if prob.a_q.shape[0] else jnp.zeros((0, 2))
+    return r, H, residual_parts(x, prob, robust=False), q, unpack(prob, x)
+
+
+_finish_arrays_jit = jax.jit(_finish_arrays)
+_unpack_jit = jax.jit(unpack)
+_get_params_jit = jax.jit(get_params, static_argnums=1)
+COND_BY_EIGENVALUES = 1e5  # below this, cond(J) from the eigenvalues of the normalised JᵀJ (see _finish)
+
+
+def _data_rows_and_unknowns(prob: Problem, obs: Observations):
+    """Boolean masks of the residual rows and the unknowns that belong to the data, not to padding."""
+    G = prob.n_globals
+    f_real = np.asarray(prob.f_weight) > 0
+    v_real = np.asarray(prob.v_weight) > 0
+    rows = [np.arange(prob.h_q.shape[0]) < len(obs.h_frame),
+            np.repeat(np.arange(prob.a_q.shape[0]) < len(obs.a_frame), 2), np.ones(G, bool)]
+    unknowns = [np.ones(G, bool)]
+    if prob.fit_frames:
+        rows += [np.repeat(f_real, 2), np.ones(2, bool)]
+        unknowns.append(np.repeat(f_real, 2))
+    rows.append(np.repeat(v_real, 2))
+    unknowns.append(np.repeat(v_real, 2))
+    rows.append(np.ones(prob.n_bias, bool))
+    unknowns.append(np.ones(prob.n_bias, bool))
+    return np.concatenate(rows), np.concatenate(unknowns)
+
+
 def _finish(prob: Problem, x, obs: Observations, steps) -> FitResult:
-    J = np.asarray(_jac(x, prob))
-    r = np.asarray(residuals(x, prob))
-    n_res, n_unk = J.shape
+    """Covariance, conditioning and residual statistics at the solution ``x`` of ``prob``.
+
+    JᵀJ comes from the structured ``normal_equations`` (no dense J). The condition number of the
+    column-normalised J is √(λ_max/λ_min) of the normalised JᵀJ when that is below
+    ``COND_BY_EIGENVALUES`` (the eigenvalues of JᵀJ carry a relative error ~ ε·cond², 1e-6 there);
+    above it, and for the refusal of a degenerate problem, the singular values of the dense J as
+    before (a 4 000 × 400 SVD costs 60 ms single-threaded, seconds when OpenBLAS threads fight XLA's).
+    """
+    r, H, parts, q_all, (cam, att) = _finish_arrays_jit(prob, x)
+    rows, keep = _data_rows_and_unknowns(prob, obs)
+    r = np.asarray(r)[rows]
+    H = np.asarray(H)[np.ix_(keep, keep)]
+    pad_index = np.nonzero(keep)[0]     # unknown i of the data is unknown pad_index[i] of prob
+    n_res, n_unk = int(rows.sum()), int(keep.sum())
     # column-normalised singular values: rank and conditioning independent of parameter units
-    cn = np.linalg.norm(J, axis=0)
+    cn = np.sqrt(np.diag(H))
     if np.any(cn == 0):
-        dead = [_unknown_name(prob, i) for i in np.nonzero(cn == 0)[0]]
+        dead = [_unknown_name(prob, pad_index[i]) for i in np.nonzero(cn == 0)[0]]
         raise RefusedError(f"parameters not constrained by any observation: {', '.join(dead[:6])}; fix them "
                            "or add observations that see them")
-    sv = np.linalg.svd(J / cn, compute_uv=False)
-    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
-    if not np.isfinite(cond) or cond > 1e10:
-        _, _, vt = np.linalg.svd(J / cn, full_matrices=False)
-        worst = np.argsort(-np.abs(vt[-1]))[:3]
-        raise RefusedError("the problem is degenerate (condition number "
-                           f"{cond:.3g}): these parameters trade off against each other: "
-                           f"{', '.join(_unknown_name(prob, i) for i in worst)}; fix some of them or add data")
+    ev = np.linalg.eigvalsh(H / np.outer(cn, cn))
+    cond = float(np.sqrt(ev[-1] / ev[0])) if ev[0] > 0 else np.inf
+    if not cond < COND_BY_EIGENVALUES:
+        J = np.asarray(_jac(x, prob))[np.ix_(rows, keep)]
+        cn = np.linalg.norm(J, axis=0)
+        sv = np.linalg.svd(J / cn, compute_uv=False)
+        cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
+        if not np.isfinite(cond) or cond > 1e10:
+            _, _, vt = np.linalg.svd(J / cn, full_matrices=False)
+            worst = np.argsort(-np.abs(vt[-1]))[:3]
+            worst = ", ".join(_unknown_name(prob, pad_index[i]) for i in worst)
+            raise RefusedError("the problem is degenerate (condition number "
+                               f"{cond:.3g}): these parameters trade off against each other: "
+                               f"{worst}; fix some of them or add data")
     dof = max(n_res - n_unk, 1)
     chi2 = float(r @ r)
     s2 = max(chi2 / dof, 1.0)
-    JtJ_inv = np.linalg.inv(J.T @ J)
+    JtJ_inv = np.linalg.inv(H)
     G = prob.n_globals
+    n_f = obs.n_frames
     sc = np.asarray(prob.scales)
     cov_g = JtJ_inv[:G, :G] * np.outer(sc, sc) * s2
-    cam, att = unpack(prob, x)
-    att = np.asarray(att)
+    att = np.asarray(att)[:n_f]
     if prob.fit_frames:
-        fs = np.sqrt(np.diag(JtJ_inv)[G:G + prob.n_frame_unknowns] * s2) * FRAME_SCALE_RAD
-        att_sig = fs.reshape(prob.n_frames, 2)
+        fs = np.sqrt(np.diag(JtJ_inv)[G:G + 2 * n_f] * s2) * FRAME_SCALE_RAD
+        att_sig = fs.reshape(n_f, 2)
     else:
-        att_sig = np.zeros((prob.n_frames, 2))
+        att_sig = np.zeros((n_f, 2))
 
-    parts = {k: np.asarray(v) for k, v in residual_parts(x, prob, robust=False).items()}
+    n_h, n_a = len(obs.h_frame), len(obs.a_frame)
+    parts = {k: np.asarray(v) for k, v in parts.items()}
+    c = float(prob.cauchy_c)
     stats = {}
-    ais_out = np.zeros(len(obs.a_frame), bool)
-    ais_px = np.zeros((len(obs.a_frame), 2))
-    hor_px = np.zeros(len(obs.h_frame))
+    ais_out = np.zeros(n_a, bool)
+    ais_px = np.zeros((n_a, 2))
+    hor_px = np.zeros(n_h)
     if "horizon" in parts:
-        e = parts["horizon"]
-        hor_px = e * np.asarray(prob.h_sigma_px)
-        out = np.abs(e) > 3 * prob.cauchy_c
+        e = parts["horizon"][:n_h]
+        hor_px = e * np.asarray(prob.h_sigma_px)[:n_h]
+        out = np.abs(e) > 3 * c
         stats["horizon"] = {"count": int(len(e)), "rms_px": float(np.sqrt(np.mean(hor_px[~out] ** 2))) if (~out).any() else None,
                             "median_abs_px": float(np.median(np.abs(hor_px))), "outliers": int(out.sum())}
     if "ais" in parts:
-        q = np.asarray(ais_pixels(x, prob))
+        q = np.asarray(q_all)[:n_a]
         ais_px = q - obs.a_q
-        d = parts["ais"].reshape(-1, 2)
+        d = parts["ais"][:2 * n_a].reshape(-1, 2)
         norm = np.linalg.norm(d, axis=1)
-        ais_out = (norm > 3 * prob.cauchy_c) | ~np.all(np.isfinite(q), axis=1)
+        ais_out = (norm > 3 * c) | ~np.all(np.isfinite(q), axis=1)
         good = ~ais_out
         stats["ais"] = {"count": int(len(norm)), "outliers": int(ais_out.sum()),
                         "rms_px": float(np.sqrt(np.mean(np.sum(ais_px[good] ** 2, axis=1)))) if good.any() else None,
                         "rms_normalised": float(np.sqrt(np.mean(norm[good] ** 2))) if good.any() else None}
     if prob.n_bias:
-        stats["horizon_bias_px"] = float(horizon_bias_px(prob, x))
+        stats["horizon_bias_px"] = float(np.asarray(x)[-1]) * HORIZON_BIAS_SCALE_PX
         stats["horizon_bias_sigma_px"] = float(np.sqrt(JtJ_inv[-1, -1] * s2) * HORIZON_BIAS_SCALE_PX)
     stats.update({"chi2": chi2, "dof": int(dof), "residual_scale": float(np.sqrt(s2)),
                   "n_residuals": int(n_res), "n_unknowns": int(n_unk), "condition_number": cond})
