@@ -173,3 +173,19 @@ def test_runner_frame_times():
     assert r._frame_time("not a time", 5.0) == 5.0   # an unreadable time counts as none
     assert r._frame_time(None, None) == 6.0          # 1 s after the last frame
     assert r._frame_time("2020-06-01 10:00:00 UTC", float("nan")) == 7.0
+
+
+def test_a_confidently_wrong_start_does_not_hold_the_track():
+    # the first waterline is a wrong edge with a small σ (range −50 %), the later ones right but
+    # uncertain (σ 30 %): the innovations keep one sign and the track restarts from them
+    rng = np.random.default_rng(4)
+    tr = Tracker()
+    tr.update(0.0, [3000.0], [30.0], [8.0], [0.05])
+    for k in range(1, 12):
+        est = tr.update(2.0 * k, [6000.0 * (1.0 + 0.1 * rng.standard_normal())], [1800.0], [8.0], [0.05])
+    assert est[0].track == 1 and abs(est[0].range_m / 6000.0 - 1.0) < 0.2, est[0]
+    plain = Tracker(TrackerSettings(drift_sigma=1e9))   # (without the restart it is still far off)
+    plain.update(0.0, [3000.0], [30.0], [8.0], [0.05])
+    for k in range(1, 12):
+        e2 = plain.update(2.0 * k, [6000.0], [1800.0], [8.0], [0.05])
+    assert abs(e2[0].range_m / 6000.0 - 1.0) > 0.25, e2[0]

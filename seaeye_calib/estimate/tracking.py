@@ -43,6 +43,8 @@ class TrackerSettings:
     bearing_accel_dps2: 1-σ of its relative-bearing acceleration (deg/s²).
     rate_sigma_mps, bearing_rate_sigma_dps: 1-σ of a new track's range rate (m/s) and bearing rate.
     max_coast_s: a track not seen for this long is dropped.
+    drift_sigma: a track's log-range restarts from the measurement when the running mean
+        (halving weights) of its normalised innovations exceeds this (filter divergence).
     confirm_updates: a track is "tracking" (TTM status T) from this many updates, "acquiring" before."""
 
     gate: float = 4.0
@@ -51,6 +53,7 @@ class TrackerSettings:
     rate_sigma_mps: float = 15.0
     bearing_rate_sigma_dps: float = 1.0
     max_coast_s: float = 10.0
+    drift_sigma: float = 2.0
     confirm_updates: int = 3
 
 
@@ -111,6 +114,7 @@ class Tracker:
     PL: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     B: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     PB: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    drift: np.ndarray = field(default_factory=lambda: np.zeros(0))   # mean normalised log-range innovation
     _next_id: int = 1
 
     @property
@@ -122,7 +126,7 @@ class Tracker:
         self._keep(np.zeros(self.n_tracks, bool))
 
     def _keep(self, keep):
-        for name in ("ids", "t", "updates", "L", "PL", "B", "PB"):
+        for name in ("ids", "t", "updates", "L", "PL", "B", "PB", "drift"):
             setattr(self, name, getattr(self, name)[keep])
 
     def update(self, t: float, range_m, sigma_frame_m, bearing_deg, bearing_sigma_frame_deg,
@@ -162,7 +166,18 @@ class Tracker:
         # the paired tracks updated (the bearing measurement unwrapped next to the prediction) …
         k = np.flatnonzero(tr_of >= 0)
         i = tr_of[k]
+        # a track whose innovations keep one sign is wrong, not unlucky (an early, confidently wrong
+        # waterline holds a filter whose later measurements are less certain): it restarts from this
+        # measurement, keeping its number
+        nu = (ell[k] - L[i, 0]) / np.sqrt(PL[i, 0] + r_ell[k])
+        self.drift[i] = 0.5 * self.drift[i] + 0.5 * nu
         self.L[i], self.PL[i] = _update(L[i], PL[i], ell[k], r_ell[k])
+        restart = i[np.abs(self.drift[i]) > st.drift_sigma]
+        kr = k[np.abs(self.drift[i]) > st.drift_sigma]
+        if restart.size:
+            self.L[restart] = np.stack([ell[kr], np.zeros(kr.size)], 1)
+            self.PL[restart] = np.stack([r_ell[kr], np.zeros(kr.size), (st.rate_sigma_mps / s[idx[kr]]) ** 2], 1)
+            self.drift[restart] = 0.0
         self.B[i], self.PB[i] = _update(B[i], PB[i], B[i, 0] + _wrap180(bb[k] - B[i, 0]), r_b[k])
         self.t[i] = t
         self.updates[i] += 1
@@ -181,6 +196,7 @@ class Tracker:
             self.PL = np.concatenate([self.PL, np.stack([r_ell[new], np.zeros(m), rate_var], 1)])
             self.B = np.concatenate([self.B, np.stack([bb[new], np.zeros(m)], 1)])
             self.PB = np.concatenate([self.PB, np.stack([r_b[new], np.zeros(m), np.full(m, st.bearing_rate_sigma_dps ** 2)], 1)])
+            self.drift = np.concatenate([self.drift, np.zeros(m)])
             tr_of[new] = self.n_tracks - m + np.arange(m)
         out: list[TrackEstimate | None] = [None] * n
         rng = np.exp(self.L[tr_of, 0])
