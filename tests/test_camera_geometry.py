@@ -148,3 +148,25 @@ def test_thesis_flat_underestimates_like_design(fullhd_camera):
     for s, ref in [(1000, 998), (3000, 2940), (5000, 4731), (10000, 8146)]:
         q = range_bearing_to_pixel(cam, float(s), 0.0)
         assert float(flat.pixel_to_range_bearing(m, q)[0]) == pytest.approx(ref, abs=0.6)
+
+
+def test_rotations_given_per_point_equal_the_attitude_form():
+    """``R=`` (the fit's per-frame rotations gathered per point) gives the ship-attitude form's
+    numbers; the written-out rotation product equals numpy's."""
+    import jax.numpy as jnp
+    from seaeye_calib.geometry import camera as camgeom
+    cam = camgeom.Camera.make("LENSMODEL_OPENCV5", [935.0, 935.0, 959.5, 539.5, -0.06, 0.015, 1e-4, -1e-4, 0.0],
+                              (1920, 1080), height_m=30.0, pitch_deg=-4.0, roll_deg=0.3, yaw_deg=2.0)
+    rng = np.random.default_rng(0)
+    p, r = rng.uniform(-0.05, 0.05, 50), rng.uniform(-0.05, 0.05, 50)
+    R = camgeom.R_level_cam(cam, jnp.asarray(p), jnp.asarray(r))
+    v = rng.normal(size=(50, 3))
+    np.testing.assert_allclose(np.asarray(camgeom._apply(R, v)), np.einsum("nij,nj->ni", np.asarray(R), v), atol=1e-15)
+    np.testing.assert_allclose(np.asarray(camgeom._apply(R, v, transpose=True)),
+                               np.einsum("nji,nj->ni", np.asarray(R), v), atol=1e-15)
+    q = np.stack([rng.uniform(0, 1919, 50), rng.uniform(560, 1079, 50)], -1)
+    np.testing.assert_array_equal(np.asarray(camgeom.horizon_elevation_residual_rad(cam, q, R=R)),
+                                  np.asarray(camgeom.horizon_elevation_residual_rad(cam, q, p, r)))
+    s, b = rng.uniform(300, 8000, 50), rng.uniform(-0.7, 0.7, 50)
+    np.testing.assert_array_equal(np.asarray(camgeom.range_bearing_to_pixel(cam, s, b, R=R)),
+                                  np.asarray(camgeom.range_bearing_to_pixel(cam, s, b, p, r)))

@@ -48,7 +48,6 @@ import numpy as np
 
 from seaeye_calib.fit.observations import Observations
 from seaeye_calib.geometry import camera as camgeom
-from seaeye_calib.geometry import earth, lens, rotation
 from seaeye_calib.geometry.camera import Camera
 from seaeye_calib.geometry.parameters import check_names, get_params, with_params
 
@@ -307,7 +306,8 @@ def residual_parts(x, problem: Problem, robust: bool = True):
     cam, att = unpack(problem, x)
     out = {}
     if problem.h_q.shape[0]:
-        e = horizon_elevation_rad(cam, problem.h_q, _frame_rotations(cam, att)[problem.h_frame]) * problem.f_scale_px
+        R = _frame_rotations(cam, att)[problem.h_frame]
+        e = camgeom.horizon_elevation_residual_rad(cam, problem.h_q, R=R) * problem.f_scale_px
         e = (e + horizon_bias_px(problem, x)) / problem.h_sigma_px
         # a point whose ray became invalid (lens fold) costs as much as a gross outlier: never 0, or
         # the solver would learn to push observations out of the model's valid region
@@ -317,7 +317,7 @@ def residual_parts(x, problem: Problem, robust: bool = True):
         q = ais_pixels(x, problem)
         e = q - problem.a_q
         W = problem.a_white
-        # W e written out per component (a batched 2×2 product is slow on CPU: horizon_elevation_rad)
+        # W e written out per component (a batched 2×2 product is slow on CPU: camera._apply)
         d = jnp.stack([W[:, 0, 0] * e[:, 0] + W[:, 0, 1] * e[:, 1], W[:, 1, 0] * e[:, 0] + W[:, 1, 1] * e[:, 1]], -1)
         d = jnp.where(jnp.isfinite(d), d, INVALID_RESIDUAL) * problem.a_weight[:, None]
         if robust:
@@ -345,23 +345,11 @@ def residual_parts(x, problem: Problem, robust: bool = True):
 def _frame_rotations(cam: Camera, att):
     """(F, 3, 3) camera → level rotation of each frame (mount and that frame's ship attitude).
 
-    Built per frame and gathered per point: the residuals' derivatives by the mount angles and
-    the frames' attitude then pass through F rotations, not one per point (a third of the cost of
-    the horizon Jacobian at 16 points a frame).
+    Built per frame and gathered per point (the geometry core takes them as ``R``): the
+    residuals' derivatives by the mount angles and the frames' attitude then pass through F
+    rotations, not one per point (a third of the cost of the horizon Jacobian at 16 points a frame).
     """
     return camgeom.R_level_cam(cam, att[:, 0], att[:, 1])
-
-
-def horizon_elevation_rad(cam: Camera, q_px, R):
-    """``camgeom.horizon_elevation_residual_rad`` — dip − depression of each pixel's ray — with
-    each point's rotation ``R`` (N, 3, 3) given, in the structure-of-arrays form of
-    ``camgeom.uv_to_azimuth_depression``: the (N, 3, 3) einsum of the array form is a batched
-    matrix product that XLA's CPU backend ran at 15 ms for 3 200 points, against 0.5 ms here."""
-    x, y = lens.unproject_xy(q_px[:, 0], q_px[:, 1], cam.lensmodel, cam.intrinsics)
-    lx = R[:, 0, 0] * x + R[:, 0, 1] * y + R[:, 0, 2]
-    ly = R[:, 1, 0] * x + R[:, 1, 1] * y + R[:, 1, 2]
-    lz = R[:, 2, 0] * x + R[:, 2, 1] * y + R[:, 2, 2]
-    return camgeom.dip_rad(cam) - jnp.arctan2(lz, jnp.sqrt(lx * lx + ly * ly))
 
 
 def ais_pixels(x, problem: Problem):
@@ -385,18 +373,9 @@ def _sea_pixel(cam: Camera, s_m, b_rad, R):
     then steps as the height moves a far point across the horizon distance, and LM sat on that
     step (seen: the same height to 1e-7 m from any start, 0.6 m off). Such a point's hull is seen
     at the horizon: clamped there, its residual is continuous in every unknown.
-
-    The maths of ``range_bearing_to_pixel`` (tests hold them equal), with Rᵀ v written out per
-    component for the reason given in ``horizon_elevation_rad``.
     """
-    s_h = camgeom.horizon_distance_m(cam)
-    s_m = jnp.minimum(s_m, HORIZON_CLAMP * s_h)
-    dep = earth.depression_of_range(s_m, cam.height_m, cam.r_eff_m)
-    v = rotation.v_level_from_azimuth_depression(b_rad, dep)
-    v_cam = jnp.stack([R[:, 0, k] * v[:, 0] + R[:, 1, k] * v[:, 1] + R[:, 2, k] * v[:, 2] for k in range(3)], -1)
-    q = lens.project(v_cam, cam.lensmodel, cam.intrinsics)
-    visible = (s_m > 0.0) & (s_m < s_h)
-    return jnp.where(visible[:, None], q, jnp.nan)
+    s_m = jnp.minimum(s_m, HORIZON_CLAMP * camgeom.horizon_distance_m(cam))
+    return camgeom.range_bearing_to_pixel(cam, s_m, b_rad, R=R)
 
 
 def _obs_parts(x, problem: Problem):

@@ -83,12 +83,19 @@ def pixel_to_v_level(cam: Camera, q_px, ship_pitch_rad=0.0, ship_roll_rad=0.0) -
     return _apply(_R(cam, ship_pitch_rad, ship_roll_rad), v_cam)
 
 
-def _apply(R, v):
-    """R @ v over broadcast leading axes (R: (..., 3, 3), v: (..., 3))."""
-    return jnp.einsum("...ij,...j->...i", R, v)
+def _apply(R, v, *, transpose: bool = False):
+    """R @ v (Rᵀ @ v with ``transpose``) over broadcast leading axes (R: (..., 3, 3), v: (..., 3)),
+    written out per component: XLA's CPU backend runs the batched einsum as a small matrix product
+    per point (15 ms for 3 200 points, against 0.5 ms written out)."""
+    Rk = (lambda i, j: R[..., j, i]) if transpose else (lambda i, j: R[..., i, j])
+    return jnp.stack([Rk(i, 0) * v[..., 0] + Rk(i, 1) * v[..., 1] + Rk(i, 2) * v[..., 2] for i in range(3)], -1)
 
 
-def _R(cam, ship_pitch_rad, ship_roll_rad):
+def _R(cam, ship_pitch_rad, ship_roll_rad, R=None):
+    """The camera → level rotation at this ship attitude, or ``R`` when given (a caller that has it
+    per frame already: the fit)."""
+    if R is not None:
+        return R
     sp = jnp.asarray(ship_pitch_rad, float)
     sr = jnp.asarray(ship_roll_rad, float)
     return R_level_cam(cam, sp, sr)
@@ -113,10 +120,11 @@ def pixel_to_range_bearing(cam: Camera, q_px, ship_pitch_rad=0.0, ship_roll_rad=
     return uv_to_range_bearing(cam, q[..., 0], q[..., 1], ship_pitch_rad, ship_roll_rad)
 
 
-def uv_to_azimuth_depression(cam: Camera, u_px, v_px, ship_pitch_rad=0.0, ship_roll_rad=0.0):
-    """``pixel_to_azimuth_depression`` on separate u, v arrays (the fast form for whole images)."""
+def uv_to_azimuth_depression(cam: Camera, u_px, v_px, ship_pitch_rad=0.0, ship_roll_rad=0.0, R=None):
+    """``pixel_to_azimuth_depression`` on separate u, v arrays (the fast form for whole images);
+    ``R``: the camera → level rotation(s), in place of the ship attitude."""
     x, y = lens.unproject_xy(jnp.asarray(u_px, float), jnp.asarray(v_px, float), cam.lensmodel, cam.intrinsics)
-    R = _R(cam, ship_pitch_rad, ship_roll_rad)
+    R = _R(cam, ship_pitch_rad, ship_roll_rad, R)
     # v_level = R @ (x, y, 1), written out per component to keep separate arrays
     lx = R[..., 0, 0] * x + R[..., 0, 1] * y + R[..., 0, 2]
     ly = R[..., 1, 0] * x + R[..., 1, 1] * y + R[..., 1, 2]
@@ -132,8 +140,8 @@ def uv_to_range_bearing(cam: Camera, u_px, v_px, ship_pitch_rad=0.0, ship_roll_r
 
 
 @jax.jit
-def range_bearing_to_pixel(cam: Camera, range_m, rel_bearing_rad, ship_pitch_rad=0.0, ship_roll_rad=0.0
-                           ) -> Float[Array, "*b 2"]:
+def range_bearing_to_pixel(cam: Camera, range_m, rel_bearing_rad, ship_pitch_rad=0.0, ship_roll_rad=0.0,
+                           R=None) -> Float[Array, "*b 2"]:
     """Pixel of the sea point at surface distance ``range_m`` and relative bearing (rad).
 
     SYNOPSIS
@@ -141,12 +149,12 @@ def range_bearing_to_pixel(cam: Camera, range_m, rel_bearing_rad, ship_pitch_rad
 
     NaN where the point cannot be seen: beyond the horizon, behind the camera, or outside the lens's
     valid region. Pixels outside the image are returned as they are (test with ``in_image``).
+    ``R``: the camera → level rotation(s), in place of the ship attitude.
     """
     s = jnp.asarray(range_m, float)
     dep = earth.depression_of_range(s, cam.height_m, cam.r_eff_m)
     v_level = rotation.v_level_from_azimuth_depression(rel_bearing_rad, dep)
-    R = _R(cam, ship_pitch_rad, ship_roll_rad)
-    v_cam = jnp.einsum("...ji,...j->...i", R, v_level)  # R^T v
+    v_cam = _apply(_R(cam, ship_pitch_rad, ship_roll_rad, R), v_level, transpose=True)
     q = lens.project(v_cam, cam.lensmodel, cam.intrinsics)
     visible = (s > 0.0) & (s < horizon_distance_m(cam))
     return jnp.where(visible[..., None], q, jnp.nan)
@@ -159,13 +167,15 @@ def in_image(cam: Camera, q_px, margin_px=0.0):
     return (u >= -0.5 - margin_px) & (u <= w - 0.5 + margin_px) & (v >= -0.5 - margin_px) & (v <= h - 0.5 + margin_px)
 
 
-def horizon_elevation_residual_rad(cam: Camera, q_px, ship_pitch_rad=0.0, ship_roll_rad=0.0):
+def horizon_elevation_residual_rad(cam: Camera, q_px, ship_pitch_rad=0.0, ship_roll_rad=0.0, R=None):
     """Elevation of each pixel's ray plus the dip (rad): zero on the true sea horizon.
 
     Positive for pixels above the horizon. This is the horizon observation's residual of the fit
-    (scaled to pixels by the focal length there).
+    (scaled to pixels by the focal length there). ``R``: the camera → level rotation(s), in place
+    of the ship attitude.
     """
-    _, dep = pixel_to_azimuth_depression(cam, q_px, ship_pitch_rad, ship_roll_rad)
+    q = jnp.asarray(q_px, float)
+    _, dep = uv_to_azimuth_depression(cam, q[..., 0], q[..., 1], ship_pitch_rad, ship_roll_rad, R)
     return dip_rad(cam) - dep
 
 
