@@ -54,9 +54,7 @@ def _poly_grid(xs, ys, exps, coef):
     C = np.zeros((deg + 1, deg + 1), dtype)
     for (i, j), c in zip(exps, coef):
         C[j, i] += c
-    # einsum's own loops, not Y @ (C @ X.T): a BLAS product this size runs on OpenBLAS's threads,
-    # which busy-wait; on a shared 2-core host that cost up to 20 ms per bearing model
-    return np.einsum("hj,jw->hw", Y, np.einsum("ji,wi->jw", C, X))
+    return Y @ (C @ X.T)
 
 
 @dataclass(frozen=True)
@@ -164,7 +162,7 @@ def fit_bearing_samples(u, v, bearing_deg, cx: float, cy: float, width: int, hei
         Mq = np.stack([xp[i] * yp[j] for i, j in eq], axis=-1)
         coef = _least_squares(np.concatenate([Mp[:n_fit], -t[:, None] * Mq[:n_fit]], axis=1), t)
         cp, cq = coef[:len(ep)], coef[len(ep):]
-        err = np.abs(np.degrees(np.arctan2(np.einsum("nk,k->n", Mp, cp), 1.0 + np.einsum("nk,k->n", Mq, cq))) - b)
+        err = np.abs(np.degrees(np.arctan2(Mp @ cp, 1.0 + Mq @ cq)) - b)
         e = float(err.max())
         if e < best_err:
             best, best_err, best_rms = (degree, cp, cq), e, float(np.sqrt(np.mean(err ** 2)))
@@ -184,9 +182,9 @@ def _least_squares(A, b):
     scale = np.sqrt(np.einsum("ij,ij->j", A, A))
     scale[scale == 0.0] = 1.0
     As = A / scale
-    try:   # (einsum, not As.T @ As: no BLAS threads, see _poly_grid)
-        c = scipy.linalg.cho_solve(scipy.linalg.cho_factor(np.einsum("ni,nj->ij", As, As), check_finite=False),
-                                   np.einsum("ni,n->i", As, b), check_finite=False)
+    try:
+        c = scipy.linalg.cho_solve(scipy.linalg.cho_factor(As.T @ As, check_finite=False), As.T @ b,
+                                   check_finite=False)
     except np.linalg.LinAlgError:
         c = np.linalg.lstsq(As, b, rcond=None)[0]
     return c / scale
@@ -232,5 +230,5 @@ def measure_on_map(model: BearingModel, bearing_deg: np.ndarray, mask: np.ndarra
         max_err = float(np.abs(model(uu, vv + r0) - bearing_deg[vv + r0, uu].astype(float)).max())
     flat = err.ravel()
     return BearingModel(**{**model.__dict__, "max_error_deg": max_err,
-                           "rms_error_deg": float(np.sqrt(np.einsum("i,i->", flat, flat) / n))})
+                           "rms_error_deg": float(np.sqrt(np.dot(flat, flat) / n))})
 
