@@ -87,6 +87,23 @@ def test_range_points_attitude_sigma(thesis_camera):
     np.testing.assert_allclose(r.range_sigma_m, np.abs(np.asarray(s1 - s0)) / (2 * h) * sp, rtol=1e-5)
 
 
+def test_range_points_sigma_parts(thesis_camera):
+    """σ's per-frame and calibration parts: the calibration's alone with no pixel or attitude σ,
+    the per-frame alone without a covariance, σ² their sum."""
+    cam = thesis_camera
+    u, v = np.array([300.0, 500.0]), np.array([350.0, 420.0])
+    cov = {"parameters": ["height", "pitch"], "matrix": [[0.04, 0.0], [0.0, 1e-4]]}
+    cal = range_points(cam, u, v, sigma_u_px=0.0, sigma_v_px=0.0, covariance=cov)
+    frame = range_points(cam, u, v, sigma_u_px=0.5, sigma_v_px=0.3)
+    both = range_points(cam, u, v, sigma_u_px=0.5, sigma_v_px=0.3, covariance=cov)
+    np.testing.assert_allclose(both.range_sigma_cal_m, cal.range_sigma_m, rtol=1e-12)
+    np.testing.assert_allclose(both.range_sigma_frame_m, frame.range_sigma_m, rtol=1e-12)
+    np.testing.assert_allclose(both.range_sigma_m, np.hypot(cal.range_sigma_m, frame.range_sigma_m), rtol=1e-12)
+    np.testing.assert_allclose(both.bearing_sigma_deg, np.hypot(cal.bearing_sigma_deg, frame.bearing_sigma_deg),
+                               rtol=1e-12)
+    assert np.all(frame.range_sigma_cal_m == 0) and np.all(cal.range_sigma_frame_m == 0)
+
+
 def test_px_per_m_matches_projection(fullhd_camera):
     """An upright 10 m segment on the sea: its projected height vs 10 · px_per_m at its foot."""
     cam = fullhd_camera

@@ -8,9 +8,9 @@ For a waterline pixel (u, v) seen in a frame at ship attitude (θ, φ):
 * σ² = g_pᵀ Σ_p g_p + g_xᵀ Σ_x g_x, where g_p are the derivatives by the calibrated parameters
   (Σ_p the camera file's covariance, file units) and g_x those by x = (u, v, θ, φ) with
   Σ_x = diag(σ_u², σ_v²) ⊕ Σ_attitude (the waterline's pixel σ and this frame's attitude σ from its
-  horizon). The two sources are independent: the calibration is fixed before the run. The
-  per-frame part g_xᵀ Σ_x g_x is returned too (``range_sigma_frame_m``): tracking averages it
-  down over frames, not the calibration's.
+  horizon). The two sources are independent: the calibration is fixed before the run. Both
+  parts are returned too (``range_sigma_frame_m``, ``range_sigma_cal_m``): tracking averages the
+  per-frame one down over frames, not the calibration's.
 
 All derivatives are forward-mode (few inputs, many points). Batches are padded to power-of-two
 lengths so a run compiles a handful of shapes.
@@ -41,8 +41,10 @@ class Ranged:
     range_sigma_m: np.ndarray
     rel_bearing_deg: np.ndarray
     bearing_sigma_deg: np.ndarray
-    range_sigma_frame_m: np.ndarray     # the per-frame part of σ (waterline pixel, attitude) …
-    bearing_sigma_frame_deg: np.ndarray  # … without the calibration's, which every frame shares
+    range_sigma_frame_m: np.ndarray     # σ's two parts: per frame (waterline pixel, attitude) …
+    bearing_sigma_frame_deg: np.ndarray
+    range_sigma_cal_m: np.ndarray       # … and the calibration's, which every frame shares
+    bearing_sigma_cal_deg: np.ndarray
 
 
 def _s_b(cam, u, v, pitch, roll):
@@ -69,8 +71,8 @@ def _range_points(cam: Camera, u, v, sig_u, sig_v, pitch, roll, att_cov, names, 
     var_pix_b = (jb[:, 0] * sig_u) ** 2 + (jb[:, 1] * sig_v) ** 2
     var_att_s = jnp.einsum("ni,ij,nj->n", js[:, 2:], att_cov, js[:, 2:])
     var_att_b = jnp.einsum("ni,ij,nj->n", jb[:, 2:], att_cov, jb[:, 2:])
-    var_s, var_b = var_pix_s + var_att_s, var_pix_b + var_att_b
-    var_frame_s, var_frame_b = var_s, var_b
+    var_frame_s, var_frame_b = var_pix_s + var_att_s, var_pix_b + var_att_b
+    var_cal_s = var_cal_b = jnp.zeros_like(s)
     if names:
         p0 = get_params(cam, list(names))
 
@@ -78,14 +80,16 @@ def _range_points(cam: Camera, u, v, sig_u, sig_v, pitch, roll, att_cov, names, 
             return _s_b(with_params(cam, list(names), p), u, v, pitch, roll)
 
         ps, pb = jax.jacfwd(by_p)(p0)  # (N, P)
-        var_s = var_s + jnp.einsum("ni,ij,nj->n", ps, p_cov, ps)
-        var_b = var_b + jnp.einsum("ni,ij,nj->n", pb, p_cov, pb)
+        var_cal_s = jnp.einsum("ni,ij,nj->n", ps, p_cov, ps)
+        var_cal_b = jnp.einsum("ni,ij,nj->n", pb, p_cov, pb)
+    var_s, var_b = var_frame_s + var_cal_s, var_frame_b + var_cal_b
     ok = jnp.isfinite(s)
     nan = jnp.nan
     sd = lambda var: jnp.sqrt(jnp.maximum(var, 0.0))
-    # one (8, N) array: one transfer back to numpy instead of eight
+    # one (10, N) array: one transfer back to numpy instead of ten
     return jnp.stack([jnp.where(ok, s, nan), jnp.where(ok, near, nan), jnp.where(ok, far, nan),
-                      jnp.where(ok, sd(var_s), nan), b, sd(var_b), jnp.where(ok, sd(var_frame_s), nan), sd(var_frame_b)])
+                      jnp.where(ok, sd(var_s), nan), b, sd(var_b), jnp.where(ok, sd(var_frame_s), nan), sd(var_frame_b),
+                      jnp.where(ok, sd(var_cal_s), nan), sd(var_cal_b)])
 
 
 def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, pitch_rad=0.0, roll_rad=0.0,

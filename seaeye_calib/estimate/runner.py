@@ -187,10 +187,8 @@ class Runner:
         """Each ranged record gets its track (estimate/tracking.py): ``track`` (its number, kept
         from frame to frame), ``track_updates``, ``track_range_m``, ``track_range_sigma_m``,
         ``track_range_rate_mps``, ``track_rel_bearing_deg``, ``track_bearing_sigma_deg``."""
-        cal_s = np.sqrt(np.maximum(rg.range_sigma_m ** 2 - rg.range_sigma_frame_m ** 2, 0.0))
-        cal_b = np.sqrt(np.maximum(rg.bearing_sigma_deg ** 2 - rg.bearing_sigma_frame_deg ** 2, 0.0))
         ests = self.tracker.update(t, rg.range_m, rg.range_sigma_frame_m, rg.rel_bearing_deg,
-                                   rg.bearing_sigma_frame_deg, cal_s, cal_b)
+                                   rg.bearing_sigma_frame_deg, rg.range_sigma_cal_m, rg.bearing_sigma_cal_deg)
         for rec, est in zip(records, ests):
             if est is not None:
                 rec.update({"track": est.track, "track_updates": est.updates,

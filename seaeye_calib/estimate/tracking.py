@@ -129,6 +129,13 @@ class Tracker:
         for name in ("ids", "t", "updates", "L", "PL", "B", "PB", "drift"):
             setattr(self, name, getattr(self, name)[keep])
 
+    def _start_log_range(self, ell, r_ell):
+        """Log-range filters (state, covariance) started at measurements ``ell`` of variance ``r_ell``,
+        rate 0 with the σ of ``rate_sigma_mps`` (relative to the range)."""
+        rate_var = (self.settings.rate_sigma_mps / np.exp(ell)) ** 2
+        z = np.zeros(ell.size)
+        return np.stack([ell, z], 1), np.stack([r_ell, z, rate_var], 1)
+
     def update(self, t: float, range_m, sigma_frame_m, bearing_deg, bearing_sigma_frame_deg,
                sigma_cal_m=None, bearing_sigma_cal_deg=None) -> list[TrackEstimate | None]:
         """Associate and filter one frame's detections (arrays (N,)); one ``TrackEstimate`` per
@@ -175,8 +182,7 @@ class Tracker:
         restart = i[np.abs(self.drift[i]) > st.drift_sigma]
         kr = k[np.abs(self.drift[i]) > st.drift_sigma]
         if restart.size:
-            self.L[restart] = np.stack([ell[kr], np.zeros(kr.size)], 1)
-            self.PL[restart] = np.stack([r_ell[kr], np.zeros(kr.size), (st.rate_sigma_mps / s[idx[kr]]) ** 2], 1)
+            self.L[restart], self.PL[restart] = self._start_log_range(ell[kr], r_ell[kr])
             self.drift[restart] = 0.0
         self.B[i], self.PB[i] = _update(B[i], PB[i], B[i, 0] + _wrap180(bb[k] - B[i, 0]), r_b[k])
         self.t[i] = t
@@ -188,12 +194,12 @@ class Tracker:
         if m:
             ids = np.arange(self._next_id, self._next_id + m)
             self._next_id += m
-            rate_var = (st.rate_sigma_mps / s[idx[new]]) ** 2
+            L0, PL0 = self._start_log_range(ell[new], r_ell[new])
             self.ids = np.concatenate([self.ids, ids])
             self.t = np.concatenate([self.t, np.full(m, t)])
             self.updates = np.concatenate([self.updates, np.ones(m, int)])
-            self.L = np.concatenate([self.L, np.stack([ell[new], np.zeros(m)], 1)])
-            self.PL = np.concatenate([self.PL, np.stack([r_ell[new], np.zeros(m), rate_var], 1)])
+            self.L = np.concatenate([self.L, L0])
+            self.PL = np.concatenate([self.PL, PL0])
             self.B = np.concatenate([self.B, np.stack([bb[new], np.zeros(m)], 1)])
             self.PB = np.concatenate([self.PB, np.stack([r_b[new], np.zeros(m), np.full(m, st.bearing_rate_sigma_dps ** 2)], 1)])
             self.drift = np.concatenate([self.drift, np.zeros(m)])
