@@ -28,3 +28,19 @@ def padded_length(n: int, minimum: int) -> int:
     long run from compiling again for every new count.
     """
     return max(minimum, 1 << (max(n, 1) - 1).bit_length())
+
+
+def padded_size(n: int, minimum: int) -> int:
+    """``n`` rounded up to one of 4 sizes per octave (…, 64, 80, 96, 112, 128, 160, …), at least
+    ``minimum``; 0 stays 0.
+
+    Every array length is part of a compiled function's signature; rounding counts up to a few
+    sizes lets data of similar size reuse one compilation (in the process, and from JAX's
+    persistent cache in the next one) at ≤ 25 % extra work — a power of two (``padded_length``)
+    costs up to 100 %, for batches whose work is small next to a call's overhead.
+    """
+    if n <= 0:
+        return 0
+    m = max(n, minimum)
+    step = 1 << max((m - 1).bit_length() - 3, 0)
+    return -(-m // step) * step

@@ -5,7 +5,8 @@ measures the times themselves)."""
 from __future__ import annotations
 
 from seaeye_calib.fit import Settings, fit_camera
-from seaeye_calib.fit.problem import PAD_MINIMUM, padded_size
+from seaeye_calib.fit.problem import PAD_MINIMUM
+from seaeye_calib.jaxconfig import padded_size
 from seaeye_calib.fit.solve import _lm_solve_jit, default_free
 from seaeye_calib.fit.synthetic import make_scene
 

@@ -50,6 +50,7 @@ from seaeye_calib.fit.observations import Observations
 from seaeye_calib.geometry import camera as camgeom
 from seaeye_calib.geometry.camera import Camera
 from seaeye_calib.geometry.parameters import check_names, get_params, with_params
+from seaeye_calib.jaxconfig import padded_size
 
 # typical scale of each parameter (file units): the size of a step the fit takes
 SCALES = {"f": 5.0, "fx": 5.0, "fy": 5.0, "cx": 2.0, "cy": 2.0, "k1": 0.01, "k2": 0.005, "k3": 0.002,
@@ -135,22 +136,6 @@ class Problem(eqx.Module):
 
 
 PAD_MINIMUM = {"horizon": 64, "ais": 16, "frames": 8, "vessels": 8}  # smallest padded sizes
-
-
-def padded_size(n: int, minimum: int) -> int:
-    """``n`` rounded up to one of 4 sizes per octave (…, 64, 80, 96, 112, 128, 160, …), at least
-    ``minimum``; 0 stays 0.
-
-    Every array length is part of a compiled function's signature; rounding the observation and
-    unknown counts up to a few sizes lets datasets of similar size reuse one compilation (in the
-    process, and from JAX's persistent cache in the next one) at ≤ 25 % extra work — a power of two
-    would cost up to 100 %.
-    """
-    if n <= 0:
-        return 0
-    m = max(n, minimum)
-    step = 1 << max((m - 1).bit_length() - 3, 0)
-    return -(-m // step) * step
 
 
 def _pad(a: np.ndarray, n: int) -> np.ndarray:

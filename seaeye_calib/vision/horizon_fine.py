@@ -230,17 +230,18 @@ def fit_edges(d, I, valid, delta0, *, window, blur0: float = 1.0, n_iter: int = 
     ``window`` (px): a scalar, or one per column (N,). Returns δ, σ_δ, blur, step b, kink e,
     residual std, ok (all (N,) numpy arrays).
 
-    One jitted XLA computation (``_fit_edges_jit``), on arrays padded to N a power of two (≥ 8) and
-    S a multiple of 16 up to 128, one of two counts per octave above, so that a video's varying column and sample counts reuse a few
-    compiled shapes (the iteration count is an argument, not a shape). The model and its Jacobian are evaluated in float32, the normal equations solved and
-    the parameters kept in float64; each column's LM damping is its own (× 0.3 after a step that
-    lowers its cost, × 10 and no step otherwise).
+    One jitted XLA computation (``_fit_edges_jit``), on arrays padded to a few shapes (below), so
+    that a video's varying column and sample counts reuse a few compiled shapes (the iteration
+    count is an argument, not a shape). The model and its Jacobian are evaluated in float32, the
+    normal equations solved and the parameters kept in float64; each column's LM damping is its
+    own (× 0.3 after a step that lowers its cost, × 10 and no step otherwise).
     """
     d = np.asarray(d, float)
     n, S = d.shape
-    # few shapes: every new one costs ~1 s of compilation (a video's first frames, a test's);
-    # samples to multiples of 16 up to 128 (the horizon's strips), two counts per octave above
-    # (192, 256, 384, …: ≤ 50 % padding); columns to powers of 2
+    # few shapes: every new one costs ~1 s of compilation (a video's first frames, a test's):
+    # samples to multiples of 16 up to 128 (the horizon's strips), then two counts per octave
+    # (192, 256, 384, …: ≤ 50 % padding; ``padded_size``'s four per octave made the box-by-box
+    # waterline test compile for 86 s against 15 s); columns to powers of 2
     quantum = 16 if S <= 128 else 1 << (S.bit_length() - 2)
     shape = (padded_length(n, 8), -(-S // quantum) * quantum)
     window = np.broadcast_to(np.asarray(window, float), (n,))
