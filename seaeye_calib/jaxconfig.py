@@ -10,6 +10,7 @@ import os
 from pathlib import Path
 
 import jax
+import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_platforms", os.environ.get("JAX_PLATFORMS", "cpu"))
@@ -28,6 +29,27 @@ def padded_length(n: int, minimum: int) -> int:
     long run from compiling again for every new count.
     """
     return max(minimum, 1 << (max(n, 1) - 1).bit_length())
+
+
+def pad_to(a, shape, fill) -> np.ndarray:
+    """``a`` in the corner of a new array of ``shape`` (an int: 1-D) filled with ``fill`` (a's dtype).
+
+    The padding a jitted call gets so that its shape is one of a few (``padded_length``,
+    ``padded_size``); the caller masks or drops what lies beyond ``a``.
+    """
+    a = np.asarray(a)
+    out = np.full(shape, fill, a.dtype)
+    out[tuple(slice(0, k) for k in a.shape)] = a
+    return out
+
+
+def pad_rows(a, n: int) -> np.ndarray:
+    """``a`` extended along axis 0 to length ``n`` with copies of its first row: padding that is a
+    valid input (finite results; the caller's weights make it count 0)."""
+    a = np.asarray(a)
+    if len(a) == n or len(a) == 0:
+        return a
+    return np.concatenate([a, np.repeat(a[:1], n - len(a), axis=0)])
 
 
 def padded_size(n: int, minimum: int) -> int:

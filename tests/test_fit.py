@@ -242,8 +242,8 @@ def test_structured_normal_equations_equal_the_dense_jacobian_products():
 
 
 def test_lm_follows_optimistix_levenberg_marquardt():
-    """The written-out LM is optimistix's LevenbergMarquardt step for step: the same steps and the
-    same minimum from the same start (the solver's reference, kept in solve.py)."""
+    """The written-out LM against optimistix's LevenbergMarquardt from the same start (the solver's
+    reference, kept in solve.py): the same stop, step counts within 3, the same minimum."""
     import jax.numpy as jnp
     from seaeye_calib.fit.problem import make_problem, residuals
     from seaeye_calib.fit.solve import _lm_solve_jit, _lm_solve_optx_jit, _result_text

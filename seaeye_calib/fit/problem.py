@@ -50,7 +50,7 @@ from seaeye_calib.fit.observations import Observations
 from seaeye_calib.geometry import camera as camgeom
 from seaeye_calib.geometry.camera import Camera
 from seaeye_calib.geometry.parameters import check_names, get_params, with_params
-from seaeye_calib.jaxconfig import padded_size
+from seaeye_calib.jaxconfig import pad_rows, pad_to, padded_size
 
 # typical scale of each parameter (file units): the size of a step the fit takes
 SCALES = {"f": 5.0, "fx": 5.0, "fy": 5.0, "cx": 2.0, "cy": 2.0, "k1": 0.01, "k2": 0.005, "k3": 0.002,
@@ -138,15 +138,6 @@ class Problem(eqx.Module):
 PAD_MINIMUM = {"horizon": 64, "ais": 16, "frames": 8, "vessels": 8}  # smallest padded sizes
 
 
-def _pad(a: np.ndarray, n: int) -> np.ndarray:
-    """``a`` extended along axis 0 to length ``n`` with copies of its first row (a valid
-    observation, so that the padding evaluates to finite numbers; its weight makes it count 0)."""
-    a = np.asarray(a)
-    if len(a) == n or len(a) == 0:
-        return a
-    return np.concatenate([a, np.repeat(a[:1], n - len(a), axis=0)])
-
-
 def make_problem(base: Camera, names, obs: Observations, *, priors: dict | None = None,
                  settings: Settings = Settings(), fit_frames: bool = True,
                  a_weight: np.ndarray | None = None, white_camera: Camera | None = None,
@@ -194,11 +185,11 @@ def make_problem(base: Camera, names, obs: Observations, *, priors: dict | None 
     i32 = lambda a: _device(a, np.int32)
     return Problem(base=base, names=names, scales=f64([SCALES[n] for n in names]),
                    prior_mean=f64(pm), prior_sigma=f64(ps), n_frames=F,
-                   h_frame=i32(_pad(obs.h_frame, N)), h_q=f64(_pad(obs.h_q, N)),
-                   h_sigma_px=f64(_pad(obs.h_sigma_px, N)), h_weight=f64(np.arange(N) < n_h),
-                   a_frame=i32(_pad(obs.a_frame, M)), a_q=f64(_pad(obs.a_q, M)),
-                   a_range_m=f64(_pad(obs.a_range_m, M)), a_bearing_rad=f64(_pad(obs.a_bearing_rad, M)),
-                   a_white=f64(_pad(white, M)), a_weight=f64(np.concatenate([w_a, np.zeros(M - n_a)])),
+                   h_frame=i32(pad_rows(obs.h_frame, N)), h_q=f64(pad_rows(obs.h_q, N)),
+                   h_sigma_px=f64(pad_rows(obs.h_sigma_px, N)), h_weight=f64(np.arange(N) < n_h),
+                   a_frame=i32(pad_rows(obs.a_frame, M)), a_q=f64(pad_rows(obs.a_q, M)),
+                   a_range_m=f64(pad_rows(obs.a_range_m, M)), a_bearing_rad=f64(pad_rows(obs.a_bearing_rad, M)),
+                   a_white=f64(pad_rows(white, M)), a_weight=f64(pad_to(w_a, M, 0.0)),
                    f_scale_px=f64(np.asarray(base.intrinsics)[1]), cauchy_c=f64(cauchy_c or settings.cauchy_c),
                    a_vessel=i32(np.concatenate([vessel, np.full(M - n_a, -1)])),
                    vessel_sigma_m=f64(settings.vessel_offset_sigma_m),
@@ -232,7 +223,7 @@ def ais_whitening(cam: Camera, obs: Observations, attitude_rad: np.ndarray, dete
         return np.zeros((0, 2, 2))
     M = len(obs.a_frame)
     n = padded_size(M, PAD_MINIMUM["ais"])  # one compilation for similar counts
-    args = [_device(_pad(a, n), np.float64) for a in (obs.a_range_m, obs.a_bearing_rad, attitude_rad[obs.a_frame, 0],
+    args = [_device(pad_rows(a, n), np.float64) for a in (obs.a_range_m, obs.a_bearing_rad, attitude_rad[obs.a_frame, 0],
                                                       attitude_rad[obs.a_frame, 1])]
     J = np.asarray(_pixel_by_range_bearing(cam, *args))[:M]  # (M, 2, 2): d(u, v)/d(s, b)
     D = np.zeros((len(obs.a_frame), 2, 2))

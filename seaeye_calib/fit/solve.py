@@ -34,10 +34,10 @@ import optimistix as optx
 from seaeye_calib.errors import RefusedError
 from seaeye_calib.fit.observations import Observations
 from seaeye_calib.fit.problem import (FRAME_SCALE_RAD, HORIZON_BIAS_SCALE_PX, Problem, Settings, ais_pixels,
-                                      make_problem, normal_equations, other_normal_equations, residual_parts,
-                                      residuals, unpack)
+                                      horizon_bias_px, make_problem, normal_equations, other_normal_equations,
+                                      residual_parts, residuals, unpack)
 from seaeye_calib.geometry.camera import Camera
-from seaeye_calib.geometry.parameters import UNITS, check_names, get_params
+from seaeye_calib.geometry.parameters import UNITS, check_names
 
 
 @dataclass
@@ -70,12 +70,8 @@ COST_ROUNDING = 1e-14   # relative change of ½|r|² below which a step changes 
 
 
 def _result_text(res) -> str:
-    """'converged', or why the solve stopped (``_lm_solve``'s code, or optimistix's RESULTS)."""
-    if isinstance(res, (int, np.integer)) or (hasattr(res, "shape") and np.ndim(res) == 0 and
-                                              np.issubdtype(np.asarray(res).dtype, np.integer)):
-        return RESULT_TEXT[int(res)]
-    text = str(res).split("<", 1)[-1].rstrip(">")
-    return text or "converged"
+    """'converged', or why the solve stopped (the solvers' code: 0 converged, 1 out of steps)."""
+    return RESULT_TEXT[int(res)]
 
 
 def _jacobi_scale(H):
@@ -114,9 +110,11 @@ def _lm_solve(problem: Problem, x0, max_steps: int):
 
     Why not optimistix itself: its Gauss–Newton step linearises at every trial point, accepted or
     not, and ``lx.Normal(lx.Cholesky())`` materialises J by one JVP per unknown and forms JᵀJ as a
-    dense product (1.3 GFLOP at 200 frames) on every step: 15 ms a step against 4 ms here
-    (benchmarks/bench_calibrate.py), and it takes twice as long to trace (2.3 s against 1.3 s, in
-    every new process: the persistent cache only skips the compile). Here a rejected step costs one
+    dense product (1.3 GFLOP at 200 frames) on every step: `python -m benchmarks calibrate` prints
+    both solves and their step counts (0.38 s / 27 steps against 0.10 s / 25 here, session 4: about
+    15 against 4 ms a step); it also took twice as long to trace (2.3 s against 1.3 s in a
+    development measurement; tracing recurs in every new process, the persistent cache only skips
+    the compile). Here a rejected step costs one
     residual evaluation and one Cholesky of the (n × n) damped normal matrix.
 
     Unknowns with ``problem.free`` = 0 are held at x0: their rows and columns of the damped matrix
@@ -192,7 +190,8 @@ def _lm_solve_optx(problem: Problem, x0, max_steps: int):
     solver = optx.LevenbergMarquardt(rtol=LM_RTOL, atol=LM_ATOL, linear_solver=lx.Normal(lx.Cholesky()))
     sol = optx.least_squares(lambda z, args: residuals(x_of(z), args), solver, x0 * d, args=problem,
                              max_steps=max_steps, throw=False)
-    return x_of(sol.value), sol.result, sol.stats["num_steps"]
+    # the written-out solver's code (0 converged, 1 out of steps): one result type for both
+    return x_of(sol.value), jnp.where(sol.result == optx.RESULTS.successful, 0, 1), sol.stats["num_steps"]
 
 
 LATE_NAMES = frozenset({"k3", "k4", "k5", "k6", "p1", "p2"})
@@ -270,20 +269,11 @@ def fit_camera(init: Camera, obs: Observations, names, *, priors: dict | None = 
     # with the unknowns a stage does not fit held (Problem.free) and the points it does not use
     # weighted 0, so that the whole fit runs one compiled solver (tracing and compiling one LM
     # costs seconds per new process even with the persistent cache, which only skips the compile).
+    # The same structure also means the same unknowns, relative to INIT: each stage starts from the
+    # previous one's x (the first from INIT, x = 0); only the whitening camera and attitude, the
+    # weights and what is held change.
     n_f = obs.n_frames
-    p_init = np.asarray(_get_params_jit(init, names))
-
-    def start(prob, cam, att, tail):
-        """x0 of ``prob``: the globals and frames at ``cam`` / ``att``, the vessels and bias ``tail``."""
-        x0 = np.zeros(prob.n_unknowns)
-        G = len(names)
-        x0[:G] = (np.asarray(_get_params_jit(cam, names)) - p_init) / np.asarray(prob.scales)
-        if fit_frames:
-            x0[G:G + 2 * n_f] = (att / FRAME_SCALE_RAD).reshape(-1)
-        n_tail = prob.n_unknowns - G - prob.n_frame_unknowns
-        if tail is not None and n_tail:  # the vessels' offsets and the horizon bias carry over between stages
-            x0[-n_tail:] = tail[-n_tail:]
-        return jax.device_put(x0)
+    x = None
 
     # 1. attitude from the horizon
     cam = init
@@ -292,7 +282,7 @@ def fit_camera(init: Camera, obs: Observations, names, *, priors: dict | None = 
         att_names = tuple(n for n in ("pitch", "roll") if n in names)
         pa = make_problem(init, names, obs, fit_frames=True, settings=settings, cauchy_c=30.0,
                           a_weight=np.zeros(len(obs.a_frame)), fit=att_names, fit_offsets=False, pad=True)
-        x, res, n = _lm_solve_jit(pa, start(pa, cam, att, None), max_steps)
+        x, res, n = _lm_solve_jit(pa, jnp.zeros(pa.n_unknowns), max_steps)
         cam, att_j = _unpack_jit(pa, x)
         att = np.asarray(att_j)[:n_f]
         steps.append({"stage": "horizon attitude", "free": list(att_names), "lm_steps": int(n),
@@ -304,14 +294,13 @@ def fit_camera(init: Camera, obs: Observations, names, *, priors: dict | None = 
     # The higher-order lens terms (k3…, p1, p2) are freed only after the first full stage: from a
     # datasheet INIT they let LM wander off (seen: stuck at residual scale 4 with half the points
     # rejected), while from the core fit they are small corrections.
-    x = None
     core = tuple(n for n in names if n not in LATE_NAMES)
     stages = [(30.0, core or names), (10.0, names), (settings.cauchy_c, names)]
     for it, (c, stage_names) in enumerate(stages):
         prob = make_problem(init, names, obs, priors={k: v for k, v in priors.items() if k in stage_names},
                             settings=settings, fit_frames=fit_frames, white_camera=cam, white_attitude=att,
                             cauchy_c=c, fit=stage_names, pad=True)
-        x, res, n = _lm_solve_jit(prob, start(prob, cam, att, None if x is None else np.asarray(x)), max_steps)
+        x, res, n = _lm_solve_jit(prob, jnp.zeros(prob.n_unknowns) if x is None else x, max_steps)
         if not np.all(np.isfinite(np.asarray(x))):
             raise RefusedError("the fit diverged (non-finite parameters); check INIT and the observations")
         cam, att_j = _unpack_jit(prob, x)
@@ -359,7 +348,6 @@ def _finish_arrays(prob: Problem, x):
 
 _finish_arrays_jit = jax.jit(_finish_arrays)
 _unpack_jit = jax.jit(unpack)
-_get_params_jit = jax.jit(get_params, static_argnums=1)
 COND_BY_EIGENVALUES = 1e5  # below this, cond(J) from the eigenvalues of the normalised JᵀJ (see _finish)
 
 
@@ -455,7 +443,7 @@ def _finish(prob: Problem, x, obs: Observations, steps) -> FitResult:
                         "rms_px": float(np.sqrt(np.mean(np.sum(ais_px[good] ** 2, axis=1)))) if good.any() else None,
                         "rms_normalised": float(np.sqrt(np.mean(norm[good] ** 2))) if good.any() else None}
     if prob.n_bias:
-        stats["horizon_bias_px"] = float(np.asarray(x)[-1]) * HORIZON_BIAS_SCALE_PX
+        stats["horizon_bias_px"] = float(horizon_bias_px(prob, x))
         stats["horizon_bias_sigma_px"] = float(np.sqrt(JtJ_inv[-1, -1] * s2) * HORIZON_BIAS_SCALE_PX)
     stats.update({"chi2": chi2, "dof": int(dof), "residual_scale": float(np.sqrt(s2)),
                   "n_residuals": int(n_res), "n_unknowns": int(n_unk), "condition_number": cond})

@@ -45,7 +45,8 @@ def horizon_band(camera, wc: int, hc: int, scale, max_pitch_deg: float, max_roll
     P, R = np.deg2rad(max_pitch_deg), np.deg2rad(max_roll_deg)
     curves = []
     for p, r in itertools.product((-P, 0.0, P), (-R, 0.0, R)):
-        curves.append(np.asarray(_hv(camera, u, float(p), float(r))))
+        # arrays, not floats: filter_jit makes Python floats static, one compilation per corner
+        curves.append(np.asarray(_hv(camera, u, np.float64(p), np.float64(r))))
     V = np.array(curves)
     undefined = np.all(np.isnan(V), axis=0)
     Vf = np.where(undefined[None], 0.0, V)
