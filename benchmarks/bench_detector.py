@@ -57,6 +57,7 @@ def _score(det, frames):
             t = f["targets"][j]
             if not (t["visible"] and t["u"] is not None and t["range_m"] < 5000 and t["box"][3] - t["box"][1] >= 2):
                 continue
+            refine_waterline(img, b, horizon_v=sc.horizon_v)   # warm: a box's first region shape compiles (~1 s)
             t0 = time.perf_counter()
             wl = refine_waterline(img, b, horizon_v=sc.horizon_v)
             t_wl += time.perf_counter() - t0
@@ -111,7 +112,7 @@ def run() -> list[dict]:
                              value=r["wl_median"], unit="px", goal="≤ 0.3 px", ok=bool(r["wl_median"] <= 0.3),
                              peer="detector box bottom", peer_value=r["box_median"],
                              ratio=(r["box_median"] / r["wl_median"]) if r["wl_median"] > 0 else None))
-            rows.append(dict(figure=f"waterline refinement time per hull, {preset}", value=r["ms_wl"], unit="ms",
+            rows.append(dict(figure=f"waterline refinement time per hull, {preset} (warm, one box per call)", value=r["ms_wl"], unit="ms",
                              goal=None, ok=None))
     if limit is not None and hasattr(limit, "unregister"):
         limit.unregister()

@@ -42,6 +42,33 @@ def test_fit_edges_is_subpixel_on_a_blurred_step(tilt, frac):
     assert step[0] < 0 and 0.5 < blur[0] < 1.3
 
 
+def test_fit_edges_prior_on_the_start_weighs_as_a_measurement():
+    """``prior_sigma``: the start δ0 ± σ is one more term of the cost. Loose on a clean edge it changes
+    nothing measurable; tight it holds δ at δ0; on a noisy edge it pulls δ towards δ0 and its σ
+    shrinks (the fit now has two measurements)."""
+    img = _edge_image(60, 40, lambda u: 30.4 + 0 * u)
+    guide = PolyCurve(np.array([0.0, 30.0]), 20.0, 20.0)
+    d, I, valid, vg = sample_strips(img, guide, np.array([20]), 6.0, 3)
+    free = fit_edges(d, I, valid, np.zeros(1), window=6.0)
+    loose = fit_edges(d, I, valid, np.zeros(1), window=6.0, prior_sigma=1.0)
+    tight = fit_edges(d, I, valid, np.zeros(1), window=6.0, prior_sigma=1e-4)
+    # (0.005 px of the 0.4 px from δ0: the start's step misfit sets the weight, not the noise)
+    assert abs(vg[0] + free[0][0] - 30.4) < 0.02 and abs(loose[0][0] - free[0][0]) < 0.01
+    assert abs(tight[0][0]) < 1e-3
+
+    rng = np.random.default_rng(4)
+    img = _edge_image(50, 400, lambda u: 25.6 + 0 * u, top=120.0, bottom=100.0, noise=6.0, rng=rng)
+    guide = PolyCurve(np.array([0.0, 25.0]), 200.0, 200.0)
+    cols = np.arange(5, 395, 8)
+    d, I, valid, vg = sample_strips(img, guide, cols, 6.0, 3)
+    free = fit_edges(d, I, valid, np.zeros(len(cols)), window=6.0)
+    prior = fit_edges(d, I, valid, np.zeros(len(cols)), window=6.0, prior_sigma=0.3)
+    ok = free[6] & prior[6]
+    assert ok.sum() > 20
+    assert np.mean(np.abs(prior[0][ok])) < np.mean(np.abs(free[0][ok]))  # towards δ0 = 0
+    assert np.median(prior[1][ok]) < 0.9 * np.median(free[1][ok])
+
+
 def test_fit_edges_locates_a_pure_change_of_slope():
     """Thermal horizons: a bright haze ramp that ends at the horizon (no step)."""
     h, w = 60, 20

@@ -84,6 +84,29 @@ def test_tiny_hull_and_low_contrast():
     assert (not wl.found) or abs(wl.v - 70.4) < 0.5, wl
 
 
+def test_sigma_adds_what_the_fit_cannot_see():
+    """sigma_px = √(fit² + model² + (slope · centre σ)² + small-hull²), module settings; the checks
+    use the fit's own σ."""
+    import math
+    img, box, _ = _hull_frame(70.25, 0.06, seed=7)
+    st = WaterlineSettings()
+    wl = refine_waterline(img, box, settings=st)
+    assert wl.found and 0 < wl.fit_sigma_px < 0.1
+    h = box[3] - box[1]
+    assert h >= st.small_hull_px[1]        # no small-hull term for this box
+    want = math.sqrt(wl.fit_sigma_px ** 2 + st.model_sigma_px ** 2 + (0.06 * st.centre_sigma_px) ** 2)
+    assert abs(wl.sigma_px - want) < 0.03 * want, (wl, want)   # (the guide's slope ≈ 0.06)
+    bare = refine_waterline(img, box, settings=WaterlineSettings(model_sigma_px=0.0, centre_sigma_px=0.0))
+    assert abs(bare.sigma_px - bare.fit_sigma_px) < 1e-9 and abs(bare.v - wl.v) < 1e-9
+    # a box of 4.5 px or less gets all of small_hull_sigma_px, one of 6.25 px half of it
+    img, box, _ = _hull_frame(70.3, x0=95.0, x1=101.0, hull_h=2.5, seed=3)
+    for top, share in ((66.3, 1.0), (64.55, 0.5)):
+        wl = refine_waterline(img, (95.0, top, 101.0, 70.8), settings=st)
+        assert wl.found, wl
+        want = math.hypot(math.hypot(wl.fit_sigma_px, st.model_sigma_px), share * st.small_hull_sigma_px)
+        assert abs(wl.sigma_px - want) < 0.02, (wl, want)
+
+
 def test_fallbacks():
     flat = np.full((100, 100, 3), 120, np.uint8)
     wl = refine_waterline(flat, (40.0, 40.0, 60.0, 50.0))
@@ -114,9 +137,10 @@ def test_grey_input_is_taken_as_linear():
 def waterline_errors(ds, boxes_from="truth", detector=None, max_range_m=5000.0):
     """v − v_true at our u (truth slope applied) for visible targets below ``max_range_m`` with a
     box ≥ 2 px tall; boxes from the truth or from the detector (matched as in ``match_truth``).
-    Returns (errors of the found cases, number of cases, number of fallbacks)."""
+    Returns (errors of the found cases, number of cases, number of fallbacks, the found cases'
+    v − v_true(W) over their ``sigma_px``)."""
     det = detector or ClassicalDetector()
-    errs, n, n_fb = [], 0, 0
+    errs, n, n_fb, z = [], 0, 0, []
     for img, scene, f in frames_of(ds):
         tg = f["targets"]
         if boxes_from == "truth":
@@ -135,13 +159,15 @@ def waterline_errors(ds, boxes_from="truth", detector=None, max_range_m=5000.0):
                 n_fb += 1
                 continue
             errs.append(wl.v - (t["v"] + (t["waterline_slope"] or 0.0) * (wl.u - t["u"])))
-    return np.asarray(errs), n, n_fb
+            z.append((wl.v - t["v"]) / wl.sigma_px)   # σ is of the hull centre's point W (slant included)
+    return np.asarray(errs), n, n_fb, np.asarray(z)
 
 
-def _summary(name, errs, n, n_fb):
+def _summary(name, errs, n, n_fb, z):
     a = np.abs(errs)
     return (f"{name}: {n} hulls, fallback {n_fb / max(n, 1):.1%}, edge found {len(errs)}: median |dv| "
-            f"{np.median(a):.3f} px, p90 {np.percentile(a, 90):.3f} px, median dv {np.median(errs):+.3f} px")
+            f"{np.median(a):.3f} px, p90 {np.percentile(a, 90):.3f} px, median dv {np.median(errs):+.3f} px; "
+            f"median |v − v_W|/σ {np.median(np.abs(z)):.2f} (0.67 if σ is right)")
 
 
 @pytest.fixture(scope="session")
@@ -152,12 +178,14 @@ def sim_base(tmp_path_factory):
 @pytest.mark.parametrize("boxes_from", ["truth", "detector"])
 def test_simulated_hulls_thesis_sd(sim_base, boxes_from):
     ds = cached_dataset(sim_base, "thesis-sd", 8, 11)
-    errs, n, n_fb = waterline_errors(ds, boxes_from)
-    msg = _summary(f"thesis-sd seed 11, {boxes_from} boxes", errs, n, n_fb)
+    errs, n, n_fb, z = waterline_errors(ds, boxes_from)
+    msg = _summary(f"thesis-sd seed 11, {boxes_from} boxes", errs, n, n_fb, z)
     print("\n" + msg)
     assert len(errs) >= 20, msg
     assert np.median(np.abs(errs)) <= 0.3, msg
     assert n_fb / n <= 0.5, msg
+    # σ says how far v is off: the fit's σ alone gave a median |dv|/σ of 1.2–2 (6 beyond 5 km)
+    assert 0.4 <= np.median(np.abs(z)) <= 1.1, msg
 
 
 @pytest.mark.slow
@@ -166,8 +194,8 @@ def test_simulated_hulls_thesis_sd(sim_base, boxes_from):
 @pytest.mark.parametrize("boxes_from", ["truth", "detector"])
 def test_acceptance_simulated_hulls(sim_base, preset, frames, seed, boxes_from):
     ds = cached_dataset(sim_base, preset, frames, seed)
-    errs, n, n_fb = waterline_errors(ds, boxes_from)
-    msg = _summary(f"{preset} seed {seed}, {boxes_from} boxes", errs, n, n_fb)
+    errs, n, n_fb, z = waterline_errors(ds, boxes_from)
+    msg = _summary(f"{preset} seed {seed}, {boxes_from} boxes", errs, n, n_fb, z)
     print("\n" + msg)
     assert np.median(np.abs(errs)) <= 0.3, msg
 

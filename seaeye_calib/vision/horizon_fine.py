@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from seaeye_calib.jaxconfig import padded_length
+from seaeye_calib.jaxconfig import pad_to, padded_length
 
 @dataclass
 class ColumnFits:
@@ -156,7 +156,7 @@ _LOG_BLUR_MIN = float(np.log(0.25))
 
 
 @jax.jit
-def _fit_edges_jit(d, I, valid, delta0, window, blur0, blur_max, n_iter):
+def _fit_edges_jit(d, I, valid, delta0, window, blur0, blur_max, n_iter, prior_sigma):
     """``fit_edges`` on padded (N, S) arrays: one XLA computation (per-column arithmetic only, so
     padded columns and samples, with ``valid`` False, change nothing)."""
     f32 = jnp.float32
@@ -176,6 +176,12 @@ def _fit_edges_jit(d, I, valid, delta0, window, blur0, blur_max, n_iter):
     n = d.shape[0]
     zero = jnp.zeros(n)
     p = jnp.stack([delta0, zero + jnp.log(blur0), m_a, m_b - m_a, zero, zero])
+    # the start's own measurement of δ (δ0, ± prior_sigma px) as a term of the cost, in the data's
+    # units: weighted by the residual variance of the start's two-level step
+    r0 = I - (m_a[:, None] + (m_b - m_a)[:, None] * (d > delta0[:, None].astype(f32))).astype(f32)
+    s2_0 = (wgt * r0 * r0).sum(1, dtype=float) / jnp.maximum(cnt - 2.0, 1.0)
+    has_prior = jnp.isfinite(prior_sigma)
+    lam_p = jnp.where(has_prior, s2_0 / jnp.square(jnp.where(has_prior, prior_sigma, 1.0)), 0.0)
 
     def evaluate(p):
         """Cost, Jᵀ W J (n, 6, 6) and Jᵀ W r (n, 6) at p (W binary): float32 products summed per
@@ -187,9 +193,11 @@ def _fit_edges_jit(d, I, valid, delta0, window, blur0, blur_max, n_iter):
         for i in range(6):
             for j in range(i + 1):
                 ent[i, j] = ent[j, i] = (J[i] * J[j]).sum(-1).astype(float)
+        ent[0, 0] = ent[0, 0] + lam_p
         A = jnp.stack([jnp.stack([ent[i, j] for j in range(6)], -1) for i in range(6)], -2)
-        g = jnp.stack([(J[i] * r).sum(-1).astype(float) for i in range(6)], -1)
-        return (r * r).sum(-1, dtype=float), A, g
+        off = p[0] - delta0
+        g = jnp.stack([(J[i] * r).sum(-1).astype(float) - (lam_p * off if i == 0 else 0.0) for i in range(6)], -1)
+        return (r * r).sum(-1, dtype=float) + lam_p * off * off, A, g
 
     def lm_step(_, state):
         p, cost, A, g, lam = state
@@ -208,7 +216,7 @@ def _fit_edges_jit(d, I, valid, delta0, window, blur0, blur_max, n_iter):
 
     cost, A, g = evaluate(p)
     p, cost, A, g, _ = jax.lax.fori_loop(0, n_iter, lm_step, (p, cost, A, g, jnp.full(n, 1e-2)))
-    s2 = cost / jnp.maximum(cnt - 6.0, 1.0)
+    s2 = (cost - lam_p * jnp.square(p[0] - delta0)) / jnp.maximum(cnt - 6.0, 1.0)
     cov00 = _spd_solve(A + 1e-9 * jnp.eye(6), jnp.broadcast_to(jnp.eye(6)[0], (n, 6)))[:, 0]
     sig = jnp.sqrt(jnp.maximum(cov00, 0.0) * s2)
     delta = p[0]
@@ -216,19 +224,16 @@ def _fit_edges_jit(d, I, valid, delta0, window, blur0, blur_max, n_iter):
     return delta, sig, jnp.exp(p[1]), p[3], p[5], jnp.sqrt(s2), ok
 
 
-def _padded(a, shape, fill):
-    out = np.full(shape, fill, a.dtype)
-    out[tuple(slice(0, k) for k in a.shape)] = a
-    return out
-
-
 def fit_edges(d, I, valid, delta0, *, window, blur0: float = 1.0, n_iter: int = 6,
-              blur_max: float = 8.0):
+              blur_max: float = 8.0, prior_sigma=np.inf):
     """Batched LM fit of the edge model to samples with |d − δ0| ≤ window.
 
     d, I, valid: (N, S) offsets (px), grey levels and which samples exist; delta0 (N,) the start.
-    ``window`` (px): a scalar, or one per column (N,). Returns δ, σ_δ, blur, step b, kink e,
-    residual std, ok (all (N,) numpy arrays).
+    ``window`` (px): a scalar, or one per column (N,). ``prior_sigma`` (px, scalar or (N,); inf:
+    none): δ0 is a measurement of δ with this σ, a term λ(δ − δ0)² of the cost with λ the residual
+    variance of the start's two-level step over σ² (the data's units; on a clean edge it moves δ by
+    ~1 % of δ − δ0 at σ = 1 px). Returns δ, σ_δ, blur, step b, kink e, residual std, ok (all (N,)
+    numpy arrays).
 
     One jitted XLA computation (``_fit_edges_jit``), on arrays padded to a few shapes (below), so
     that a video's varying column and sample counts reuse a few compiled shapes (the iteration
@@ -245,10 +250,11 @@ def fit_edges(d, I, valid, delta0, *, window, blur0: float = 1.0, n_iter: int = 
     quantum = 16 if S <= 128 else 1 << (S.bit_length() - 2)
     shape = (padded_length(n, 8), -(-S // quantum) * quantum)
     window = np.broadcast_to(np.asarray(window, float), (n,))
-    res = _fit_edges_jit(_padded(d, shape, 0.0), _padded(np.asarray(I, float), shape, 0.0),
-                         _padded(np.asarray(valid, bool), shape, False),
-                         _padded(np.asarray(delta0, float), shape[:1], 0.0), _padded(window, shape[:1], 1.0),
-                         float(blur0), float(blur_max), np.int32(n_iter))
+    res = _fit_edges_jit(pad_to(d, shape, 0.0), pad_to(np.asarray(I, float), shape, 0.0),
+                         pad_to(np.asarray(valid, bool), shape, False),
+                         pad_to(np.asarray(delta0, float), shape[:1], 0.0), pad_to(window, shape[:1], 1.0),
+                         float(blur0), float(blur_max), np.int32(n_iter),
+                         pad_to(np.broadcast_to(np.asarray(prior_sigma, float), (n,)), shape[:1], np.inf))
     return tuple(np.asarray(r)[:n].copy() for r in res)   # (writable: callers mask them in place)
 
 

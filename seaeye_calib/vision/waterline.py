@@ -15,9 +15,14 @@ middle point of the vessel's bottom. Here the same region is measured to a fract
    (a hull seen at an angle has a slanted waterline).
 3. **Edge model.** Every pixel gives a sample (d, I), d = v − v_g(u) its offset from the guide in
    its own column, and ``horizon_fine.fit_edges`` fits the 1-D blurred step
-   I(d) = a + c·x + b·Φ(x/σ) + e·H(x; σ), x = d − δ, by Levenberg–Marquardt. The waterline is
-   v = v_g(u) + δ at u = the middle column of the box; σ_v from the Gauss–Newton covariance
-   (scaled by the residual variance).
+   I(d) = a + c·x + b·Φ(x/σ) + e·H(x; σ), x = d − δ, by Levenberg–Marquardt, with the guide's own
+   δ = 0 ± ``guide_sigma_px`` as one more term of the cost (MAP: the guide's gradient peak is a
+   measurement of the edge too; without it, a small far hull's fit drifts onto sea texture in the
+   window or is refused at the window's end — measured in docs/detector.md). The waterline is
+   v = v_g(u) + δ at u = the middle column of the box; its fit σ from the Gauss–Newton
+   covariance (scaled by the residual variance), and ``sigma_px`` that combined with what the fit
+   cannot see (``WaterlineSettings``: the model's misfit, the slant times the box centre's offset
+   from the hull centre, small hulls).
 4. **Checks.** The step must have the polarity found in 2, a contrast of at least ``min_snr`` times
    the residual noise, a blur within [0.3, ``max_blur``] px and δ inside the window; otherwise, or
    when the box bottom lies on the horizon (hull-down: the waterline is not in view), the result is
@@ -51,7 +56,8 @@ W_BIG = np.iinfo(np.int64).max  # a column index above any image's
 class Waterline:
     """The waterline point of one detection.
 
-    u, v: pixel (sub-pixel v); sigma_px: 1-σ uncertainty of v; found: an edge was measured;
+    u, v: pixel (sub-pixel v); sigma_px: 1-σ uncertainty of v (the fit's own, ``fit_sigma_px``,
+    combined with the model's, ``WaterlineSettings.model_sigma_px`` …); found: an edge was measured;
     method: "edge" (fitted) or "box-bottom" (fallback: the box's bottom edge, centre column);
     blur_px, contrast, snr: diagnostics of the fit (NaN for the fallback).
     """
@@ -65,6 +71,7 @@ class Waterline:
     contrast: float = float("nan")
     snr: float = float("nan")
     reason: str = ""  # why the fallback was taken ("" when found)
+    fit_sigma_px: float = float("nan")  # the edge fit's own 1-σ of v (Gauss–Newton; NaN for the fallback)
 
 
 @dataclass(frozen=True)
@@ -84,7 +91,17 @@ class WaterlineSettings:
     max_slope: float = 0.5  # |dv/du| of the guide; steeper fits are replaced by a level guide
     max_blur: float = 4.0
     min_snr: float = 4.0  # |step| ≥ min_snr × residual noise
-    max_sigma_px: float = 1.0  # a fit less certain than this is not taken
+    max_sigma_px: float = 1.0  # a fit less certain than this (its own σ) is not taken
+    guide_sigma_px: float = 1.0  # the guide's own δ = 0, ± this, is a term of the edge fit's cost
+    # sigma_px = √(fit σ² + model σ² + (slope · centre σ)² + small-hull σ²): what the fit's own σ
+    # does not see — a hull's shape beside the model's straight step; the slant of the waterline
+    # times how far the box centre may be from the hull centre's column (the range is of the hull
+    # centre's waterline point); on a small far hull, sea texture taken for its edge. Measured on
+    # simulated hulls (docs/detector.md; the fit's σ alone: median |v − v_true| / σ 1.2–2, 6 beyond 5 km)
+    model_sigma_px: float = 0.08
+    centre_sigma_px: float = 1.0      # box centre − hull centre column, 1-σ (median 1.1 px below 1 km)
+    small_hull_sigma_px: float = 1.1  # all of it at ≤ small_hull_px[0] px of box height, none from [1]
+    small_hull_px: tuple = (4.5, 8.0)
     hull_down_px: float = 0.5  # a box bottom within this of the horizon has no waterline in view
 
 
@@ -307,7 +324,8 @@ def _refine_batch(img, rois: list[_Roi], st: WaterlineSettings) -> list[Waterlin
     res = {}
     if fit.size:
         res = dict(zip(fit, zip(*fit_edges(dd[fit], II[fit], vv[fit], np.zeros(fit.size), window=window[fit],
-                                           blur0=1.0, n_iter=10, blur_max=st.max_blur))))
+                                           blur0=1.0, n_iter=10, blur_max=st.max_blur,
+                                           prior_sigma=st.guide_sigma_px))))
     out = []
     for j, roi in enumerate(rois):
         b = roi.box
@@ -320,11 +338,11 @@ def _refine_batch(img, rois: list[_Roi], st: WaterlineSettings) -> list[Waterlin
         elif n_samp[j] < 12:
             out.append(_fallback(b, "too few samples"))
         else:
-            out.append(_checked(b, roi.u_mid, float(icpt[j]), float(pol[j]), float(up[j]), res[j], st))
+            out.append(_checked(b, roi.u_mid, float(icpt[j]), float(slope[j]), float(pol[j]), float(up[j]), res[j], st))
     return out
 
 
-def _checked(box, u_mid, icpt, pol, up, fit, st: WaterlineSettings) -> Waterline:
+def _checked(box, u_mid, icpt, slope, pol, up, fit, st: WaterlineSettings) -> Waterline:
     """The waterline from one box's edge fit, or the fallback when a check of step 4 fails."""
     delta, sig, blur, step, kink, noise, ok = fit
     delta, sig, blur, step, noise = float(delta), float(sig), float(blur), float(step), float(noise)
@@ -336,8 +354,12 @@ def _checked(box, u_mid, icpt, pol, up, fit, st: WaterlineSettings) -> Waterline
     for passed, why in checks:
         if not passed:
             return _fallback(box, why)
-    return Waterline(u=u_mid, v=icpt + delta, sigma_px=max(sig, 0.01), found=True, method="edge",
-                     blur_px=blur, contrast=abs(step), snr=snr)
+    h = float(box[3]) - float(box[1])
+    lo, hi = st.small_hull_px
+    small = st.small_hull_sigma_px * float(np.clip((hi - h) / max(hi - lo, 1e-9), 0.0, 1.0))
+    total = math.sqrt(sig ** 2 + st.model_sigma_px ** 2 + (slope * st.centre_sigma_px) ** 2 + small ** 2)
+    return Waterline(u=u_mid, v=icpt + delta, sigma_px=max(total, 0.01), found=True, method="edge",
+                     blur_px=blur, contrast=abs(step), snr=snr, fit_sigma_px=max(sig, 0.01))
 
 
 def _robust_lines(x: np.ndarray, y: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
