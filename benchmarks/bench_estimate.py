@@ -54,8 +54,7 @@ def _stage_rows():
         n_det = 0
         t0 = time.perf_counter()
         for k in range(n_frames):  # the frames in turn, again and again
-            if k % len(frames) == 0 and runner.tracker is not None:
-                runner.tracker.reset()   # (back to the first frame: the vessels jump back, a new clip)
+            # (back at the first frame the time goes back too: the tracker starts afresh, a new clip)
             n_det += len(runner.process(frames[k % len(frames)], time_s=2.0 * (k % len(frames))).records)
         wall = (time.perf_counter() - t0) / runner.timings.frames
         return runner.timings.per_frame_ms(), wall, n_det / runner.timings.frames

@@ -88,20 +88,26 @@ def test_range_points_attitude_sigma(thesis_camera):
 
 
 def test_range_points_sigma_parts(thesis_camera):
-    """σ's per-frame and calibration parts: the calibration's alone with no pixel or attitude σ,
-    the per-frame alone without a covariance, σ² their sum."""
+    """σ's per-frame and kept parts: the calibration's alone with no pixel or attitude σ, the
+    per-frame alone without a covariance, σ² their sum; a kept share of σ_v joins the kept part."""
     cam = thesis_camera
     u, v = np.array([300.0, 500.0]), np.array([350.0, 420.0])
     cov = {"parameters": ["height", "pitch"], "matrix": [[0.04, 0.0], [0.0, 1e-4]]}
     cal = range_points(cam, u, v, sigma_u_px=0.0, sigma_v_px=0.0, covariance=cov)
     frame = range_points(cam, u, v, sigma_u_px=0.5, sigma_v_px=0.3)
     both = range_points(cam, u, v, sigma_u_px=0.5, sigma_v_px=0.3, covariance=cov)
-    np.testing.assert_allclose(both.range_sigma_cal_m, cal.range_sigma_m, rtol=1e-12)
+    np.testing.assert_allclose(both.range_sigma_kept_m, cal.range_sigma_m, rtol=1e-12)
     np.testing.assert_allclose(both.range_sigma_frame_m, frame.range_sigma_m, rtol=1e-12)
     np.testing.assert_allclose(both.range_sigma_m, np.hypot(cal.range_sigma_m, frame.range_sigma_m), rtol=1e-12)
     np.testing.assert_allclose(both.bearing_sigma_deg, np.hypot(cal.bearing_sigma_deg, frame.bearing_sigma_deg),
                                rtol=1e-12)
-    assert np.all(frame.range_sigma_cal_m == 0) and np.all(cal.range_sigma_frame_m == 0)
+    assert np.all(frame.range_sigma_kept_m == 0) and np.all(cal.range_sigma_frame_m == 0)
+    # a kept share of σ_v: in σ and in the kept part, not in the per-frame one
+    kept = range_points(cam, u, v, sigma_u_px=0.5, sigma_v_px=0.3, sigma_v_kept_px=0.4, covariance=cov)
+    np.testing.assert_allclose(kept.range_sigma_frame_m, frame.range_sigma_m, rtol=1e-12)
+    v_only = range_points(cam, u, v, sigma_u_px=0.0, sigma_v_px=0.4)
+    np.testing.assert_allclose(kept.range_sigma_kept_m, np.hypot(cal.range_sigma_m, v_only.range_sigma_m), rtol=1e-12)
+    np.testing.assert_allclose(kept.range_sigma_m, np.hypot(both.range_sigma_m, v_only.range_sigma_m), rtol=1e-12)
 
 
 def test_px_per_m_matches_projection(fullhd_camera):
@@ -225,6 +231,32 @@ def test_runner_falls_back_to_last_attitude(sim_sd, thesis_camera):
         found=False, points=np.zeros((0, 2)), sigma_px=np.zeros(0), reason="fog", curve=None),
         refine_waterline=lambda *a, **k: None)
     assert r2.process(img).attitude == "nominal"
+
+
+def test_edges_far_from_the_detectors_box_offsets_are_not_taken(thesis_camera):
+    """An edge whose (box bottom − v) is an outlier of the detector's offsets for boxes of its size
+    (> 3 robust σ, ≥ 0.75 px, ≥ 0.1 × box height) gets the moved box bottom instead."""
+    from seaeye_calib.camera_file import CameraFile
+    from seaeye_calib.estimate.runner import Runner, RunnerSettings
+    from seaeye_calib.vision.waterline import Waterline
+    runner = Runner(CameraFile(thesis_camera), detector=None, settings=RunnerSettings(box_offset_min=5))
+    box = lambda y1, h=8.0: Detection((100.0, y1 - h, 120.0, y1), 1.0)
+    edge = lambda y1, off: Waterline(u=110.0, v=y1 - off, sigma_px=0.1, found=True, method="edge")
+    rng = np.random.default_rng(1)
+    offs = 1.5 + rng.normal(0, 0.15, 12)
+    runner._offset_fallbacks([box(200.0 + i) for i in range(12)], [edge(200.0 + i, o) for i, o in enumerate(offs)])
+    dets = [box(300.0), box(310.0), box(320.0)]
+    out = runner._offset_fallbacks(dets, [edge(300.0, -1.0), edge(310.0, 1.8), edge(320.0, 4.0)])
+    med = float(np.median(list(offs) + [-1.0, 1.8, 4.0]))
+    assert out[0].method == "box-offset" and not out[0].found and out[0].v == pytest.approx(300.0 - med)
+    assert out[0].sigma_px >= 1.0 and "above the box bottom" in out[0].reason
+    assert out[1].method == "edge" and out[1].v == 310.0 - 1.8
+    assert out[2].method == "box-offset"
+    # a big box: its own offsets, and a spread of at least a tenth of its height
+    big = [box(400.0 + i, 40.0) for i in range(6)]
+    runner._offset_fallbacks(big, [edge(400.0 + i, 2.0 + 0.1 * (i % 2)) for i in range(6)])
+    out = runner._offset_fallbacks([box(500.0, 40.0), box(510.0, 40.0)], [edge(500.0, 5.5), edge(510.0, 7.0)])
+    assert out[0].method == "edge" and out[1].method == "box-offset"
 
 
 def test_box_bottom_fallbacks_move_by_the_median_edge_offset(thesis_camera):

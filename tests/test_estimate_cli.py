@@ -90,11 +90,11 @@ def test_dataset_onnx_ttm_annotate(sd, tmp_path):
     # with tracking each sentence carries the record's track: its number, filtered range and
     # bearing, and "Q" (being acquired) in its first frames (the constant box lands on two different
     # edges in the two frames, 1.9 km and 0.9 km: two tracks)
+    assert [int(pynmea2.parse(line.strip()).data[0]) for line in got] == [1, 2]   # the lowest free TTM numbers
     for line, rec in zip(got, recs):
         msg = pynmea2.parse(line.strip())
         assert msg.sentence_type == "TTM"
         fields = msg.data
-        assert int(fields[0]) == rec["track"]
         assert float(fields[1]) == pytest.approx(rec["track_range_m"] / 1852.0, abs=6e-4)
         assert float(fields[2]) == pytest.approx(rec["track_rel_bearing_deg"] % 360.0, abs=0.06)
         assert fields[3] == "R" and fields[11] == "Q"

@@ -60,7 +60,8 @@ def test_tracks_keep_their_numbers_and_average_the_noise():
     rel = est[late] / s[late] - 1.0
     assert np.sqrt(np.mean(rel ** 2)) < 0.5 * 0.05, np.sqrt(np.mean(rel ** 2))   # raw: 5 % per frame
     z = np.abs(est[late] - s[late]) / sig[late]
-    assert 0.85 <= np.mean(z <= 2.0) <= 1.0, np.mean(z <= 2.0)   # its σ covers the error as stated
+    # its σ covers the error as stated, and is not inflated (σ twice too large: 0.9999 within 2 σ)
+    assert 0.85 <= np.mean(z <= 2.0) <= 0.99, np.mean(z <= 2.0)
     brg = np.array([[e.rel_bearing_deg for e in row] for row in out])
     # the bearing filter follows the own ship's yaw (a real change of every relative bearing, not
     # noise: its process noise is large), so it smooths little; it must not be worse than a frame
@@ -93,16 +94,33 @@ def test_a_gap_longer_than_the_coast_time_starts_a_new_track():
 
 def test_unranged_detections_are_not_tracked_and_calibration_sigma_stays():
     tr = Tracker()
-    est = tr.update(0.0, [np.nan, 2000.0], [1.0, 50.0], [1.0, 2.0], [0.05, 0.05], sigma_cal_m=[0.0, 300.0],
-                    bearing_sigma_cal_deg=[0.0, 0.2])
+    est = tr.update(0.0, [np.nan, 2000.0], [1.0, 50.0], [1.0, 2.0], [0.05, 0.05], sigma_kept_m=[0.0, 300.0],
+                    bearing_sigma_kept_deg=[0.0, 0.2])
     assert est[0] is None and est[1].track == 1
     for k in range(1, 30):
-        est = tr.update(2.0 * k, [np.nan, 2000.0], [1.0, 50.0], [1.0, 2.0], [0.05, 0.05], sigma_cal_m=[0.0, 300.0],
-                        bearing_sigma_cal_deg=[0.0, 0.2])
+        est = tr.update(2.0 * k, [np.nan, 2000.0], [1.0, 50.0], [1.0, 2.0], [0.05, 0.05], sigma_kept_m=[0.0, 300.0],
+                        bearing_sigma_kept_deg=[0.0, 0.2])
     # the per-frame share averages down; the calibration's (300 m, 0.2°) is the same in every frame
     assert 300.0 <= est[1].range_sigma_m < np.hypot(300.0, 50.0)
     assert 0.2 <= est[1].bearing_sigma_deg < np.hypot(0.2, 0.05)
     assert est[1].updates == 30 and tr.n_tracks == 1
+
+
+def test_kept_sigma_is_the_weighted_mean_of_the_measurements():
+    """The kept share of a track's σ: the mean of its measurements' kept σ (relative to their range)
+    weighted as the filter weighs them (1 / per-frame variance in log-range), not the last one's."""
+    def run(kept):
+        tr = Tracker()
+        for k, (sf, sk) in enumerate([(20.0, kept[0]), (40.0, kept[1])]):
+            est = tr.update(2.0 * k, [2000.0], [sf], [5.0], [0.05], sigma_kept_m=[sk], bearing_sigma_kept_deg=[0.0])
+        return est[0]
+    with_kept, without = run((100.0, 300.0)), run((0.0, 0.0))
+    w = np.array([1 / 0.01 ** 2, 1 / 0.02 ** 2])
+    rel = (w @ np.array([0.05, 0.15])) / w.sum()
+    assert with_kept.range_m == pytest.approx(without.range_m, rel=1e-12)
+    kept_part = np.sqrt(with_kept.range_sigma_m ** 2 - without.range_sigma_m ** 2)
+    assert kept_part == pytest.approx(rel * with_kept.range_m, rel=1e-9)
+    assert abs(kept_part - 300.0) > 100.0   # not the last detection's
 
 
 @pytest.mark.parametrize("n", [0, 1])

@@ -7,6 +7,7 @@ import socket
 from decimal import Decimal
 from functools import reduce
 
+import numpy as np
 import pynmea2
 import pytest
 from hypothesis import given, settings
@@ -212,3 +213,31 @@ def test_send_errors_are_counted_not_raised(exc):
 def test_sender_socket_is_non_blocking():
     with TtmSender("127.0.0.1:9") as tx:
         assert tx._sock.getblocking() is False
+
+
+def test_tracked_ttm_numbers_and_status():
+    """The job's TTM per tracked record: TTM numbers are the lowest free ones (not the track ids),
+    kept while the track lives; status Q until ``confirm_updates`` updates, then T."""
+    import pynmea2
+    from seaeye_calib.estimate.job import _TtmNumbers, _send_ttm
+    from seaeye_calib.estimate.tracking import Tracker
+
+    class Sink:
+        def __init__(self):
+            self.sent = []
+
+        def send(self, sentences):
+            self.sent += sentences
+
+    tr = Tracker()
+    tr.ids = np.array([7, 9, 12])
+    rec = lambda track, upd: {"target": 1, "range_m": 1000.0, "track": track, "track_updates": upd,
+                              "track_range_m": 926.0, "track_rel_bearing_deg": 10.0}
+    sink, nums = Sink(), _TtmNumbers()
+    _send_ttm(sink, [rec(9, 1), rec(7, 3)], 1591005600.0, tr, nums)
+    _send_ttm(sink, [rec(12, 1), rec(7, 4)], 1591005601.0, tr, nums)
+    got = [(int(m.data[0]), m.data[11]) for m in (pynmea2.parse(s.strip()) for s in sink.sent)]
+    assert got == [(1, "Q"), (2, "T"), (3, "Q"), (2, "T")]
+    tr.ids = np.array([7, 12, 13])   # track 9 ended: its number 1 is free again
+    _send_ttm(sink, [rec(13, 1)], None, tr, nums)
+    assert int(pynmea2.parse(sink.sent[-1].strip()).data[0]) == 1

@@ -24,6 +24,7 @@ import numpy as np
 from seaeye_calib.geometry import camera as camgeom
 from seaeye_calib.geometry import lens
 from seaeye_calib.geometry.camera import Camera
+from seaeye_calib.jaxconfig import pad_rows, pad_to
 
 N_POINTS = 128  # horizon points per frame after padding (the detector samples 64 columns)
 
@@ -88,9 +89,8 @@ def attitude_from_horizon(cam: Camera, q_px, sigma_px, *, pitch0_rad=0.0, roll0_
     if len(q) > N_POINTS:
         keep = np.linspace(0, len(q) - 1, N_POINTS).round().astype(int)
         q, s = q[keep], s[keep]
-    pad = N_POINTS - len(q)
-    w = np.concatenate([1.0 / np.maximum(s, 1e-3) ** 2, np.zeros(pad)])
-    q = np.concatenate([q, np.repeat(q[:1], pad, 0)])
+    w = pad_to(1.0 / np.maximum(s, 1e-3) ** 2, N_POINTS, 0.0)
+    q = pad_rows(q, N_POINTS)
     # numpy arguments: the jitted function converts them faster than jnp.asarray would
     out = np.asarray(_solve(cam, q, w, np.float64(pitch0_rad), np.float64(roll0_rad)))
     return float(out[0, 0]), float(out[0, 1]), out[1:3].copy(), float(out[3, 0])

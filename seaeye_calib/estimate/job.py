@@ -147,21 +147,31 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                     problems.append((name, f"frame is {w}×{h}, the camera is for "
                                            f"{cam.imagersize[0]}×{cam.imagersize[1]}"))
                     continue
-                t_utc = fr.ref.time_utc
-                if t_utc is None and id(fr.ref) in vtimes:
-                    t_utc = format_iso_utc(vtimes[id(fr.ref)])
+                # the frame's time, once: UNIX s from frames.csv or --start-time (an unreadable
+                # frames.csv time counts as none, the record keeps it as written), else the
+                # video's own clock for the tracks
+                t_utc, t_unix = fr.ref.time_utc, None
+                if t_utc:
+                    try:
+                        t_unix = parse_iso_utc(t_utc)
+                    except ValueError:
+                        t_unix = None
+                elif id(fr.ref) in vtimes:
+                    t_unix = vtimes[id(fr.ref)]
+                    t_utc = format_iso_utc(t_unix)
                 clip = fr.ref.video if fr.ref.video is not None else Path(name).parent
                 if clip != last_clip and last_clip is not None:
                     runner.new_sequence()   # another video or folder: nothing carries over
                 last_clip = clip
-                res = runner.process(fr.image, frame=name, time_utc=t_utc, time_s=vrel.get(id(fr.ref)))
+                res = runner.process(fr.image, frame=name, time_utc=t_utc,
+                                     time_s=t_unix if t_unix is not None else vrel.get(id(fr.ref)))
                 for rec in res.records:
                     out.write(jsonl_line(rec))
                 if to_stdout:
                     out.flush()
                 n_det += len(res.records)
                 if sender is not None:
-                    _send_ttm(sender, res.records, t_utc, runner.tracker, ttm_numbers)
+                    _send_ttm(sender, res.records, t_unix, runner.tracker, ttm_numbers)
                 if ann is not None:
                     ok, buf = cv2.imencode(".png", annotate(fr.image, res, frame=name))
                     if ok:
@@ -192,19 +202,14 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                            problems=problems)
 
 
-def _send_ttm(sender, records, t_utc, tracker=None, numbers: _TtmNumbers | None = None):
+def _send_ttm(sender, records, t_unix: float | None, tracker=None, numbers: _TtmNumbers | None = None):
     """One TTM per ranged record: with ``tracker``, per tracked record — its track's number
     (``numbers``), filtered range and bearing, status Q until ``confirm_updates`` updates, then T —
     and none for a ranged record without a track; without, the frame's own target number and values."""
     from datetime import datetime, timezone
 
     from seaeye_calib.nav.ttm import ttm_sentence
-    when = None
-    if t_utc:
-        try:
-            when = datetime.fromtimestamp(parse_iso_utc(t_utc), tz=timezone.utc)
-        except ValueError:   # an unreadable frame time: the sentences go without one
-            when = None
+    when = None if t_unix is None else datetime.fromtimestamp(t_unix, tz=timezone.utc)
     sentences = []
     num = {}
     if tracker is not None:

@@ -8,9 +8,11 @@ For a waterline pixel (u, v) seen in a frame at ship attitude (θ, φ):
 * σ² = g_pᵀ Σ_p g_p + g_xᵀ Σ_x g_x, where g_p are the derivatives by the calibrated parameters
   (Σ_p the camera file's covariance, file units) and g_x those by x = (u, v, θ, φ) with
   Σ_x = diag(σ_u², σ_v²) ⊕ Σ_attitude (the waterline's pixel σ and this frame's attitude σ from its
-  horizon). The two sources are independent: the calibration is fixed before the run. Both
-  parts are returned too (``range_sigma_frame_m``, ``range_sigma_cal_m``): tracking averages the
-  per-frame one down over frames, not the calibration's.
+  horizon). The two sources are independent: the calibration is fixed before the run. σ_v may
+  have a share that a vessel keeps from frame to frame (``sigma_v_kept_px``: the waterline
+  model's, e.g. a small hull's edge taken on the sea below it). σ is returned in two parts too:
+  per frame (``range_sigma_frame_m``) and kept (``range_sigma_kept_m``: the calibration's and
+  that waterline share) — tracking averages the first down over frames, not the second.
 
 All derivatives are forward-mode (few inputs, many points). Batches are padded to power-of-two
 lengths so a run compiles a handful of shapes.
@@ -28,7 +30,7 @@ import numpy as np
 from seaeye_calib.geometry import camera as camgeom
 from seaeye_calib.geometry.camera import Camera
 from seaeye_calib.geometry.parameters import check_names, get_params, with_params
-from seaeye_calib.jaxconfig import padded_length
+from seaeye_calib.jaxconfig import pad_to, padded_length
 
 
 @dataclass(frozen=True)
@@ -41,10 +43,10 @@ class Ranged:
     range_sigma_m: np.ndarray
     rel_bearing_deg: np.ndarray
     bearing_sigma_deg: np.ndarray
-    range_sigma_frame_m: np.ndarray     # σ's two parts: per frame (waterline pixel, attitude) …
+    range_sigma_frame_m: np.ndarray     # σ's two parts: per frame (waterline fit, attitude) …
     bearing_sigma_frame_deg: np.ndarray
-    range_sigma_cal_m: np.ndarray       # … and the calibration's, which every frame shares
-    bearing_sigma_cal_deg: np.ndarray
+    range_sigma_kept_m: np.ndarray      # … and what every frame of a vessel shares (calibration,
+    bearing_sigma_kept_deg: np.ndarray  #     the waterline's kept share)
 
 
 def _s_b(cam, u, v, pitch, roll):
@@ -53,7 +55,7 @@ def _s_b(cam, u, v, pitch, roll):
 
 
 @functools.partial(jax.jit, static_argnames=("names",))
-def _range_points(cam: Camera, u, v, sig_u, sig_v, pitch, roll, att_cov, names, p_cov):
+def _range_points(cam: Camera, u, v, sig_u, sig_v, sig_v_kept, pitch, roll, att_cov, names, p_cov):
     n = u.shape[0]
     # the footprint's edges v ± ½ in one evaluation (one set of XLA ops for both)
     edge, _ = _s_b(cam, jnp.concatenate([u, u]), jnp.concatenate([v + 0.5, v - 0.5]), pitch, roll)
@@ -72,7 +74,7 @@ def _range_points(cam: Camera, u, v, sig_u, sig_v, pitch, roll, att_cov, names, 
     var_att_s = jnp.einsum("ni,ij,nj->n", js[:, 2:], att_cov, js[:, 2:])
     var_att_b = jnp.einsum("ni,ij,nj->n", jb[:, 2:], att_cov, jb[:, 2:])
     var_frame_s, var_frame_b = var_pix_s + var_att_s, var_pix_b + var_att_b
-    var_cal_s = var_cal_b = jnp.zeros_like(s)
+    var_kept_s, var_kept_b = (js[:, 1] * sig_v_kept) ** 2, (jb[:, 1] * sig_v_kept) ** 2
     if names:
         p0 = get_params(cam, list(names))
 
@@ -80,25 +82,26 @@ def _range_points(cam: Camera, u, v, sig_u, sig_v, pitch, roll, att_cov, names, 
             return _s_b(with_params(cam, list(names), p), u, v, pitch, roll)
 
         ps, pb = jax.jacfwd(by_p)(p0)  # (N, P)
-        var_cal_s = jnp.einsum("ni,ij,nj->n", ps, p_cov, ps)
-        var_cal_b = jnp.einsum("ni,ij,nj->n", pb, p_cov, pb)
-    var_s, var_b = var_frame_s + var_cal_s, var_frame_b + var_cal_b
+        var_kept_s = var_kept_s + jnp.einsum("ni,ij,nj->n", ps, p_cov, ps)
+        var_kept_b = var_kept_b + jnp.einsum("ni,ij,nj->n", pb, p_cov, pb)
+    var_s, var_b = var_frame_s + var_kept_s, var_frame_b + var_kept_b
     ok = jnp.isfinite(s)
     nan = jnp.nan
     sd = lambda var: jnp.sqrt(jnp.maximum(var, 0.0))
     # one (10, N) array: one transfer back to numpy instead of ten
     return jnp.stack([jnp.where(ok, s, nan), jnp.where(ok, near, nan), jnp.where(ok, far, nan),
                       jnp.where(ok, sd(var_s), nan), b, sd(var_b), jnp.where(ok, sd(var_frame_s), nan), sd(var_frame_b),
-                      jnp.where(ok, sd(var_cal_s), nan), sd(var_cal_b)])
+                      jnp.where(ok, sd(var_kept_s), nan), sd(var_kept_b)])
 
 
-def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, pitch_rad=0.0, roll_rad=0.0,
-                 attitude_cov=None, covariance: dict | None = None) -> Ranged:
+def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, sigma_v_kept_px=0.0, pitch_rad=0.0,
+                 roll_rad=0.0, attitude_cov=None, covariance: dict | None = None) -> Ranged:
     """Range, footprint interval, bearing and 1-σ of waterline pixels of one frame.
 
     ARGUMENTS
         cam: calibrated camera; (u, v): (N,) waterline pixels; sigma_u_px, sigma_v_px: their 1-σ,
-        scalars or (N,); pitch_rad, roll_rad: the frame's ship attitude; attitude_cov: its 2×2
+        scalars or (N,); sigma_v_kept_px: a further 1-σ of v that the vessel keeps from frame to
+        frame (in σ and in its kept part); pitch_rad, roll_rad: the frame's ship attitude; attitude_cov: its 2×2
         covariance (rad², pitch then roll) or None; covariance: the camera file's parameter
         covariance {"parameters", "matrix"} or None (then calibration σ is left out).
     RETURNED VALUE
@@ -113,9 +116,7 @@ def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, pitch_rad
     # numpy arguments throughout: the jitted function takes them as they are, while building JAX
     # arrays here first (jnp.asarray, jnp.zeros) costs more than the whole computation
     def pad(a, fill):
-        out = np.full(m, fill)
-        out[:n] = np.broadcast_to(np.asarray(a, float), (n,))
-        return out
+        return pad_to(np.broadcast_to(np.asarray(a, float), (n,)), m, fill)
 
     names, p_cov = (), _NO_COV
     if covariance is not None:
@@ -124,7 +125,8 @@ def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, pitch_rad
         p_cov = np.asarray(covariance["matrix"], float)
     att = _NO_ATT if attitude_cov is None else np.asarray(attitude_cov, float)
     out = _range_points(cam, pad(u, 0.0), pad(v, cam.imagersize[1] - 1.0), pad(sigma_u_px, 0.0),
-                        pad(sigma_v_px, 0.0), np.float64(pitch_rad), np.float64(roll_rad), att, names, p_cov)
+                        pad(sigma_v_px, 0.0), pad(sigma_v_kept_px, 0.0), np.float64(pitch_rad), np.float64(roll_rad),
+                        att, names, p_cov)
     return Ranged(*np.asarray(out)[:, :n])
 
 

@@ -31,6 +31,7 @@ from seaeye_calib.estimate.scene import frame_scene
 from seaeye_calib.estimate.tracking import Tracker, TrackerSettings
 from seaeye_calib.nav.timeutil import parse_iso_utc
 from seaeye_calib.vision.detection import Detection, Detector, FrameScene
+from seaeye_calib.vision.horizon_curve import masked_median
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,14 @@ class RunnerSettings:
         found — those with boxes of about its height when there are ``box_offset_min`` of them —,
         once there are ``box_offset_min`` in all (method "box-offset"). A detector's box
         bottom is not the waterline: the classical one's lies +1.3 … +1.9 px below it on
-        simulated frames (its work image is downsampled), edge found or not. 0: no correction."""
+        simulated frames (its work image is downsampled), edge found or not. 0: no correction.
+    box_offset_outlier, box_offset_outlier_min_px, box_offset_outlier_share: an edge whose offset
+        lies more than this many robust σ (1.4826 × MAD) from that median — and more than the px
+        given and this share of the box's height (a near hull's box ends anywhere on its bow
+        wave) — gets the box-offset waterline too (the reason says why): the box and the edge are
+        two measurements of one hull that disagree. On simulated frames every edge found at or
+        below a classical box's bottom was wrong, by +2.5 … +3.6 px in median (sea texture under
+        a small far hull; docs/estimate.md)."""
 
     horizon_correction: bool = True
     tracking: bool = True
@@ -61,6 +69,9 @@ class RunnerSettings:
     horizon_track_frames: int = 25
     box_offset_window: int = 200
     box_offset_min: int = 20
+    box_offset_outlier: float = 3.0
+    box_offset_outlier_min_px: float = 0.75
+    box_offset_outlier_share: float = 0.1
 
 
 @dataclass
@@ -101,8 +112,10 @@ def _default_waterline():
 class Runner:
     """One camera, one detector, the state carried from frame to frame (last attitude, last horizon).
 
-    The state only speeds up and stabilises the next frame (the horizon search band and tracking,
-    the attitude used when a frame has no horizon); it never changes a frame's detections. A
+    The horizon state only speeds up and stabilises the next frame (the search band and tracking,
+    the attitude used when a frame has no horizon). Two kinds of state do change what a frame
+    reports: the tracks (the ``track*`` keys) and the detector's running box-bottom offsets (the
+    box-offset waterlines, and edges refused as outliers of them). A
     tracked horizon (``vision.horizon.track_horizon``) agrees with a full detection's to a few
     thousandths of a pixel; anything tracking cannot vouch for gets the full detection.
     """
@@ -138,24 +151,43 @@ class Runner:
     def _offset_fallbacks(self, dets, wls):
         """Box-bottom fallbacks moved up by this detector's median box-bottom-to-edge offset among
         found edges of boxes of about the same height (×/÷ 1.5; all of them when too few), over
-        the last ``box_offset_window`` found edges; this frame's edges update them first."""
+        the last ``box_offset_window`` found edges; this frame's edges update them first. Edges
+        whose offset is an outlier of that distribution get the same moved box bottom instead."""
         st = self.settings
         if st.box_offset_window <= 0:
             return wls
         for d, wl in zip(dets, wls):
             if wl.method == "edge":
                 self._box_offsets.append((float(d.box[3]) - float(d.box[1]), float(d.box[3]) - float(wl.v)))
-        if len(self._box_offsets) < st.box_offset_min or all(wl.method != "box-bottom" for wl in wls):
+        if len(self._box_offsets) < st.box_offset_min:
             return wls
         hs, offs = np.array(self._box_offsets).T
+        movable = np.array([wl.method == "box-bottom" and wl.reason != "hull-down" and dataclasses.is_dataclass(wl)
+                            for wl in wls], bool)
+        edge = np.array([wl.method == "edge" and dataclasses.is_dataclass(wl) for wl in wls], bool)
+        if not (movable.any() or edge.any()):
+            return wls
+        # all boxes at once: each one's offsets of boxes of about its height (×/÷ 1.5: a box's
+        # overhang grows with its size), or all of them when those are too few
+        y1 = np.array([float(d.box[3]) for d in dets])
+        h = np.maximum(y1 - np.array([float(d.box[1]) for d in dets]), 1e-6)
+        like = (hs[None] >= h[:, None] / 1.5) & (hs[None] <= h[:, None] * 1.5)
+        like[like.sum(1) < st.box_offset_min] = True
+        off = masked_median(np.broadcast_to(offs, like.shape), like)
+        spread = np.maximum.reduce([
+            st.box_offset_outlier * 1.4826 * masked_median(np.abs(offs[None] - off[:, None]), like),
+            np.full(len(dets), st.box_offset_outlier_min_px), st.box_offset_outlier_share * h])
         out = []
-        for d, wl in zip(dets, wls):
-            if wl.method == "box-bottom" and wl.reason != "hull-down" and dataclasses.is_dataclass(wl):
-                h = max(float(d.box[3]) - float(d.box[1]), 1e-6)
-                like = (hs >= h / 1.5) & (hs <= h * 1.5)   # a box's overhang grows with its size
-                off = float(np.median(offs[like] if like.sum() >= st.box_offset_min else offs))
-                wl = dataclasses.replace(wl, v=float(d.box[3]) - off, method="box-offset",
-                                         reason=f"{wl.reason}; box bottom − {off:.2f} px (median edge offset)")
+        for i, wl in enumerate(wls):
+            o = float(off[i])
+            if movable[i]:
+                wl = dataclasses.replace(wl, v=y1[i] - o, method="box-offset",
+                                         reason=f"{wl.reason}; box bottom − {o:.2f} px (median edge offset)")
+            elif edge[i] and abs(y1[i] - float(wl.v) - o) > spread[i]:
+                wl = dataclasses.replace(
+                    wl, v=y1[i] - o, method="box-offset", found=False, sigma_px=float(max(1.0, 0.15 * h[i])),
+                    reason=(f"edge {y1[i] - float(wl.v):.2f} px above the box bottom, this detector's are "
+                            f"{o:.2f} ± {spread[i]:.2f} px; box bottom − {o:.2f} px"))
             out.append(wl)
         return out
 
@@ -168,16 +200,16 @@ class Runner:
         self._prior, self._last, self._n_tracked = None, None, 0
 
     def _frame_time(self, time_utc, time_s) -> float:
-        """This frame's time for the tracks (s): its UTC time, else ``time_s`` (a video's index over
-        its frame rate), else 1 s after the last frame's (an unreadable time counts as none)."""
+        """This frame's time for the tracks (s): ``time_s`` when given, else its UTC time, else 1 s
+        after the last frame's (an unreadable time counts as none)."""
         t = None
-        if time_utc:
+        if time_s is not None and math.isfinite(time_s):
+            t = float(time_s)
+        elif time_utc:
             try:
                 t = parse_iso_utc(time_utc)
             except ValueError:
                 t = None
-        if t is None and time_s is not None and math.isfinite(time_s):
-            t = float(time_s)
         if t is None:
             t = self._last_t + 1.0 if self._last_t is not None else 0.0
         self._last_t = t
@@ -188,7 +220,7 @@ class Runner:
         from frame to frame), ``track_updates``, ``track_range_m``, ``track_range_sigma_m``,
         ``track_range_rate_mps``, ``track_rel_bearing_deg``, ``track_bearing_sigma_deg``."""
         ests = self.tracker.update(t, rg.range_m, rg.range_sigma_frame_m, rg.rel_bearing_deg,
-                                   rg.bearing_sigma_frame_deg, rg.range_sigma_cal_m, rg.bearing_sigma_cal_deg)
+                                   rg.bearing_sigma_frame_deg, rg.range_sigma_kept_m, rg.bearing_sigma_kept_deg)
         for rec, est in zip(records, ests):
             if est is not None:
                 rec.update({"track": est.track, "track_updates": est.updates,
@@ -236,7 +268,8 @@ class Runner:
     def process(self, image: np.ndarray, *, frame: str = "", time_utc: str | None = None,
                 time_s: float | None = None) -> FrameResult:
         """Detect, refine, range one frame; returns its detections.jsonl records. ``time_s``: the
-        frame's time in seconds from any origin, for the tracks when it has no ``time_utc``."""
+        frame's time in seconds from any origin for the tracks (UNIX s when known; else, e.g., a
+        video's own clock); without it the tracks use ``time_utc``."""
         t_track = self._frame_time(time_utc, time_s) if self.tracker is not None else None
         hres, source, pitch, roll, att_cov = self._attitude(image)
         self.counts[source] += 1
@@ -268,7 +301,13 @@ class Runner:
             u = np.array([wl.u for wl in wls], float)
             v = np.array([wl.v for wl in wls], float)
             sv = np.array([wl.sigma_px for wl in wls], float)
-            rg = range_points(self.cam, u, v, sigma_u_px=self.settings.sigma_u_px, sigma_v_px=sv,
+            # the waterline σ's share a vessel keeps frame after frame (its model part, beside the
+            # edge fit's own σ): ranged into the kept part of σ, which tracks do not average down
+            fit = np.array([getattr(wl, "fit_sigma_px", np.nan) for wl in wls], float)
+            sv_frame = np.where(np.isfinite(fit), np.minimum(fit, sv), sv)
+            sv_kept = np.sqrt(np.maximum(sv ** 2 - sv_frame ** 2, 0.0))
+            rg = range_points(self.cam, u, v, sigma_u_px=self.settings.sigma_u_px, sigma_v_px=sv_frame,
+                              sigma_v_kept_px=sv_kept,
                               pitch_rad=pitch, roll_rad=roll, attitude_cov=att_cov, covariance=self.cf.covariance)
             p_deg, r_deg = math.degrees(pitch), math.degrees(roll)
             p_sig = r_sig = None

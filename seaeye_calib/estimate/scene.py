@@ -13,7 +13,7 @@ import numpy as np
 from seaeye_calib.geometry import camera as camgeom
 from seaeye_calib.geometry.camera import Camera
 from seaeye_calib.vision.detection import FrameScene
-from seaeye_calib.jaxconfig import padded_length
+from seaeye_calib.jaxconfig import pad_to, padded_length
 
 
 @jax.jit
@@ -41,9 +41,7 @@ def range_and_scale(cam: Camera, u, v, pitch_rad=0.0, roll_rad=0.0):
     shape = u.shape
     n = u.size
     m = padded_length(n, 16)
-    uu = np.zeros(m)
-    vv = np.full(m, float(cam.imagersize[1] - 1))
-    uu[:n], vv[:n] = u.ravel(), v.ravel()
+    uu, vv = pad_to(u.ravel(), m, 0.0), pad_to(v.ravel(), m, float(cam.imagersize[1] - 1))
     # numpy arguments and one (2, m) result: a detector calls this per candidate, and building
     # JAX arrays around the call costs more than the call
     out = np.asarray(_range_scale(cam, uu, vv, np.float64(pitch_rad), np.float64(roll_rad)))

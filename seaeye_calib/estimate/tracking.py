@@ -14,17 +14,21 @@ Model. Per track two independent constant-velocity Kalman filters:
 * relative bearing b (degrees) with its rate; process noise σ ``bearing_accel_dps2`` (the own
   ship's turns and yaw move every relative bearing).
 
-The measurement σ is the detection's per-frame part — waterline pixel and this frame's attitude
-(``range_points``' ``range_sigma_frame_m``): the calibration's part is the same in every frame,
-filtering does not shrink it, and it is added back to the track's σ.
+The measurement σ is the detection's per-frame part — the waterline fit and this frame's attitude
+(``range_points``' ``range_sigma_frame_m``): the kept part — the calibration's, and the waterline
+model's share that a vessel keeps frame after frame (a far hull's edge taken on the same wave
+pattern) — is the same in every frame, filtering does not shrink it, and it is added back to
+the track's σ (``range_sigma_kept_m``).
 
 Association. Every track is predicted to the frame's time; a detection and a track may pair when
 the normalised innovation d² = Δℓ² / (P_ℓ + R_ℓ) + Δb² / (P_b + R_b) is at most ``gate²``; among
-the allowed pairs the assignment minimises Σ d² (``scipy.optimize.linear_sum_assignment``).
+the allowed pairs the assignment minimises Σ d² with a track or detection left unpaired costing
+gate² (``nav.assignment.gated_pairs``, the AIS matcher's).
 Detections left over start tracks; a track not updated for ``max_coast_s`` is dropped.
 Detections without a finite range (at or above the horizon) are not tracked.
 
-Times are seconds (the frames' UTC times; the frame count when a frame has none).
+Times are seconds (the frames' UTC times; else the runner's: a video's frame index over its frame
+rate, else 1 s after the frame before).
 """
 
 from __future__ import annotations
@@ -33,7 +37,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
+from seaeye_calib.nav.assignment import gated_pairs
+from seaeye_calib.nav.geodesy import wrap180
 
 
 @dataclass(frozen=True)
@@ -94,8 +99,6 @@ class TrackEstimate:
     bearing_sigma_deg: float
 
 
-def _wrap180(a):
-    return (a + 180.0) % 360.0 - 180.0
 
 
 @dataclass
@@ -103,7 +106,10 @@ class Tracker:
     """The tracks of one camera's frames, in time order. ``update`` once per frame.
 
     State, one row per track: ``ids``, ``t`` (time of its state: its last update, s), ``updates``;
-    ``L``, ``PL``: log-range filter (state, covariance); ``B``, ``PB``: bearing's. Times must not
+    ``L``, ``PL``: log-range filter (state, covariance); ``B``, ``PB``: bearing's; ``kept`` (N, 4):
+    Σ w, Σ w·(kept σ / range) over the log-range measurements and Σ w, Σ w·(kept σ) over the
+    bearing ones, w their inverse variances: the track's estimate is their weighted mean, so the
+    error they all share is the weighted mean of theirs (not the last detection's). Times must not
     go back: a frame earlier than the last one starts afresh (a new clip, ``reset``)."""
 
     settings: TrackerSettings = field(default_factory=TrackerSettings)
@@ -115,6 +121,7 @@ class Tracker:
     B: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     PB: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     drift: np.ndarray = field(default_factory=lambda: np.zeros(0))   # mean normalised log-range innovation
+    kept: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     _next_id: int = 1
 
     @property
@@ -126,7 +133,7 @@ class Tracker:
         self._keep(np.zeros(self.n_tracks, bool))
 
     def _keep(self, keep):
-        for name in ("ids", "t", "updates", "L", "PL", "B", "PB", "drift"):
+        for name in ("ids", "t", "updates", "L", "PL", "B", "PB", "drift", "kept"):
             setattr(self, name, getattr(self, name)[keep])
 
     def _start_log_range(self, ell, r_ell):
@@ -137,17 +144,18 @@ class Tracker:
         return np.stack([ell, z], 1), np.stack([r_ell, z, rate_var], 1)
 
     def update(self, t: float, range_m, sigma_frame_m, bearing_deg, bearing_sigma_frame_deg,
-               sigma_cal_m=None, bearing_sigma_cal_deg=None) -> list[TrackEstimate | None]:
+               sigma_kept_m=None, bearing_sigma_kept_deg=None) -> list[TrackEstimate | None]:
         """Associate and filter one frame's detections (arrays (N,)); one ``TrackEstimate`` per
         detection in their order (None for one without a finite range or σ).
 
-        ``sigma_frame_m`` / ``bearing_sigma_frame_deg``: the per-frame 1-σ (waterline, attitude);
-        ``sigma_cal_m`` / ``bearing_sigma_cal_deg``: the calibration's (added to the track's σ)."""
+        ``sigma_frame_m`` / ``bearing_sigma_frame_deg``: the per-frame 1-σ (waterline fit, attitude);
+        ``sigma_kept_m`` / ``bearing_sigma_kept_deg``: the part every frame shares (calibration,
+        waterline model; added to the track's σ)."""
         st = self.settings
         s = np.atleast_1d(np.asarray(range_m, float))
         n = s.size
         ss, b, sb, sc, bc = (np.broadcast_to(np.asarray(0.0 if a is None else a, float), (n,)) for a in
-                             (sigma_frame_m, bearing_deg, bearing_sigma_frame_deg, sigma_cal_m, bearing_sigma_cal_deg))
+                             (sigma_frame_m, bearing_deg, bearing_sigma_frame_deg, sigma_kept_m, bearing_sigma_kept_deg))
         with np.errstate(invalid="ignore"):
             ok = np.isfinite(s) & (s > 0) & np.isfinite(ss) & (ss > 0) & np.isfinite(b) & np.isfinite(sb) & (sb > 0)
         if self.n_tracks and t < self.t.max():
@@ -158,18 +166,17 @@ class Tracker:
         idx = np.flatnonzero(ok)
         ell, r_ell = np.log(s[idx]), (ss[idx] / s[idx]) ** 2
         bb, r_b = b[idx], sb[idx] ** 2
+        kept_new = np.stack([1.0 / r_ell, sc[idx] / s[idx] / r_ell, 1.0 / r_b, bc[idx] / r_b], 1)
         # every track predicted to this frame
         dt = np.maximum(t - self.t, 0.0)
         L, PL = _predict(self.L, self.PL, dt, (st.accel_mps2 / np.maximum(np.exp(self.L[:, 0]), 1.0)) ** 2)
         B, PB = _predict(self.B, self.PB, dt, np.full(dt.shape, st.bearing_accel_dps2 ** 2))
         tr_of = np.full(idx.size, -1)
         if self.n_tracks and idx.size:
-            db = _wrap180(bb[None, :] - B[:, :1])
+            db = wrap180(bb[None, :] - B[:, :1])
             d2 = (ell[None, :] - L[:, :1]) ** 2 / (PL[:, :1] + r_ell) + db ** 2 / (PB[:, :1] + r_b)
-            allowed = d2 <= st.gate ** 2
-            rows, cols = linear_sum_assignment(np.where(allowed, d2, 1e12))
-            good = allowed[rows, cols]
-            tr_of[cols[good]] = rows[good]
+            for i_tr, j_det in gated_pairs(d2, st.gate ** 2):
+                tr_of[j_det] = i_tr
         # the paired tracks updated (the bearing measurement unwrapped next to the prediction) …
         k = np.flatnonzero(tr_of >= 0)
         i = tr_of[k]
@@ -179,12 +186,14 @@ class Tracker:
         nu = (ell[k] - L[i, 0]) / np.sqrt(PL[i, 0] + r_ell[k])
         self.drift[i] = 0.5 * self.drift[i] + 0.5 * nu
         self.L[i], self.PL[i] = _update(L[i], PL[i], ell[k], r_ell[k])
+        self.kept[i] += kept_new[k]
         restart = i[np.abs(self.drift[i]) > st.drift_sigma]
         kr = k[np.abs(self.drift[i]) > st.drift_sigma]
         if restart.size:
             self.L[restart], self.PL[restart] = self._start_log_range(ell[kr], r_ell[kr])
             self.drift[restart] = 0.0
-        self.B[i], self.PB[i] = _update(B[i], PB[i], B[i, 0] + _wrap180(bb[k] - B[i, 0]), r_b[k])
+            self.kept[restart, :2] = kept_new[kr, :2]
+        self.B[i], self.PB[i] = _update(B[i], PB[i], B[i, 0] + wrap180(bb[k] - B[i, 0]), r_b[k])
         self.t[i] = t
         self.updates[i] += 1
         # (a track not paired keeps its last state and time: predicted from there next frame)
@@ -203,14 +212,16 @@ class Tracker:
             self.B = np.concatenate([self.B, np.stack([bb[new], np.zeros(m)], 1)])
             self.PB = np.concatenate([self.PB, np.stack([r_b[new], np.zeros(m), np.full(m, st.bearing_rate_sigma_dps ** 2)], 1)])
             self.drift = np.concatenate([self.drift, np.zeros(m)])
+            self.kept = np.concatenate([self.kept, kept_new[new]])
             tr_of[new] = self.n_tracks - m + np.arange(m)
         out: list[TrackEstimate | None] = [None] * n
         rng = np.exp(self.L[tr_of, 0])
-        sig_s = np.hypot(rng * np.sqrt(self.PL[tr_of, 0]), sc[idx])
-        sig_b = np.hypot(np.sqrt(self.PB[tr_of, 0]), bc[idx])
+        kp = self.kept[tr_of]
+        sig_s = rng * np.hypot(np.sqrt(self.PL[tr_of, 0]), kp[:, 1] / kp[:, 0])
+        sig_b = np.hypot(np.sqrt(self.PB[tr_of, 0]), kp[:, 3] / kp[:, 2])
         for k, j in enumerate(idx):
             r = int(tr_of[k])
             out[j] = TrackEstimate(track=int(self.ids[r]), updates=int(self.updates[r]), range_m=float(rng[k]),
                                    range_sigma_m=float(sig_s[k]), range_rate_mps=float(rng[k] * self.L[r, 1]),
-                                   rel_bearing_deg=float(_wrap180(self.B[r, 0])), bearing_sigma_deg=float(sig_b[k]))
+                                   rel_bearing_deg=float(wrap180(self.B[r, 0])), bearing_sigma_deg=float(sig_b[k]))
         return out

@@ -29,22 +29,39 @@ def d2_matrix(q, W, det):
     return d2
 
 
-def assign(d2, gate, margin):
-    """Optimal gated assignment; returns (pairs, ambiguous).
-
-    The problem is squared up with "unassigned" options at cost ``gate`` per candidate and per
-    detection, so ``linear_sum_assignment`` weighs leaving things unmatched against poor pairs. An
-    assigned pair (i, j) is *ambiguous* when forbidding it yields an assignment less than ``margin``
-    worse in which i or j is paired with something else (not merely left unmatched).
-    """
+def _squared_up(d2, gate):
+    """The (n + m) × (m + n) cost of the gated problem: pairs within ``gate`` at their d², every
+    candidate and detection also "unassigned" at cost ``gate``."""
     n, m = d2.shape
-    if n == 0 or m == 0:
-        return [], []
     cost = np.full((n + m, m + n), BIG)
     cost[:n, :m] = np.where(d2 <= gate, d2, BIG)
     cost[np.arange(n), m + np.arange(n)] = gate     # candidate i unmatched
     cost[n + np.arange(m), np.arange(m)] = gate     # detection j unmatched
     cost[n:, m:] = 0.0
+    return cost
+
+
+def gated_pairs(d2, gate) -> list[tuple[int, int]]:
+    """The (i, j) of the optimal gated assignment: minimum Σ d² with leaving a candidate or a
+    detection unmatched costing ``gate`` (``linear_sum_assignment`` on the squared-up problem)."""
+    n, m = d2.shape
+    if n == 0 or m == 0:
+        return []
+    cost = _squared_up(d2, gate)
+    rows, cols = linear_sum_assignment(cost)
+    return [(int(i), int(j)) for i, j in zip(rows, cols) if i < n and j < m and cost[i, j] < BIG]
+
+
+def assign(d2, gate, margin):
+    """Optimal gated assignment (``gated_pairs``); returns (pairs, ambiguous).
+
+    An assigned pair (i, j) is *ambiguous* when forbidding it yields an assignment less than
+    ``margin`` worse in which i or j is paired with something else (not merely left unmatched).
+    """
+    n, m = d2.shape
+    if n == 0 or m == 0:
+        return [], []
+    cost = _squared_up(d2, gate)
     rows, cols = linear_sum_assignment(cost)
     total = cost[rows, cols].sum()
     chosen = [(int(i), int(j)) for i, j in zip(rows, cols) if i < n and j < m and cost[i, j] < BIG]

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from geographiclib.geodesic import Geodesic
 
 WGS84 = Geodesic.WGS84
@@ -23,14 +25,17 @@ _INV_MASK = Geodesic.DISTANCE | Geodesic.AZIMUTH
 _POS_MASK = Geodesic.LATITUDE | Geodesic.LONGITUDE | Geodesic.LONG_UNROLL
 
 
-def wrap180(deg: float) -> float:
-    """Angle in (−180, 180]."""
-    x = math.fmod(deg, 360.0)
-    if x > 180.0:
-        x -= 360.0
-    elif x <= -180.0:
-        x += 360.0
-    return x
+def wrap180(deg):
+    """Angle(s) in degrees wrapped into (−180, 180] (NaN stays NaN): a float for a number, an
+    array for an array. The project's one wrap (bearings, headings, bearing errors)."""
+    if isinstance(deg, (float, int)):   # (the NMEA readers call it per sentence: no numpy there)
+        x = math.fmod(deg, 360.0)
+        if x > 180.0:
+            x -= 360.0
+        elif x <= -180.0:
+            x += 360.0
+        return x
+    return 180.0 - np.mod(180.0 - np.asarray(deg, float), 360.0)
 
 
 def wrap360(deg: float) -> float:

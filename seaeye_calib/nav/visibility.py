@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from seaeye_calib.jaxconfig import padded_length
+from seaeye_calib.jaxconfig import pad_to, padded_length
 
 
 @dataclass(frozen=True)
@@ -66,9 +66,7 @@ def predict_px(camera, range_m, rel_bearing_deg, ship_pitch_rad=0.0, ship_roll_r
     m = padded_length(n, 256)
 
     def pad(x, fill):
-        out = np.full(m, fill, float)
-        out[:n] = x.reshape(-1)
-        return out
+        return pad_to(np.asarray(x, float).reshape(-1), m, fill)
 
     b_rad = np.radians(b) - h
     q = _projector()(camera, pad(r, 1000.0), pad(b_rad, 0.0), pad(p, 0.0), pad(rl, 0.0))

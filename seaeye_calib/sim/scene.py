@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from geographiclib.geodesic import Geodesic
 
+from seaeye_calib.nav.geodesy import wrap180
 from seaeye_calib.sim import npgeom
 from seaeye_calib.sim.fleet import Placed
 from seaeye_calib.sim.options import transmittance
@@ -75,11 +76,6 @@ class VesselView:
     faces: list[Face] = field(default_factory=list)
     w_px: np.ndarray | None = None  # numpy projection of W (the truth pixel comes from the core)
     wl_slope: float | None = None  # dv/du of the image of the waterline contour at W
-
-
-def wrap180(a):
-    """Angle(s) in degrees wrapped to (−180, 180]."""
-    return 180.0 - np.mod(180.0 - np.asarray(a, float), 360.0)
 
 
 def vessel_view(p: Placed, t: float, cam_lat: float, cam_lon: float, own_heading_deg: float,
