@@ -149,7 +149,7 @@ def run_preset(out: Path, preset: str, *, frames: int, targets: int, seed: int, 
     thesis = ev.evaluate(th_recs, truth)
     ev.write_metrics(out / "evaluation_thesis", thesis)
     ev.write_plots(out / "evaluation_thesis", thesis, label=f"{preset}: thesis flat-sea model")
-    tracked = ev.evaluate(ev.read_detections(out / "detections.jsonl", use_tracks=True), truth)
+    tracked = ev.evaluate([ev.tracked(r) for r in dets.records], truth)
     ev.write_metrics(out / "evaluation_tracked", tracked)
     return PresetResult(preset, ours, thesis, fitted, tc, time.perf_counter() - t0, tracked)
 

@@ -89,6 +89,17 @@ def test_band_statistics_are_exact():
     assert m.recall == 1.0 and m.precision == 1.0 and m.bearing_mae_deg == pytest.approx(0.0)
 
 
+def test_sigma_honesty_is_exact():
+    """median |error| / range_sigma_m and the share within 1 σ, over the detections with a σ."""
+    ts = [target(100.0 * (i + 1), 600.0, 500.0 + 50 * i) for i in range(5)]
+    errs_m, sig = [10.0, -30.0, 5.0, 40.0, 1.0], [20.0, 10.0, 10.0, 20.0, None]   # |z| 0.5, 3, 0.5, 2, –
+    ds = [det(t["u"], t["v"], t["range_m"] + e, range_sigma_m=s) for t, e, s in zip(ts, errs_m, sig)]
+    b0 = evaluate(ds, truth(ts)).bands[0]
+    assert b0.sigma_count == 4 and b0.count == 5
+    assert b0.median_abs_z == pytest.approx(1.25, abs=1e-12) and b0.within_1_sigma == pytest.approx(0.5)
+    assert evaluate([det(t["u"], t["v"], t["range_m"]) for t in ts], truth(ts)).bands[0].median_abs_z is None
+
+
 def test_band_edges_are_half_open():
     assert [b for b in BANDS_M][-1] == (10000.0, math.inf)
     assert band_index(999.999) == 0 and band_index(1000.0) == 1 and band_index(0.0) == 0

@@ -16,5 +16,5 @@ from seaeye_calib.evaluate.metrics import (BANDS_M as BANDS_M, BandStats as Band
                                            write_associations as write_associations, write_metrics as write_metrics)
 from seaeye_calib.evaluate.plots import PLOT_FILES as PLOT_FILES, write_plots as write_plots
 from seaeye_calib.evaluate.readers import (Detections as Detections, read_detections as read_detections,
-                                           read_matches as read_matches, read_truth as read_truth,
+                                           read_matches as read_matches, read_truth as read_truth, tracked as tracked,
                                            truth_set as truth_set)

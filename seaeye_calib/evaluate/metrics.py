@@ -28,6 +28,7 @@ from seaeye_calib.atomic import atomic_open
 from seaeye_calib.evaluate.associate import (IGNORED, MATCHED, UNMATCHED_DETECTION, UNMATCHED_TRUTH, FrameIndex, Pair,
                                              associate_frame)
 from seaeye_calib.evaluate.readers import Detections, detection_list, truth_set
+from seaeye_calib.nav.geodesy import wrap180
 
 FORMAT = "seaeye-metrics/1"
 
@@ -38,11 +39,7 @@ BANDS_M: tuple[tuple[float, float], ...] = ((0.0, 1000.0), (1000.0, 2000.0), (20
 PERCENTILE_METHOD = "numpy.percentile default 'linear' (Hyndman & Fan type 7)"
 
 
-def wrap_deg(x):
-    """Angles wrapped into (−180, 180] degrees (NaN stays NaN)."""
-    x = np.asarray(x, float)
-    w = np.mod(x + 180.0, 360.0) - 180.0      # [−180, 180)
-    return np.where(w == -180.0, 180.0, w)
+wrap_deg = wrap180   # (the name evaluate's API has used)
 
 
 def band_index(range_m: float, bands=BANDS_M) -> int | None:
@@ -98,6 +95,11 @@ class BandStats:
     missed: int = 0
     recall: float | None = None
     median_true_range_m: float | None = None
+    # is the stated σ right: median |range error| / range_sigma_m (0.674 for an honest Gaussian σ)
+    # and the share within 1 σ (0.683), over the pairs with a σ
+    sigma_count: int = 0
+    median_abs_z: float | None = None
+    within_1_sigma: float | None = None
     floors: list[Floor] = field(default_factory=list)
 
     def floor(self, dv_px: float) -> Floor | None:
@@ -147,6 +149,8 @@ class Metrics:
                  "rel_error": "(range_est_m - range_true_m) / range_true_m; bands by true range, [min, max)",
                  "bearing_error_deg": "rel_bearing_est - rel_bearing_true wrapped to (-180, 180]",
                  "percentiles": PERCENTILE_METHOD,
+                 "median_abs_z": "median of |range_est_m - range_true_m| / range_sigma_m over the pairs with a "
+                                 "σ (sigma_count); 0.674 when σ is an honest Gaussian 1-σ, within_1_sigma then 0.683",
                  "recall": "matched / visible truth targets (null when the truth is not complete)",
                  "precision": "matched / (matched + unmatched detections), detections on not-visible targets "
                               "excluded (null when the truth is not complete)",
@@ -175,7 +179,12 @@ def json_safe(x: Any) -> Any:
     return x
 
 
-def _fill_range_stats(b: BandStats, e: np.ndarray, be: np.ndarray) -> None:
+def _fill_range_stats(b: BandStats, e: np.ndarray, be: np.ndarray, z: np.ndarray) -> None:
+    z = np.abs(z[np.isfinite(z)])
+    b.sigma_count = int(z.size)
+    if z.size:
+        b.median_abs_z = float(np.median(z))
+        b.within_1_sigma = float(np.mean(z <= 1.0))
     e = e[np.isfinite(e)]
     be = be[np.isfinite(be)]
     b.count = int(e.size)
@@ -251,8 +260,9 @@ def evaluate(detections: Sequence[dict] | Detections, truth: dict | Sequence[dic
     nb = len(bands)
     e_band = [[] for _ in range(nb)]
     be_band = [[] for _ in range(nb)]
+    z_band = [[] for _ in range(nb)]
     stats = [BandStats(lo, hi) for lo, hi in bands]
-    all_e, all_be, all_s, all_b = [], [], [], []
+    all_e, all_be, all_z, all_s, all_b = [], [], [], [], []
     for p in pairs:
         if p.status not in (MATCHED, UNMATCHED_TRUTH):
             continue
@@ -270,18 +280,22 @@ def evaluate(detections: Sequence[dict] | Detections, truth: dict | Sequence[dic
         if not math.isfinite(s_est):
             st.no_range += 1
         be = float(wrap_deg(p.detection.rel_bearing_deg - p.truth.rel_bearing_deg))
+        sig = p.detection.range_sigma_m
+        z = (s_est - s_true) / sig if math.isfinite(s_est) and sig > 0 else math.nan
         e_band[i].append(e)
         be_band[i].append(be)
+        z_band[i].append(z)
         all_e.append(e)
         all_be.append(be)
+        all_z.append(z)
         all_s.append(s_true)
         all_b.append(p.truth.rel_bearing_deg)
     for i, st in enumerate(stats):
-        _fill_range_stats(st, np.asarray(e_band[i], float), np.asarray(be_band[i], float))
+        _fill_range_stats(st, np.asarray(e_band[i], float), np.asarray(be_band[i], float), np.asarray(z_band[i], float))
         if ts.complete and st.truth_visible:
             st.recall = st.matched / st.truth_visible
     overall = BandStats(bands[0][0], bands[-1][1])
-    _fill_range_stats(overall, np.asarray(all_e, float), np.asarray(all_be, float))
+    _fill_range_stats(overall, np.asarray(all_e, float), np.asarray(all_be, float), np.asarray(all_z, float))
     for st in stats:
         overall.matched += st.matched
         overall.no_range += st.no_range

@@ -57,6 +57,7 @@ class Detection:
     range_m: float
     rel_bearing_deg: float
     score: float | None
+    range_sigma_m: float = math.nan   # the runner's 1-σ of range_m (NaN when it gave none)
 
 
 def parse_detection(d: Any, line: int) -> Detection:
@@ -87,9 +88,13 @@ def parse_detection(d: Any, line: int) -> Detection:
     if s <= 0:
         raise ValueError(f"'range_m': expected > 0 m, got {s!r}")
     b = _number_or_nan(d.get("rel_bearing_deg"), "rel_bearing_deg")
+    sig = _number_or_nan(d.get("range_sigma_m"), "range_sigma_m")
+    if sig < 0:
+        raise ValueError(f"'range_sigma_m': expected >= 0 m, got {sig!r}")
     score = d.get("score")
     return Detection(line=line, frame=fr, time_utc=t if isinstance(t, str) else None, u=u, v=v, box=box,
-                     range_m=s, rel_bearing_deg=b, score=float(score) if _finite(score) else None)
+                     range_m=s, rel_bearing_deg=b, score=float(score) if _finite(score) else None,
+                     range_sigma_m=sig)
 
 
 @dataclass
