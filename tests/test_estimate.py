@@ -108,6 +108,14 @@ def test_range_points_sigma_parts(thesis_camera):
     v_only = range_points(cam, u, v, sigma_u_px=0.0, sigma_v_px=0.4)
     np.testing.assert_allclose(kept.range_sigma_kept_m, np.hypot(cal.range_sigma_m, v_only.range_sigma_m), rtol=1e-12)
     np.testing.assert_allclose(kept.range_sigma_m, np.hypot(both.range_sigma_m, v_only.range_sigma_m), rtol=1e-12)
+    # and of σ_u (the box centre's offset from the hull centre): the bearing's kept part
+    kept_u = range_points(cam, u, v, sigma_u_px=0.5, sigma_v_px=0.3, sigma_u_kept_px=np.array([1.0, 2.0]))
+    u_only = range_points(cam, u, v, sigma_u_px=np.array([1.0, 2.0]), sigma_v_px=0.0)
+    np.testing.assert_allclose(kept_u.bearing_sigma_kept_deg, u_only.bearing_sigma_deg, rtol=1e-12)
+    np.testing.assert_allclose(kept_u.bearing_sigma_frame_deg, frame.bearing_sigma_deg, rtol=1e-12)
+    np.testing.assert_allclose(kept_u.bearing_sigma_deg, np.hypot(frame.bearing_sigma_deg, u_only.bearing_sigma_deg),
+                               rtol=1e-12)
+    assert np.all(u_only.bearing_sigma_deg > 0.1)   # ~2 px at f ≈ 400 px: 0.1–0.3°
 
 
 def test_px_per_m_matches_projection(fullhd_camera):
@@ -257,6 +265,29 @@ def test_edges_far_from_the_detectors_box_offsets_are_not_taken(thesis_camera):
     runner._offset_fallbacks(big, [edge(400.0 + i, 2.0 + 0.1 * (i % 2)) for i in range(6)])
     out = runner._offset_fallbacks([box(500.0, 40.0), box(510.0, 40.0)], [edge(500.0, 5.5), edge(510.0, 7.0)])
     assert out[0].method == "edge" and out[1].method == "box-offset"
+
+
+def test_outlier_spread_is_capped_where_most_edges_are_wrong(thesis_camera):
+    """Where the edges of small boxes scatter widely (most of them sea texture), their own MAD
+    would pass every one: the robust-σ part of the spread is capped (``box_offset_outlier_max_px``)."""
+    from seaeye_calib.camera_file import CameraFile
+    from seaeye_calib.estimate.runner import Runner, RunnerSettings
+    from seaeye_calib.vision.waterline import Waterline
+    box = lambda y1: Detection((100.0, y1 - 4.5, 106.0, y1), 1.0)
+    edge = lambda y1, off: Waterline(u=103.0, v=y1 - off, sigma_px=0.3, found=True, method="edge")
+    offs = np.concatenate([np.full(6, 1.5), np.linspace(-2.0, 5.0, 14)])  # median 1.5, 3 robust σ 4.8 px
+    mad = float(np.median(np.abs(offs - np.median(offs))))
+    assert 3.0 * 1.4826 * mad > 2.5 > 1.5
+    outs = {}
+    for cap in (1.5, np.inf):
+        runner = Runner(CameraFile(thesis_camera), detector=None,
+                        settings=RunnerSettings(box_offset_min=5, box_offset_outlier_max_px=cap))
+        runner._offset_fallbacks([box(200.0 + i) for i in range(20)], [edge(200.0 + i, o) for i, o in enumerate(offs)])
+        outs[cap] = runner._offset_fallbacks([box(300.0), box(310.0)], [edge(300.0, -1.0), edge(310.0, 2.4)])
+    med = float(np.median(list(offs) + [-1.0, 2.4]))
+    assert outs[1.5][0].method == "box-offset" and outs[1.5][0].v == pytest.approx(300.0 - med)   # 2.5 px off
+    assert outs[1.5][1].method == "edge"                                                           # 0.9 px off
+    assert [w.method for w in outs[np.inf]] == ["edge", "edge"]
 
 
 def test_box_bottom_fallbacks_move_by_the_median_edge_offset(thesis_camera):

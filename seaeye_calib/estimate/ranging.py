@@ -55,7 +55,7 @@ def _s_b(cam, u, v, pitch, roll):
 
 
 @functools.partial(jax.jit, static_argnames=("names",))
-def _range_points(cam: Camera, u, v, sig_u, sig_v, sig_v_kept, pitch, roll, att_cov, names, p_cov):
+def _range_points(cam: Camera, u, v, sig_u, sig_v, sig_u_kept, sig_v_kept, pitch, roll, att_cov, names, p_cov):
     n = u.shape[0]
     # the footprint's edges v ± ½ in one evaluation (one set of XLA ops for both)
     edge, _ = _s_b(cam, jnp.concatenate([u, u]), jnp.concatenate([v + 0.5, v - 0.5]), pitch, roll)
@@ -74,7 +74,8 @@ def _range_points(cam: Camera, u, v, sig_u, sig_v, sig_v_kept, pitch, roll, att_
     var_att_s = jnp.einsum("ni,ij,nj->n", js[:, 2:], att_cov, js[:, 2:])
     var_att_b = jnp.einsum("ni,ij,nj->n", jb[:, 2:], att_cov, jb[:, 2:])
     var_frame_s, var_frame_b = var_pix_s + var_att_s, var_pix_b + var_att_b
-    var_kept_s, var_kept_b = (js[:, 1] * sig_v_kept) ** 2, (jb[:, 1] * sig_v_kept) ** 2
+    var_kept_s = (js[:, 0] * sig_u_kept) ** 2 + (js[:, 1] * sig_v_kept) ** 2
+    var_kept_b = (jb[:, 0] * sig_u_kept) ** 2 + (jb[:, 1] * sig_v_kept) ** 2
     if names:
         p0 = get_params(cam, list(names))
 
@@ -94,15 +95,15 @@ def _range_points(cam: Camera, u, v, sig_u, sig_v, sig_v_kept, pitch, roll, att_
                       jnp.where(ok, sd(var_kept_s), nan), sd(var_kept_b)])
 
 
-def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, sigma_v_kept_px=0.0, pitch_rad=0.0,
-                 roll_rad=0.0, attitude_cov=None, covariance: dict | None = None) -> Ranged:
+def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, sigma_u_kept_px=0.0, sigma_v_kept_px=0.0,
+                 pitch_rad=0.0, roll_rad=0.0, attitude_cov=None, covariance: dict | None = None) -> Ranged:
     """Range, footprint interval, bearing and 1-σ of waterline pixels of one frame.
 
     ARGUMENTS
         cam: calibrated camera; (u, v): (N,) waterline pixels; sigma_u_px, sigma_v_px: their 1-σ,
-        scalars or (N,); sigma_v_kept_px: a further 1-σ of v that the vessel keeps from frame to
-        frame (in σ and in its kept part); pitch_rad, roll_rad: the frame's ship attitude; attitude_cov: its 2×2
-        covariance (rad², pitch then roll) or None; covariance: the camera file's parameter
+        scalars or (N,); sigma_u_kept_px, sigma_v_kept_px: further 1-σ of u and v that the vessel
+        keeps from frame to frame (in σ and in its kept part); pitch_rad, roll_rad: the frame's
+        ship attitude; attitude_cov: its 2×2 covariance (rad², pitch then roll) or None; covariance: the camera file's parameter
         covariance {"parameters", "matrix"} or None (then calibration σ is left out).
     RETURNED VALUE
         ``Ranged``. NaN range (and interval, σ) for pixels at or above the horizon; the bearing is
@@ -125,7 +126,8 @@ def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, sigma_v_k
         p_cov = np.asarray(covariance["matrix"], float)
     att = _NO_ATT if attitude_cov is None else np.asarray(attitude_cov, float)
     out = _range_points(cam, pad(u, 0.0), pad(v, cam.imagersize[1] - 1.0), pad(sigma_u_px, 0.0),
-                        pad(sigma_v_px, 0.0), pad(sigma_v_kept_px, 0.0), np.float64(pitch_rad), np.float64(roll_rad),
+                        pad(sigma_v_px, 0.0), pad(sigma_u_kept_px, 0.0), pad(sigma_v_kept_px, 0.0),
+                        np.float64(pitch_rad), np.float64(roll_rad),
                         att, names, p_cov)
     return Ranged(*np.asarray(out)[:, :n])
 

@@ -39,7 +39,13 @@ class RunnerSettings:
     """horizon_correction: fit each frame's pitch/roll to its horizon (else the nominal mount).
     tracking: follow the vessels from frame to frame (estimate/tracking.py): each ranged record
         gets its track's number and filtered range and bearing (``track*`` keys).
-    sigma_u_px: 1-σ of the waterline column (the hull's middle is not exactly the AIS reference).
+    sigma_u_px: 1-σ of the waterline column per frame (the box's quantisation).
+    sigma_u_box_share: and the 1-σ the vessel keeps, as a share of its box's width: the box
+        centre is not the hull centre's line of sight (a hull's outline, superstructures, its
+        aspect). Measured on the demo data: median |u_box − u_true| / box width 0.03–0.04 below
+        1 km, 0.01–0.045 beyond (thesis-sd below 500 m: 1.7 px, bearing MAE 0.35°; with σ_u =
+        0.5 px alone the bearing σ was 0.09° there, median |error| / σ 2.4, and with this share
+        1.1; 0.5–0.8 in the farther bands).
     max_attitude_deg: a fitted |pitch| or |roll| beyond this is treated as a wrong horizon.
     max_horizon_rms_px: a horizon fitting the camera's dip cone worse than this is not used.
     horizon_track_frames: with the built-in horizon detector, a frame after a good horizon is first
@@ -59,11 +65,17 @@ class RunnerSettings:
         wave) — gets the box-offset waterline too (the reason says why): the box and the edge are
         two measurements of one hull that disagree. On simulated frames every edge found at or
         below a classical box's bottom was wrong, by +2.5 … +3.6 px in median (sea texture under
-        a small far hull; docs/estimate.md)."""
+        a small far hull; docs/estimate.md).
+    box_offset_outlier_max_px: the robust-σ part of that spread is at most this: where most
+        edges are wrong (hulls 4–5 px tall beyond 5 km on thesis-sd, whose edges are the sea's
+        texture 1–3 px below them) their own scatter would otherwise widen the spread until it
+        passes them all (demo data, 5–10 km: median range error 27.8 → 14.3 % on thesis-sd,
+        16.0 → 13.5 % on fullhd; thesis-sd 3–5 km 8.7 → 7.6 %, 1–2 km 2.4 → 2.6 %)."""
 
     horizon_correction: bool = True
     tracking: bool = True
     sigma_u_px: float = 0.5
+    sigma_u_box_share: float = 0.025
     max_attitude_deg: float = 20.0
     max_horizon_rms_px: float = 2.0
     horizon_track_frames: int = 25
@@ -72,6 +84,7 @@ class RunnerSettings:
     box_offset_outlier: float = 3.0
     box_offset_outlier_min_px: float = 0.75
     box_offset_outlier_share: float = 0.1
+    box_offset_outlier_max_px: float = 1.5
 
 
 @dataclass
@@ -175,7 +188,8 @@ class Runner:
         like[like.sum(1) < st.box_offset_min] = True
         off = masked_median(np.broadcast_to(offs, like.shape), like)
         spread = np.maximum.reduce([
-            st.box_offset_outlier * 1.4826 * masked_median(np.abs(offs[None] - off[:, None]), like),
+            np.minimum(st.box_offset_outlier * 1.4826 * masked_median(np.abs(offs[None] - off[:, None]), like),
+                       st.box_offset_outlier_max_px),
             np.full(len(dets), st.box_offset_outlier_min_px), st.box_offset_outlier_share * h])
         out = []
         for i, wl in enumerate(wls):
@@ -306,8 +320,9 @@ class Runner:
             fit = np.array([getattr(wl, "fit_sigma_px", np.nan) for wl in wls], float)
             sv_frame = np.where(np.isfinite(fit), np.minimum(fit, sv), sv)
             sv_kept = np.sqrt(np.maximum(sv ** 2 - sv_frame ** 2, 0.0))
+            su_kept = self.settings.sigma_u_box_share * np.array([float(d.box[2]) - float(d.box[0]) for d in dets])
             rg = range_points(self.cam, u, v, sigma_u_px=self.settings.sigma_u_px, sigma_v_px=sv_frame,
-                              sigma_v_kept_px=sv_kept,
+                              sigma_u_kept_px=su_kept, sigma_v_kept_px=sv_kept,
                               pitch_rad=pitch, roll_rad=roll, attitude_cov=att_cov, covariance=self.cf.covariance)
             p_deg, r_deg = math.degrees(pitch), math.degrees(roll)
             p_sig = r_sig = None
