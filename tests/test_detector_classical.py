@@ -244,6 +244,34 @@ def test_horizon_rows_partly_missing():
     assert len(d) == 1 and box_iou(d[0].box, truth[0]) > 0.5
 
 
+def test_bottom_steps_cut_two_waterlines_not_a_slanted_hull():
+    """A far vessel behind a near one: its bottom outline steps, blurred over up to three columns
+    between level stretches (seen: 13, 12, 11, 9 on thesis-sd); a slanted hull's changes as much
+    everywhere and is not cut."""
+    from seaeye_calib.vision.detector_classical import _bottom_steps
+    blurred = np.array([13.0] * 8 + [12.0, 11.0] + [9.0] * 8)
+    assert _bottom_steps(blurred, 2.0) == [10]                 # after the steepest column (11 → 9)
+    assert _bottom_steps(np.array([5.0] * 6 + [9.0] * 6), 2.0) == [6]
+    assert _bottom_steps(np.round(0.7 * np.arange(20.0)), 2.0) == []
+    assert _bottom_steps(blurred, 4.5) == []                    # a 4-row step below the threshold
+    # level on one side only: a hull's bow rising to its stem is not two vessels
+    assert _bottom_steps(np.array([9.0, 10.0, 11.0, 12.0, 13.0, 12.0, 11.0, 9.0] + [9.0] * 6), 2.0) == []
+
+
+def test_parts_link_through_their_group_on_one_waterline():
+    """A faint hull beside its bridge and a small sunlit face: the face's bottom is not the
+    hull's, so the parts do not link pairwise, but the bridge and the face together lie beside
+    the hull on its waterline (thesis-sd seed 15, a tanker at 3.6 km: one box, not two)."""
+    from seaeye_calib.vision.detector_classical import _Blob, _merge
+    hull, face, bridge = _Blob(42, 45, 500, 509, [1]), _Blob(42, 43, 512, 513, [2], dark=False), _Blob(39, 44, 514, 517, [3])
+    out = _merge([hull, face, bridge], 2.0, 0.2)
+    assert [(b.d0, b.d1, b.u0, b.u1) for b in out] == [(39, 45, 500, 517)]
+    assert sorted(out[0].labels) == [1, 2, 3]
+    # two vessels side by side at different ranges (bottoms 3 rows apart) stay two
+    near, far = _Blob(40, 48, 500, 509, [1]), _Blob(41, 45, 512, 520, [2])
+    assert len(_merge([near, far], 2.0, 0.2)) == 2
+
+
 def test_match_truth_rules():
     tg = [dict(box=[100, 50, 140, 60], u=120, v=60, visible=True, range_m=2000.0, transmittance=0.9),
           dict(box=[300, 50, 301.5, 51], u=300.7, v=51, visible=True, range_m=4000.0, transmittance=0.9),
@@ -263,10 +291,6 @@ _NEAR_FERRY = pytest.mark.xfail(strict=False, reason=(
     "comes out in fragments (false detections) and hides a fishing boat in front of it"))
 
 
-_FAR_CARGO_NEAR_PLEASURE = pytest.mark.xfail(strict=False, reason=(
-    "known limits (docs/detector.md): a cargo ship at 2.7-2.9 km right beside a darker nearer vessel "
-    "is merged with it or cut short, and a pleasure boat at 365-450 m (Weber contrast 0.08, peak 15-20 sigma) "
-    "falls to the near-range contrast test"))
 _GLITTER_TUG = pytest.mark.xfail(strict=False, reason=(
     "known limits (docs/detector.md): a dark tug at 340-390 m in sun glitter stays below the "
     "roughness-scaled seed threshold, and a cargo ship at 4 km merges with a nearer vessel"))
@@ -277,7 +301,7 @@ _GLITTER_TUG = pytest.mark.xfail(strict=False, reason=(
     ("thesis-sd", 40, 11, None), ("thesis-sd", 30, 21, None), ("fullhd", 20, 12, None),
     pytest.param("fullhd", 12, 3, None, marks=_NEAR_FERRY),
     # seeds the detector was not tuned on, 14 targets
-    ("thesis-sd", 24, 12, 14), pytest.param("thesis-sd", 24, 13, 14, marks=_FAR_CARGO_NEAR_PLEASURE),
+    ("thesis-sd", 24, 12, 14), ("thesis-sd", 24, 13, 14),
     pytest.param("fullhd", 16, 11, 14, marks=_GLITTER_TUG), ("fullhd", 16, 13, 14)])
 def test_acceptance_recall_and_false_detections(sim_base, preset, frames, seed, targets):
     ds = cached_dataset(sim_base, preset, frames, seed, **({} if targets is None else {"targets": targets}))

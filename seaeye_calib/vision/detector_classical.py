@@ -31,9 +31,12 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    that overlap or touch corner to corner, parts stacked vertically (columns overlapping by half
    the narrower, gap ≤ max(1, 0.35·taller)), side by side (rows overlapping by half, gap ≤
    ``merge_gap_px``, bottoms within ``side_bottom`` of the taller: one waterline), and a part
-   standing on a group's top within its columns (a superstructure over a low-contrast hull). A
-   group whose bottom outline jumps by more than ``split_step`` of its height is cut there (a far
-   vessel behind a near one: different waterline rows).
+   standing on a group's top within its columns (a superstructure over a low-contrast hull); then
+   groups side by side on one waterline, by the groups' boxes (a faint hull beside its bridge and a
+   sunlit face, which link only as a group). A group whose bottom outline steps by more than
+   ``split_step`` of its height (at least 2 rows; from one column to the next, or over up to 3
+   columns between level stretches) is cut there (a far vessel behind a near one: different
+   waterline rows).
 7. **Plausibility** of each group: the bottom below the horizon (or ≤ ``hull_down_px`` above: a
    hull-down ship is cut by it); ``min_aspect`` ≤ width/height ≤ ``max_aspect``; in metres from
    ``FrameScene.px_per_m`` at the bottom centre: height in [``min_height_m``, ``max_height_m``],
@@ -104,7 +107,7 @@ class ClassicalSettings:
     # grouping
     merge_gap_px: float = 2.0  # side-by-side parts merge across at most this gap …
     side_bottom: float = 0.2  # … when their bottoms differ by at most this share of the taller part
-    split_step: float = 0.25  # cut a group where its bottom outline jumps by this share of its height
+    split_step: float = 0.15  # cut a group where its bottom outline steps by this share of its height (≥ 2 rows)
     # plausibility (full-res px and metres)
     hull_down_px: float = 2.0  # the bottom may lie this far above the horizon
     min_aspect: float = 0.25  # width ≥ min_aspect · height
@@ -584,12 +587,35 @@ def _interp_masked(M: np.ndarray, masked: np.ndarray) -> np.ndarray:
     return out
 
 
+def _bottom_steps(bottom: np.ndarray, thr: float, span: int = 3, flat: int = 4) -> list[int]:
+    """Columns where a bottom outline (rows per column) steps by more than ``thr`` rows: between
+    neighbouring columns, or over up to ``span`` columns when the outline is level (±1 row) for
+    ``flat`` columns on both sides — the waterlines of two vessels, blurred over a few columns,
+    not a slanted hull, whose outline changes as much everywhere. Each step is cut after its
+    steepest column."""
+    n = bottom.size
+    cuts = set(int(c) + 1 for c in np.flatnonzero(np.abs(np.diff(bottom)) > thr))
+    for k in range(2, span + 1):
+        for c in np.flatnonzero(np.abs(bottom[k:] - bottom[:-k]) > thr):
+            lo, hi = c - flat, c + k + flat
+            if lo < 0 or hi >= n:
+                continue
+            if np.ptp(bottom[lo:c + 1]) <= 1 and np.ptp(bottom[c + k:hi + 1]) <= 1:
+                cuts.add(int(c + np.argmax(np.abs(np.diff(bottom[c:c + k + 1])))) + 1)
+    # one cut per step (the spans above find a step several times)
+    out = []
+    for c in sorted(cuts):
+        if not out or c - out[-1] > span:
+            out.append(c)
+    return out
+
+
 def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_part: float = 0.25):
     """Split merged blobs where their bottom outline jumps: two vessels overlapping in the image
     (a far one behind a near one) have waterlines on different rows, while one hull's bottom edge
-    is continuous. A jump of more than max(2, ``step`` × blob height) rows between neighbouring
-    columns, with at least max(4, ``min_part`` × width) columns on either side, cuts a blob at least
-    12 columns wide there
+    is continuous. A jump of more than max(2, ``step`` × blob height) rows (``_bottom_steps``: from
+    one column to the next, or over up to 3 columns between level stretches), with at least
+    max(4, ``min_part`` × width) columns on either side, cuts a blob at least 12 columns wide there
     (narrower pieces are more often a superstructure standing on a low-contrast hull)."""
     out = []
     for gi, b in enumerate(blobs, start=1):
@@ -602,7 +628,7 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
         cols = np.flatnonzero(has)
         bottom = np.interp(np.arange(sub.shape[1]), cols, bottom[cols])
         thr = max(2.0, step * sub.shape[0])
-        cuts = [int(c) + 1 for c in np.flatnonzero(np.abs(np.diff(bottom)) > thr)]
+        cuts = _bottom_steps(bottom, thr)
         edges = [0]
         wmin = max(4, int(np.ceil(min_part * sub.shape[1])))
         for c in cuts:
@@ -652,10 +678,7 @@ def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf) -> list[
         crossing = (ov_u > 0) & (ov_d > 0)
         stacked = (ov_u >= 0.5 * np.minimum(ww[:, None], ww[None])) & (
             -ov_d <= np.maximum(1.0, 0.35 * np.maximum(hh[:, None], hh[None])))
-        # side by side only on one waterline (the bottoms within a fifth of the taller part): two
-        # vessels next to each other in the image are at different ranges
-        side = (ov_d >= 0.5 * np.minimum(hh[:, None], hh[None])) & (-ov_u <= gap) & (
-            np.abs(d1[:, None] - d1[None]) <= np.maximum(1.0, side_bottom * np.maximum(hh[:, None], hh[None])))
+        side = _side_by_side(blobs, gap, side_bottom)
         touching = (-ov_u <= 1) & (-ov_d <= 1)  # corner to corner
         link = np.triu(crossing | stacked | side | touching, 1)
         for i, j in zip(*np.nonzero(link)):
@@ -681,9 +704,42 @@ def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf) -> list[
                     changed = True
         if not changed:
             break
+    out = _grouped(blobs, [find(i) for i in range(n)])
+    # third pass: groups side by side on one waterline, by the groups' boxes — a hull whose parts
+    # link only through a group (a faint far hull beside its own bridge and a sunlit face: the
+    # face's bottom is not the hull's, the bridge's and the face's together is)
+    for _ in range(3):
+        if len(out) < 2:
+            break
+        link = np.triu(_side_by_side(out, gap, side_bottom), 1)
+        if not link.any():
+            break
+        parent = list(range(len(out)))
+        for i, j in zip(*np.nonzero(link)):
+            ri, rj = find(int(i)), find(int(j))
+            if ri != rj:
+                parent[rj] = ri
+        out = _grouped(out, [find(i) for i in range(len(out))])
+    return out
+
+
+def _side_by_side(blobs: list[_Blob], gap: float, side_bottom: float) -> np.ndarray:
+    """(n, n) which boxes lie side by side on one waterline: rows overlapping by half the lower,
+    at most ``gap`` columns apart, bottoms within max(1, ``side_bottom`` × the taller) rows (two
+    vessels next to each other in the image are at different ranges)."""
+    d0 = np.array([b.d0 for b in blobs]); d1 = np.array([b.d1 for b in blobs])
+    u0 = np.array([b.u0 for b in blobs]); u1 = np.array([b.u1 for b in blobs])
+    hh = d1 - d0 + 1
+    ov_u = np.minimum(u1[:, None], u1[None]) - np.maximum(u0[:, None], u0[None]) + 1
+    ov_d = np.minimum(d1[:, None], d1[None]) - np.maximum(d0[:, None], d0[None]) + 1
+    return (ov_d >= 0.5 * np.minimum(hh[:, None], hh[None])) & (-ov_u <= gap) & (
+        np.abs(d1[:, None] - d1[None]) <= np.maximum(1.0, side_bottom * np.maximum(hh[:, None], hh[None])))
+
+
+def _grouped(blobs: list[_Blob], root: list[int]) -> list[_Blob]:
+    """One blob per root (its parts' bounding box and labels), in order of first appearance."""
     groups: dict[int, _Blob] = {}
-    for i, b in enumerate(blobs):
-        r = find(i)
+    for b, r in zip(blobs, root):
         g = groups.get(r)
         if g is None:
             groups[r] = _Blob(b.d0, b.d1, b.u0, b.u1, list(b.labels), b.dark)
