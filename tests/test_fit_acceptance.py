@@ -47,10 +47,14 @@ def test_accuracy_over_seeds(preset):
 
 
 def test_coverage_of_95_percent_intervals():
-    """Over 20 seeds each parameter's 95% interval covers the truth in 90–99% of runs (binomial slack)."""
+    """Over 60 seeds each parameter's 95% interval covers the truth in 90–99% of runs (issue 7).
+
+    60, not 20: at 20 runs one miss more or less moves a coverage by 5 points, and an honest σ
+    gives 17 of 20 (85 %) or fewer in 7.5 % of parameters (seen: f at 85 % over seeds 500–519,
+    91.7 % over 500–559; every parameter's rms z there 0.82–1.05)."""
     truth = thesis_truth()
     hits = np.zeros(len(NAMES))
-    n = 20
+    n = 60
     for seed in range(n):
         sc = make_scene(truth, frames=40, ais_points=120, seed=500 + seed, horizon_columns=16)
         r = fit_camera(sc.init, sc.obs, NAMES, settings=SET)
@@ -58,4 +62,4 @@ def test_coverage_of_95_percent_intervals():
         hits += np.abs(z) < 1.96
     cover = hits / n
     print("coverage of 95% intervals:", dict(zip(NAMES, cover)))
-    assert np.all(cover >= 0.85) and np.mean(cover) >= 0.9
+    assert np.all(cover >= 0.9) and np.all(cover <= 0.99), dict(zip(NAMES, cover))
