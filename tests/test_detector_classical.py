@@ -251,6 +251,8 @@ def test_bottom_steps_cut_two_waterlines_not_a_slanted_hull():
     from seaeye_calib.vision.detector_classical import _bottom_steps
     blurred = np.array([13.0] * 8 + [12.0, 11.0] + [9.0] * 8)
     assert _bottom_steps(blurred, 2.0) == [10]                 # after the steepest column (11 → 9)
+    # two neighbouring jumps above the threshold are one step, cut at the steeper
+    assert _bottom_steps(np.array([13.0] * 8 + [10.0] + [6.0] * 8), 2.0) == [9]
     assert _bottom_steps(np.array([5.0] * 6 + [9.0] * 6), 2.0) == [6]
     assert _bottom_steps(np.round(0.7 * np.arange(20.0)), 2.0) == []
     assert _bottom_steps(blurred, 4.5) == []                    # a 4-row step below the threshold
@@ -262,14 +264,15 @@ def test_parts_link_through_their_group_on_one_waterline():
     """A faint hull beside its bridge and a small sunlit face: the face's bottom is not the
     hull's, so the parts do not link pairwise, but the bridge and the face together lie beside
     the hull on its waterline (thesis-sd seed 15, a tanker at 3.6 km: one box, not two)."""
-    from seaeye_calib.vision.detector_classical import _Blob, _merge
+    from seaeye_calib.vision.detector_classical import ClassicalSettings, _Blob, _merge
+    st = ClassicalSettings()
     hull, face, bridge = _Blob(42, 45, 500, 509, [1]), _Blob(42, 43, 512, 513, [2], dark=False), _Blob(39, 44, 514, 517, [3])
-    out = _merge([hull, face, bridge], 2.0, 0.2)
+    out = _merge([hull, face, bridge], st.merge_gap_px, st.side_bottom)
     assert [(b.d0, b.d1, b.u0, b.u1) for b in out] == [(39, 45, 500, 517)]
-    assert sorted(out[0].labels) == [1, 2, 3]
+    assert sorted(out[0].labels) == [1, 2, 3] and out[0].dark
     # two vessels side by side at different ranges (bottoms 3 rows apart) stay two
     near, far = _Blob(40, 48, 500, 509, [1]), _Blob(41, 45, 512, 520, [2])
-    assert len(_merge([near, far], 2.0, 0.2)) == 2
+    assert len(_merge([near, far], st.merge_gap_px, st.side_bottom)) == 2
 
 
 def test_match_truth_rules():

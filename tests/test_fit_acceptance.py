@@ -47,11 +47,13 @@ def test_accuracy_over_seeds(preset):
 
 
 def test_coverage_of_95_percent_intervals():
-    """Over 60 seeds each parameter's 95% interval covers the truth in 90–99% of runs (issue 7).
+    """The 95 % intervals cover the truth in 90–99 % of 60 seeds × 9 parameters pooled (issue 7),
+    and each parameter's in at least 52 of its 60 (an honest σ falls below that 1 % of the time).
 
-    60, not 20: at 20 runs one miss more or less moves a coverage by 5 points, and an honest σ
-    gives 17 of 20 (85 %) or fewer in 7.5 % of parameters (seen: f at 85 % over seeds 500–519,
-    91.7 % over 500–559; every parameter's rms z there 0.82–1.05)."""
+    Per parameter 60 runs cannot hold 90–99 % tightly: an honest σ covers all 60 (> 99 %) 4.6 %
+    of the time and 53 or fewer 3 %. So the band is tested pooled, each parameter against its
+    binomial bound (at 20 seeds f covered 17, 85 %: seeds 500–519; 55 of 60 over 500–559, every
+    parameter's rms z 0.82–1.05)."""
     truth = thesis_truth()
     hits = np.zeros(len(NAMES))
     n = 60
@@ -62,4 +64,7 @@ def test_coverage_of_95_percent_intervals():
         hits += np.abs(z) < 1.96
     cover = hits / n
     print("coverage of 95% intervals:", dict(zip(NAMES, cover)))
-    assert np.all(cover >= 0.9) and np.all(cover <= 0.99), dict(zip(NAMES, cover))
+    pooled = hits.sum() / (n * len(NAMES))
+    print(f"pooled coverage {pooled:.3f}")
+    assert 0.90 <= pooled <= 0.99, pooled
+    assert np.all(hits >= 52), dict(zip(NAMES, hits))

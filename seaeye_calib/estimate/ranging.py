@@ -8,11 +8,12 @@ For a waterline pixel (u, v) seen in a frame at ship attitude (θ, φ):
 * σ² = g_pᵀ Σ_p g_p + g_xᵀ Σ_x g_x, where g_p are the derivatives by the calibrated parameters
   (Σ_p the camera file's covariance, file units) and g_x those by x = (u, v, θ, φ) with
   Σ_x = diag(σ_u², σ_v²) ⊕ Σ_attitude (the waterline's pixel σ and this frame's attitude σ from its
-  horizon). The two sources are independent: the calibration is fixed before the run. σ_v may
-  have a share that a vessel keeps from frame to frame (``sigma_v_kept_px``: the waterline
-  model's, e.g. a small hull's edge taken on the sea below it). σ is returned in two parts too:
-  per frame (``range_sigma_frame_m``) and kept (``range_sigma_kept_m``: the calibration's and
-  that waterline share) — tracking averages the first down over frames, not the second.
+  horizon). The two sources are independent: the calibration is fixed before the run. σ_u and σ_v
+  may have a share that a vessel keeps from frame to frame (``sigma_u_kept_px``: the box centre's
+  offset from the hull centre; ``sigma_v_kept_px``: the waterline model's, e.g. a small hull's
+  edge taken on the sea below it). σ is returned in two parts too: per frame
+  (``range_sigma_frame_m``) and kept (``range_sigma_kept_m``: the calibration's and those pixel
+  shares) — tracking averages the first down over frames, not the second.
 
 All derivatives are forward-mode (few inputs, many points). Batches are padded to power-of-two
 lengths so a run compiles a handful of shapes.
@@ -46,7 +47,7 @@ class Ranged:
     range_sigma_frame_m: np.ndarray     # σ's two parts: per frame (waterline fit, attitude) …
     bearing_sigma_frame_deg: np.ndarray
     range_sigma_kept_m: np.ndarray      # … and what every frame of a vessel shares (calibration,
-    bearing_sigma_kept_deg: np.ndarray  #     the waterline's kept share)
+    bearing_sigma_kept_deg: np.ndarray  #     the kept shares of σ_u and σ_v)
 
 
 def _s_b(cam, u, v, pitch, roll):

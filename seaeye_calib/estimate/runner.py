@@ -69,8 +69,8 @@ class RunnerSettings:
     box_offset_outlier_max_px: the robust-σ part of that spread is at most this: where most
         edges are wrong (hulls 4–5 px tall beyond 5 km on thesis-sd, whose edges are the sea's
         texture 1–3 px below them) their own scatter would otherwise widen the spread until it
-        passes them all (demo data, 5–10 km: median range error 27.8 → 14.3 % on thesis-sd,
-        16.0 → 13.5 % on fullhd; thesis-sd 3–5 km 8.7 → 7.6 %, 1–2 km 2.4 → 2.6 %)."""
+        passes them all (docs/estimate.md, step 4: demo data, 5–10 km median range error
+        27.8 → 14.5 % on thesis-sd, 16.0 → 13.1 % on fullhd)."""
 
     horizon_correction: bool = True
     tracking: bool = True
@@ -198,6 +198,10 @@ class Runner:
                 wl = dataclasses.replace(wl, v=y1[i] - o, method="box-offset",
                                          reason=f"{wl.reason}; box bottom − {o:.2f} px (median edge offset)")
             elif edge[i] and abs(y1[i] - float(wl.v) - o) > spread[i]:
+                # (fit_sigma_px stays the rejected fit's: the rest of sigma_px, most of it, is then
+                # ranged as the vessel's kept share. Made all per-frame, as a fallback's is, the
+                # tracks averaged these down: thesis-sd demo tracked 3–5 km 7.4 → 10.7 %, 10+ km
+                # 43 → 49 %)
                 wl = dataclasses.replace(
                     wl, v=y1[i] - o, method="box-offset", found=False, sigma_px=float(max(1.0, 0.15 * h[i])),
                     reason=(f"edge {y1[i] - float(wl.v):.2f} px above the box bottom, this detector's are "

@@ -15,9 +15,9 @@ Model. Per track two independent constant-velocity Kalman filters:
   ship's turns and yaw move every relative bearing).
 
 The measurement σ is the detection's per-frame part — the waterline fit and this frame's attitude
-(``range_points``' ``range_sigma_frame_m``): the kept part — the calibration's, and the waterline
+(``range_points``' ``range_sigma_frame_m``): the kept part — the calibration's, the waterline
 model's share that a vessel keeps frame after frame (a far hull's edge taken on the same wave
-pattern) — is the same in every frame, filtering does not shrink it, and it is added back to
+pattern) and the box centre's offset from the hull centre (bearing) — is the same in every frame, filtering does not shrink it, and it is added back to
 the track's σ (``range_sigma_kept_m``).
 
 Association. Every track is predicted to the frame's time; a detection and a track may pair when

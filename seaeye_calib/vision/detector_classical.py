@@ -34,9 +34,10 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    standing on a group's top within its columns (a superstructure over a low-contrast hull); then
    groups side by side on one waterline, by the groups' boxes (a faint hull beside its bridge and a
    sunlit face, which link only as a group). A group whose bottom outline steps by more than
-   ``split_step`` of its height (at least 2 rows; from one column to the next, or over up to 3
-   columns between level stretches) is cut there (a far vessel behind a near one: different
-   waterline rows).
+   ``split_step`` of its height and more than 2 rows (from one column to the next, or over up to
+   3 columns between level stretches) is cut there (a far vessel behind a near one: different
+   waterline rows); ``split_step`` is not below ``side_bottom``, so that a cut does not undo a
+   side-by-side link.
 7. **Plausibility** of each group: the bottom below the horizon (or ≤ ``hull_down_px`` above: a
    hull-down ship is cut by it); ``min_aspect`` ≤ width/height ≤ ``max_aspect``; in metres from
    ``FrameScene.px_per_m`` at the bottom centre: height in [``min_height_m``, ``max_height_m``],
@@ -106,8 +107,8 @@ class ClassicalSettings:
     min_sharpness: float = 0.3  # median |∇I| / |r| on the outline, per px
     # grouping
     merge_gap_px: float = 2.0  # side-by-side parts merge across at most this gap …
-    side_bottom: float = 0.2  # … when their bottoms differ by at most this share of the taller part
-    split_step: float = 0.15  # cut a group where its bottom outline steps by this share of its height (≥ 2 rows)
+    side_bottom: float = 0.15  # … when their bottoms differ by at most this share of the taller part
+    split_step: float = 0.15  # cut a group where its bottom outline steps by more than this share of its height (and 2 rows)
     # plausibility (full-res px and metres)
     hull_down_px: float = 2.0  # the bottom may lie this far above the horizon
     min_aspect: float = 0.25  # width ≥ min_aspect · height
@@ -589,25 +590,30 @@ def _interp_masked(M: np.ndarray, masked: np.ndarray) -> np.ndarray:
 
 def _bottom_steps(bottom: np.ndarray, thr: float, span: int = 3, flat: int = 4) -> list[int]:
     """Columns where a bottom outline (rows per column) steps by more than ``thr`` rows: between
-    neighbouring columns, or over up to ``span`` columns when the outline is level (±1 row) for
-    ``flat`` columns on both sides — the waterlines of two vessels, blurred over a few columns,
-    not a slanted hull, whose outline changes as much everywhere. Each step is cut after its
-    steepest column."""
+    neighbouring columns, or over up to ``span`` columns when the outline lies within one row for
+    ``flat`` columns before the step and after it (``flat`` + 1 columns each, the step's ends
+    included) — the waterlines of two vessels, blurred over a few columns, not a slanted hull,
+    whose outline changes as much everywhere. A cut lies after the steepest column of its step
+    (one cut per step: the spans find a step several times, and neighbouring columns' jumps are
+    one step)."""
     n = bottom.size
-    cuts = set(int(c) + 1 for c in np.flatnonzero(np.abs(np.diff(bottom)) > thr))
+    jump = np.abs(np.diff(bottom))  # jump[c]: between columns c and c + 1, a cut at c + 1
+    found = set(int(c) for c in np.flatnonzero(jump > thr))
     for k in range(2, span + 1):
         for c in np.flatnonzero(np.abs(bottom[k:] - bottom[:-k]) > thr):
             lo, hi = c - flat, c + k + flat
             if lo < 0 or hi >= n:
                 continue
             if np.ptp(bottom[lo:c + 1]) <= 1 and np.ptp(bottom[c + k:hi + 1]) <= 1:
-                cuts.add(int(c + np.argmax(np.abs(np.diff(bottom[c:c + k + 1])))) + 1)
-    # one cut per step (the spans above find a step several times)
-    out = []
-    for c in sorted(cuts):
-        if not out or c - out[-1] > span:
+                found.add(int(c + np.argmax(jump[c:c + k])))
+    out: list[int] = []
+    for c in sorted(found):
+        if out and c - out[-1] <= span:
+            if jump[c] > jump[out[-1]]:
+                out[-1] = c
+        else:
             out.append(c)
-    return out
+    return [c + 1 for c in out]
 
 
 def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_part: float = 0.25):
@@ -655,11 +661,13 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
 
 
 def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf) -> list[_Blob]:
-    """Single-linkage merge of blob parts, pair by pair on the parts' own boxes (so that a merged
-    box does not swallow a vessel behind it): boxes that overlap, parts stacked vertically
+    """Single-linkage merge of blob parts. First pair by pair on the parts' own boxes (so that a
+    merged box does not swallow a vessel behind it): boxes that overlap, parts stacked vertically
     (superstructure on hull: columns overlapping by half the narrower, vertical gap ≤
-    max(1, 0.35·taller)), side by side (rows overlapping by half the lower, gap ≤ ``gap``), or
-    touching corner to corner."""
+    max(1, 0.35·taller)), side by side (``_side_by_side``), or touching corner to corner. Then a
+    group standing on another's top within its columns joins it (a superstructure over a hull
+    too faint to show). Last, groups side by side on one waterline by the groups' boxes (only
+    that rule: its equal bottoms keep a vessel behind out)."""
     n = len(blobs)
     parent = list(range(n))
 
