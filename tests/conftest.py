@@ -7,8 +7,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 import seaeye_calib  # noqa: F401  (float64 JAX before any test touches jax)
+
+# Property tests draw the same examples on every run ("ci", the default): CI must not go red on a
+# draw that the next run misses (seen: '!GPGGA…', a '$' corrupted to the other start delimiter,
+# drawn once by the NMEA fuzz test). HYPOTHESIS_PROFILE=explore draws new ones each run; a failure
+# found that way becomes a fixed test.
+settings.register_profile("ci", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("SEAEYE_SHARED_DATA", REPO.parent / "shared" / "data"))

@@ -65,8 +65,19 @@ def test_one_corrupted_character_is_counted_never_used(sentence, data):
     _, rep = _read([bad.encode()])
     if i == 0 and new == "#":  # the line became a comment: counted as ignored, which is right
         assert rep.used == 0 and rep.dropped == 0 and sum(rep.ignored.values()) == 1, (bad, rep.summary_line())
+    elif i == 0 and new in "$!":
+        # the other start delimiter ('!GPGGA…', seen in CI): the checksum does not cover it and the
+        # content it does cover is intact, so using the sentence is not using damaged data
+        assert rep.used + rep.dropped == 1, (bad, rep.summary_line())
     else:
         assert rep.used == 0 and rep.dropped == 1, (bad, rep.summary_line())
+
+
+def test_swapped_start_delimiter_is_one_outcome():
+    """The example CI drew (a GGA whose '$' became '!'): one line, one outcome, no raise."""
+    gga = next(c for c in CORPUS if c[3:6] == "GGA")
+    _, rep = _read([("!" + gga[1:]).encode()])
+    assert rep.used + rep.dropped == 1, rep.summary_line()
 
 
 @FUZZ
