@@ -213,10 +213,10 @@ def test_runner_reproduces_truth(sim_sd):
     assert len({i for ids in tracks.values() for i in ids}) == len(tracks)
 
 
-def test_runner_bearing_sigma_keeps_a_share_of_the_box_width(thesis_camera):
-    """Two detections at one waterline pixel, boxes 10 and 60 px wide: the wide one's bearing σ is
-    larger by the kept σ_u = share × width (the box centre is not the hull centre), in the
-    record's σ and not in the per-frame part the tracks average; with share 0 they are equal."""
+def test_runner_ranges_the_waterlines_kept_shares_as_kept(thesis_camera):
+    """The waterline's ``u_sigma_px`` (box centre ≠ hull centre) and ``kept_sigma_px`` go into the
+    record's σ as the vessel's kept share, not into the per-frame part the tracks average: the
+    record's σ equals range_points' with them as kept σ, and the track's first σ is the same."""
     from seaeye_calib.camera_file import CameraFile
     from seaeye_calib.estimate.runner import Runner, RunnerSettings
     from seaeye_calib.vision.waterline import Waterline
@@ -227,23 +227,21 @@ def test_runner_bearing_sigma_keeps_a_share_of_the_box_width(thesis_camera):
         def detect(self, image, scene):
             return [Detection((347.0, 380.0, 357.0, 400.0), 1.0), Detection((322.0, 380.0, 382.0, 400.0), 1.0)]
 
-    wl = lambda *a, **k: Waterline(u=352.0, v=400.0, sigma_px=0.2, found=True, method="edge", fit_sigma_px=0.2)
+    wls = iter([Waterline(u=352.0, v=400.0, sigma_px=0.5, found=True, method="edge", fit_sigma_px=0.3, u_sigma_px=0.25),
+                Waterline(u=352.0, v=400.0, sigma_px=0.5, found=True, method="edge", fit_sigma_px=0.3, u_sigma_px=1.5)])
     no_horizon = lambda *a, **k: SimpleNamespace(found=False, points=np.zeros((0, 2)), sigma_px=np.zeros(0),
                                                  reason="none", curve=None)
-    img = np.zeros((576, 704), np.uint8)
-    sig = {}
-    for share in (0.0, 0.025):
-        r = Runner(CameraFile(thesis_camera), TwoBoxes(), RunnerSettings(sigma_u_box_share=share, tracking=False,
-                                                                       box_offset_window=0),
-                   refine_waterline=wl, detect_horizon=no_horizon)
-        sig[share] = [rec["bearing_sigma_deg"] for rec in r.process(img).records]
-    assert sig[0.0][0] == pytest.approx(sig[0.0][1], rel=1e-9)
-    du = camgeom.uv_to_range_bearing(thesis_camera, np.array([352.0, 353.0]), np.array([400.0, 400.0]))[1]
-    deg_per_px = float(np.degrees(du[1] - du[0]))
-    for k, width in enumerate((10.0, 60.0)):
-        expected = math.hypot(sig[0.0][k], 0.025 * width * deg_per_px)
-        assert sig[0.025][k] == pytest.approx(expected, rel=0.02)
-    assert sig[0.025][1] > 2.0 * sig[0.025][0]
+    r = Runner(CameraFile(thesis_camera), TwoBoxes(), RunnerSettings(box_offset_window=0),
+               refine_waterline=lambda *a, **k: next(wls), detect_horizon=no_horizon)
+    recs = r.process(np.zeros((576, 704), np.uint8)).records
+    want = range_points(thesis_camera, [352.0, 352.0], [400.0, 400.0], sigma_u_px=0.5, sigma_v_px=0.3,
+                        sigma_u_kept_px=[0.25, 1.5], sigma_v_kept_px=0.4)   # (no horizon: level attitude)
+    frame_only = range_points(thesis_camera, [352.0, 352.0], [400.0, 400.0], sigma_u_px=0.5, sigma_v_px=0.3)
+    for k, rec in enumerate(recs):
+        assert rec["bearing_sigma_deg"] == pytest.approx(want.bearing_sigma_deg[k], rel=1e-9)
+        assert rec["range_sigma_m"] == pytest.approx(want.range_sigma_m[k], rel=1e-9)
+        assert rec["track_bearing_sigma_deg"] == pytest.approx(want.bearing_sigma_deg[k], rel=1e-9)
+    assert want.bearing_sigma_deg[1] > 2.0 * frame_only.bearing_sigma_deg[1]
 
 
 def test_runner_falls_back_to_last_attitude(sim_sd, thesis_camera):

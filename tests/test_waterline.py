@@ -94,10 +94,20 @@ def test_sigma_adds_what_the_fit_cannot_see():
     assert wl.found and 0 < wl.fit_sigma_px < 0.1
     h = box[3] - box[1]
     assert h >= st.small_hull_px[1]        # no small-hull term for this box
-    want = math.sqrt(wl.fit_sigma_px ** 2 + st.model_sigma_px ** 2 + (0.06 * st.centre_sigma_px) ** 2)
+    centre = st.centre_share * (box[2] - box[0])
+    assert wl.u_sigma_px == pytest.approx(centre, rel=1e-12) and centre > 0.5
+    want = math.sqrt(wl.fit_sigma_px ** 2 + st.model_sigma_px ** 2 + (0.06 * centre) ** 2)
     assert abs(wl.sigma_px - want) < 0.03 * want, (wl, want)   # (the guide's slope ≈ 0.06)
-    bare = refine_waterline(img, box, settings=WaterlineSettings(model_sigma_px=0.0, centre_sigma_px=0.0))
+    # the two shares: the fit's own per frame, the rest kept by the vessel
+    assert wl.frame_sigma_px == wl.fit_sigma_px
+    assert math.hypot(wl.frame_sigma_px, wl.kept_sigma_px) == pytest.approx(wl.sigma_px, rel=1e-12)
+    bare = refine_waterline(img, box, settings=WaterlineSettings(model_sigma_px=0.0, centre_share=0.0))
     assert abs(bare.sigma_px - bare.fit_sigma_px) < 1e-9 and abs(bare.v - wl.v) < 1e-9
+    assert bare.kept_sigma_px == 0.0 and bare.u_sigma_px == 0.0
+    # a fallback: its whole σ per frame, the centre's σ from its box too
+    fb = refine_waterline(img, (0.0, 10.0, 30.0, 14.0), horizon_v=np.full(img.shape[1], 13.8), settings=st)
+    assert fb.method == "box-bottom" and fb.frame_sigma_px == fb.sigma_px and fb.kept_sigma_px == 0.0
+    assert fb.u_sigma_px == pytest.approx(st.centre_share * 30.0)
     # a box of 4.5 px or less gets all of small_hull_sigma_px, one of 6.25 px half of it
     img, box, _ = _hull_frame(70.3, x0=95.0, x1=101.0, hull_h=2.5, seed=3)
     for top, share in ((66.3, 1.0), (64.55, 0.5)):

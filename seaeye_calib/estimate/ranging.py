@@ -104,8 +104,9 @@ def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, sigma_u_k
         cam: calibrated camera; (u, v): (N,) waterline pixels; sigma_u_px, sigma_v_px: their 1-σ,
         scalars or (N,); sigma_u_kept_px, sigma_v_kept_px: further 1-σ of u and v that the vessel
         keeps from frame to frame (in σ and in its kept part); pitch_rad, roll_rad: the frame's
-        ship attitude; attitude_cov: its 2×2 covariance (rad², pitch then roll) or None; covariance: the camera file's parameter
-        covariance {"parameters", "matrix"} or None (then calibration σ is left out).
+        ship attitude; attitude_cov: its 2×2 covariance (rad², pitch then roll) or None;
+        covariance: the camera file's parameter covariance {"parameters", "matrix"} or None (then
+        calibration σ is left out).
     RETURNED VALUE
         ``Ranged``. NaN range (and interval, σ) for pixels at or above the horizon; the bearing is
         defined wherever the lens is.
@@ -128,8 +129,7 @@ def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, sigma_u_k
     att = _NO_ATT if attitude_cov is None else np.asarray(attitude_cov, float)
     out = _range_points(cam, pad(u, 0.0), pad(v, cam.imagersize[1] - 1.0), pad(sigma_u_px, 0.0),
                         pad(sigma_v_px, 0.0), pad(sigma_u_kept_px, 0.0), pad(sigma_v_kept_px, 0.0),
-                        np.float64(pitch_rad), np.float64(roll_rad),
-                        att, names, p_cov)
+                        np.float64(pitch_rad), np.float64(roll_rad), att, names, p_cov)
     return Ranged(*np.asarray(out)[:, :n])
 
 

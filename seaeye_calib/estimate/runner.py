@@ -39,13 +39,8 @@ class RunnerSettings:
     """horizon_correction: fit each frame's pitch/roll to its horizon (else the nominal mount).
     tracking: follow the vessels from frame to frame (estimate/tracking.py): each ranged record
         gets its track's number and filtered range and bearing (``track*`` keys).
-    sigma_u_px: 1-σ of the waterline column per frame (the box's quantisation).
-    sigma_u_box_share: and the 1-σ the vessel keeps, as a share of its box's width: the box
-        centre is not the hull centre's line of sight (a hull's outline, superstructures, its
-        aspect). Measured on the demo data: median |u_box − u_true| / box width 0.03–0.04 below
-        1 km, 0.01–0.045 beyond (thesis-sd below 500 m: 1.7 px, bearing MAE 0.35°; with σ_u =
-        0.5 px alone the bearing σ was 0.09° there, median |error| / σ 2.4, and with this share
-        1.1; 0.5–0.8 in the farther bands).
+    sigma_u_px: 1-σ of the waterline column per frame (the box's quantisation); the share the
+        vessel keeps is the waterline's ``u_sigma_px`` (the box centre is not the hull centre).
     max_attitude_deg: a fitted |pitch| or |roll| beyond this is treated as a wrong horizon.
     max_horizon_rms_px: a horizon fitting the camera's dip cone worse than this is not used.
     horizon_track_frames: with the built-in horizon detector, a frame after a good horizon is first
@@ -75,7 +70,6 @@ class RunnerSettings:
     horizon_correction: bool = True
     tracking: bool = True
     sigma_u_px: float = 0.5
-    sigma_u_box_share: float = 0.025
     max_attitude_deg: float = 20.0
     max_horizon_rms_px: float = 2.0
     horizon_track_frames: int = 25
@@ -318,13 +312,12 @@ class Runner:
         if dets:
             u = np.array([wl.u for wl in wls], float)
             v = np.array([wl.v for wl in wls], float)
-            sv = np.array([wl.sigma_px for wl in wls], float)
-            # the waterline σ's share a vessel keeps frame after frame (its model part, beside the
-            # edge fit's own σ): ranged into the kept part of σ, which tracks do not average down
-            fit = np.array([getattr(wl, "fit_sigma_px", np.nan) for wl in wls], float)
-            sv_frame = np.where(np.isfinite(fit), np.minimum(fit, sv), sv)
-            sv_kept = np.sqrt(np.maximum(sv ** 2 - sv_frame ** 2, 0.0))
-            su_kept = self.settings.sigma_u_box_share * np.array([float(d.box[2]) - float(d.box[0]) for d in dets])
+            # the waterline's σ shares a vessel keeps frame after frame (vision/waterline.py):
+            # ranged into the kept part of σ, which tracks do not average down (an injected
+            # waterline without them: all of its σ is per frame)
+            sv_frame = np.array([getattr(wl, "frame_sigma_px", wl.sigma_px) for wl in wls], float)
+            sv_kept = np.array([getattr(wl, "kept_sigma_px", 0.0) for wl in wls], float)
+            su_kept = np.array([getattr(wl, "u_sigma_px", 0.0) for wl in wls], float)
             rg = range_points(self.cam, u, v, sigma_u_px=self.settings.sigma_u_px, sigma_v_px=sv_frame,
                               sigma_u_kept_px=su_kept, sigma_v_kept_px=sv_kept,
                               pitch_rad=pitch, roll_rad=roll, attitude_cov=att_cov, covariance=self.cf.covariance)

@@ -17,8 +17,9 @@ Model. Per track two independent constant-velocity Kalman filters:
 The measurement σ is the detection's per-frame part — the waterline fit and this frame's attitude
 (``range_points``' ``range_sigma_frame_m``): the kept part — the calibration's, the waterline
 model's share that a vessel keeps frame after frame (a far hull's edge taken on the same wave
-pattern) and the box centre's offset from the hull centre (bearing) — is the same in every frame, filtering does not shrink it, and it is added back to
-the track's σ (``range_sigma_kept_m``).
+pattern) and the box centre's offset from the hull centre (bearing) — is the same in every
+frame, filtering does not shrink it, and it is added back to the track's σ
+(``range_sigma_kept_m``).
 
 Association. Every track is predicted to the frame's time; a detection and a track may pair when
 the normalised innovation d² = Δℓ² / (P_ℓ + R_ℓ) + Δb² / (P_b + R_b) is at most ``gate²``; among
@@ -97,8 +98,6 @@ class TrackEstimate:
     range_rate_mps: float
     rel_bearing_deg: float
     bearing_sigma_deg: float
-
-
 
 
 @dataclass

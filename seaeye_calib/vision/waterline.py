@@ -40,7 +40,7 @@ SYNOPSIS
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
@@ -72,6 +72,19 @@ class Waterline:
     snr: float = float("nan")
     reason: str = ""  # why the fallback was taken ("" when found)
     fit_sigma_px: float = float("nan")  # the edge fit's own 1-σ of v (Gauss–Newton; NaN for the fallback)
+    u_sigma_px: float = 0.0  # 1-σ of the hull centre's column about u (the box centre): the vessel's own
+
+    @property
+    def frame_sigma_px(self) -> float:
+        """The share of ``sigma_px`` that is new in every frame: the edge fit's own σ (all of it for
+        a fallback, whose box bottom moves with the detector's blobs)."""
+        return min(self.fit_sigma_px, self.sigma_px) if math.isfinite(self.fit_sigma_px) else self.sigma_px
+
+    @property
+    def kept_sigma_px(self) -> float:
+        """The rest of ``sigma_px``, which a vessel keeps frame after frame (the model's misfit, the
+        slant × centre offset, a small hull's sea texture)."""
+        return math.sqrt(max(self.sigma_px ** 2 - self.frame_sigma_px ** 2, 0.0))
 
 
 @dataclass(frozen=True)
@@ -99,7 +112,12 @@ class WaterlineSettings:
     # centre's waterline point); on a small far hull, sea texture taken for its edge. Measured on
     # simulated hulls (docs/detector.md; the fit's σ alone: median |v − v_true| / σ 1.2–2, 6 beyond 5 km)
     model_sigma_px: float = 0.08
-    centre_sigma_px: float = 1.0      # box centre − hull centre column, 1-σ (median 1.1 px below 1 km)
+    # the box centre is not the hull centre's line of sight (the hull's outline, superstructures,
+    # its aspect): 1-σ of the column as a share of the box width (``Waterline.u_sigma_px``).
+    # Measured on the demo data: median |u_box − u_true| / width 0.03–0.04 below 1 km, 0.01–0.045
+    # beyond (thesis-sd below 500 m: 1.7 px, bearing MAE 0.35°; with σ_u = 0.5 px alone the
+    # bearing's median |error| / σ was 2.4 there, with this share 1.1; 0.5–0.8 farther out)
+    centre_share: float = 0.025
     small_hull_sigma_px: float = 1.1  # all of it at ≤ small_hull_px[0] px of box height, none from [1]
     small_hull_px: tuple = (4.5, 8.0)
     hull_down_px: float = 0.5  # a box bottom within this of the horizon has no waterline in view
@@ -234,7 +252,12 @@ def refine_waterlines(image: np.ndarray, boxes, *, horizon_v: np.ndarray | None 
     if rois:
         for roi, wl in zip(rois, _refine_batch(img, rois, st)):
             out[roi.i] = wl
-    return out
+    return [replace(wl, u_sigma_px=_centre_sigma(box, st)) for wl, box in zip(out, boxes)]
+
+
+def _centre_sigma(box, st: WaterlineSettings) -> float:
+    """1-σ (px) of the hull centre's column about the box centre (``WaterlineSettings.centre_share``)."""
+    return st.centre_share * max(float(box[2]) - float(box[0]), 0.0)
 
 
 def _refine_batch(img, rois: list[_Roi], st: WaterlineSettings) -> list[Waterline]:
@@ -357,7 +380,7 @@ def _checked(box, u_mid, icpt, slope, pol, up, fit, st: WaterlineSettings) -> Wa
     h = float(box[3]) - float(box[1])
     lo, hi = st.small_hull_px
     small = st.small_hull_sigma_px * float(np.clip((hi - h) / max(hi - lo, 1e-9), 0.0, 1.0))
-    total = math.sqrt(sig ** 2 + st.model_sigma_px ** 2 + (slope * st.centre_sigma_px) ** 2 + small ** 2)
+    total = math.sqrt(sig ** 2 + st.model_sigma_px ** 2 + (slope * _centre_sigma(box, st)) ** 2 + small ** 2)
     return Waterline(u=u_mid, v=icpt + delta, sigma_px=max(total, 0.01), found=True, method="edge",
                      blur_px=blur, contrast=abs(step), snr=snr, fit_sigma_px=max(sig, 0.01))
 
