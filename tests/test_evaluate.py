@@ -98,6 +98,12 @@ def test_sigma_honesty_is_exact():
     assert b0.sigma_count == 4 and b0.count == 5
     assert b0.median_abs_z == pytest.approx(1.25, abs=1e-12) and b0.within_1_sigma == pytest.approx(0.5)
     assert evaluate([det(t["u"], t["v"], t["range_m"]) for t in ts], truth(ts)).bands[0].median_abs_z is None
+    # the bearing's: errors 0.1, −0.3, 0.05, 0.4° over σ 0.2, 0.1, 0.1, 0.2° → |z| 0.5, 3, 0.5, 2
+    ds = [det(t["u"], t["v"], t["range_m"], t["rel_bearing_deg"] + e, bearing_sigma_deg=s)
+          for t, e, s in zip(ts, [0.1, -0.3, 0.05, 0.4, 0.01], [0.2, 0.1, 0.1, 0.2, None])]
+    m = evaluate(ds, truth(ts))
+    assert m.bands[0].bearing_median_abs_z == pytest.approx(1.25, abs=1e-9)
+    assert m.overall.bearing_median_abs_z == pytest.approx(1.25, abs=1e-9)
 
 
 def test_band_edges_are_half_open():

@@ -74,7 +74,7 @@ def _pct(x) -> str:
 def summary_table(m) -> str:
     """The per-band table printed by the command."""
     lines = [f"{'band':>10} {'n':>5} {'median':>7} {'mean':>7} {'p90':>7} {'bias':>7} {'brg MAE':>8} "
-             f"{'recall':>7} {'1px fl.':>7} {'|e|/σ':>6}"]
+             f"{'recall':>7} {'1px fl.':>7} {'|e|/σ':>6} {'brg|e|/σ':>8}"]
     for b in m.bands + [m.overall]:
         name = ("all" if b is m.overall else
                 f"{b.range_min_m / 1000:g}+ km" if b.range_max_m == float("inf")
@@ -83,9 +83,10 @@ def summary_table(m) -> str:
         fl_s = "   –  " if fl is None else ("    ∞ " if fl.abs_rel_error == float("inf") else _pct(fl.abs_rel_error))
         brg = "     –  " if b.bearing_mae_deg is None else f"{b.bearing_mae_deg:7.3f}°"
         z = "    – " if b.median_abs_z is None else f"{b.median_abs_z:6.2f}"
+        bz = "      – " if b.bearing_median_abs_z is None else f"{b.bearing_median_abs_z:8.2f}"
         lines.append(f"{name:>10} {b.count:5d} {_pct(b.median_abs_rel_error):>7} {_pct(b.mean_abs_rel_error):>7} "
                      f"{_pct(b.p90_abs_rel_error):>7} {_pct(b.median_rel_error):>7} {brg:>8} {_pct(b.recall):>7} "
-                     f"{fl_s:>7} {z:>6}")
+                     f"{fl_s:>7} {z:>6} {bz:>8}")
     return "\n".join(lines)
 
 

@@ -100,6 +100,7 @@ class BandStats:
     sigma_count: int = 0
     median_abs_z: float | None = None
     within_1_sigma: float | None = None
+    bearing_median_abs_z: float | None = None  # median |bearing error| / bearing_sigma_deg, the same test
     floors: list[Floor] = field(default_factory=list)
 
     def floor(self, dv_px: float) -> Floor | None:
@@ -151,6 +152,8 @@ class Metrics:
                  "percentiles": PERCENTILE_METHOD,
                  "median_abs_z": "median of |range_est_m - range_true_m| / range_sigma_m over the pairs with a "
                                  "σ (sigma_count); 0.674 when σ is an honest Gaussian 1-σ, within_1_sigma then 0.683",
+                 "bearing_median_abs_z": "median of |bearing error| / bearing_sigma_deg over the pairs with a σ; "
+                                         "0.674 when honest",
                  "recall": "matched / visible truth targets (null when the truth is not complete)",
                  "precision": "matched / (matched + unmatched detections), detections on not-visible targets "
                               "excluded (null when the truth is not complete)",
@@ -179,12 +182,15 @@ def json_safe(x: Any) -> Any:
     return x
 
 
-def _fill_range_stats(b: BandStats, e: np.ndarray, be: np.ndarray, z: np.ndarray) -> None:
+def _fill_range_stats(b: BandStats, e: np.ndarray, be: np.ndarray, z: np.ndarray, bz: np.ndarray) -> None:
     z = np.abs(z[np.isfinite(z)])
     b.sigma_count = int(z.size)
     if z.size:
         b.median_abs_z = float(np.median(z))
         b.within_1_sigma = float(np.mean(z <= 1.0))
+    bz = np.abs(bz[np.isfinite(bz)])
+    if bz.size:
+        b.bearing_median_abs_z = float(np.median(bz))
     e = e[np.isfinite(e)]
     be = be[np.isfinite(be)]
     b.count = int(e.size)
@@ -261,8 +267,9 @@ def evaluate(detections: Sequence[dict] | Detections, truth: dict | Sequence[dic
     e_band = [[] for _ in range(nb)]
     be_band = [[] for _ in range(nb)]
     z_band = [[] for _ in range(nb)]
+    bz_band = [[] for _ in range(nb)]
     stats = [BandStats(lo, hi) for lo, hi in bands]
-    all_e, all_be, all_z, all_s, all_b = [], [], [], [], []
+    all_e, all_be, all_z, all_bz, all_s, all_b = [], [], [], [], [], []
     for p in pairs:
         if p.status not in (MATCHED, UNMATCHED_TRUTH):
             continue
@@ -282,20 +289,24 @@ def evaluate(detections: Sequence[dict] | Detections, truth: dict | Sequence[dic
         be = float(wrap_deg(p.detection.rel_bearing_deg - p.truth.rel_bearing_deg))
         sig = p.detection.range_sigma_m
         z = (s_est - s_true) / sig if math.isfinite(s_est) and sig > 0 else math.nan
+        bsig = p.detection.bearing_sigma_deg
+        bz = be / bsig if bsig > 0 else math.nan
         e_band[i].append(e)
         be_band[i].append(be)
         z_band[i].append(z)
+        bz_band[i].append(bz)
         all_e.append(e)
         all_be.append(be)
         all_z.append(z)
+        all_bz.append(bz)
         all_s.append(s_true)
         all_b.append(p.truth.rel_bearing_deg)
     for i, st in enumerate(stats):
-        _fill_range_stats(st, np.asarray(e_band[i], float), np.asarray(be_band[i], float), np.asarray(z_band[i], float))
+        _fill_range_stats(st, *(np.asarray(a[i], float) for a in (e_band, be_band, z_band, bz_band)))
         if ts.complete and st.truth_visible:
             st.recall = st.matched / st.truth_visible
     overall = BandStats(bands[0][0], bands[-1][1])
-    _fill_range_stats(overall, np.asarray(all_e, float), np.asarray(all_be, float), np.asarray(all_z, float))
+    _fill_range_stats(overall, *(np.asarray(a, float) for a in (all_e, all_be, all_z, all_bz)))
     for st in stats:
         overall.matched += st.matched
         overall.no_range += st.no_range

@@ -58,6 +58,7 @@ class Detection:
     rel_bearing_deg: float
     score: float | None
     range_sigma_m: float = math.nan   # the runner's 1-σ of range_m (NaN when it gave none)
+    bearing_sigma_deg: float = math.nan   # and of rel_bearing_deg
 
 
 def parse_detection(d: Any, line: int) -> Detection:
@@ -91,10 +92,13 @@ def parse_detection(d: Any, line: int) -> Detection:
     sig = _number_or_nan(d.get("range_sigma_m"), "range_sigma_m")
     if sig < 0:
         raise ValueError(f"'range_sigma_m': expected >= 0 m, got {sig!r}")
+    bsig = _number_or_nan(d.get("bearing_sigma_deg"), "bearing_sigma_deg")
+    if bsig < 0:
+        raise ValueError(f"'bearing_sigma_deg': expected >= 0°, got {bsig!r}")
     score = d.get("score")
     return Detection(line=line, frame=fr, time_utc=t if isinstance(t, str) else None, u=u, v=v, box=box,
                      range_m=s, rel_bearing_deg=b, score=float(score) if _finite(score) else None,
-                     range_sigma_m=sig)
+                     range_sigma_m=sig, bearing_sigma_deg=bsig)
 
 
 @dataclass

@@ -115,8 +115,8 @@ class WaterlineSettings:
     # the box centre is not the hull centre's line of sight (the hull's outline, superstructures,
     # its aspect): 1-σ of the column as a share of the box width (``Waterline.u_sigma_px``).
     # Measured on the demo data: median |u_box − u_true| / width 0.03–0.04 below 1 km, 0.01–0.045
-    # beyond (thesis-sd below 500 m: 1.7 px, bearing MAE 0.35°; with σ_u = 0.5 px alone the
-    # bearing's median |error| / σ was 2.4 there, with this share 1.1; 0.5–0.8 farther out)
+    # beyond. The bearings' median |error| / σ at 0–1 km on the thesis-sd demo (`seaeye evaluate`,
+    # column brg|e|/σ; 0.67 if honest): 1.54 with σ_u = 0.5 px alone, 0.73 with this share
     centre_share: float = 0.025
     small_hull_sigma_px: float = 1.1  # all of it at ≤ small_hull_px[0] px of box height, none from [1]
     small_hull_px: tuple = (4.5, 8.0)
