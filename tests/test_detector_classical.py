@@ -294,6 +294,9 @@ _NEAR_FERRY = pytest.mark.xfail(strict=False, reason=(
     "comes out in fragments (false detections) and hides a fishing boat in front of it"))
 
 
+_FRESH = pytest.mark.xfail(strict=False, reason=(
+    "not met on seeds the detector was not tuned on (docs/detector.md): far vessels over a nearer ship's deck "
+    "merged as its superstructure, 2 px tugs, near multi-tone ships in fragments"))
 _GLITTER_TUG = pytest.mark.xfail(strict=False, reason=(
     "known limits (docs/detector.md): a dark tug at 340-390 m in sun glitter stays below the "
     "roughness-scaled seed threshold, and a cargo ship at 4 km merges with a nearer vessel"))
@@ -305,7 +308,10 @@ _GLITTER_TUG = pytest.mark.xfail(strict=False, reason=(
     pytest.param("fullhd", 12, 3, None, marks=_NEAR_FERRY),
     # seeds the detector was not tuned on, 14 targets
     ("thesis-sd", 24, 12, 14), ("thesis-sd", 24, 13, 14),
-    pytest.param("fullhd", 16, 11, 14, marks=_GLITTER_TUG), ("fullhd", 16, 13, 14)])
+    pytest.param("fullhd", 16, 11, 14, marks=_GLITTER_TUG), ("fullhd", 16, 13, 14),
+    # seeds never used in tuning (measured after session 6's change): the goal is not met there
+    *(pytest.param(p, f, s, 14, marks=_FRESH) for p, f, s in
+      (("thesis-sd", 24, 14), ("fullhd", 16, 14), ("thesis-sd", 24, 15), ("fullhd", 16, 15)))])
 def test_acceptance_recall_and_false_detections(sim_base, preset, frames, seed, targets):
     ds = cached_dataset(sim_base, preset, frames, seed, **({} if targets is None else {"targets": targets}))
     r = score_dataset(ds)
