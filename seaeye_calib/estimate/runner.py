@@ -32,6 +32,7 @@ from seaeye_calib.estimate.tracking import Tracker, TrackerSettings
 from seaeye_calib.nav.timeutil import parse_iso_utc
 from seaeye_calib.vision.detection import Detection, Detector, FrameScene
 from seaeye_calib.vision.horizon_curve import masked_median
+from seaeye_calib.vision.waterline import box_bottom_sigma_px
 
 
 @dataclass(frozen=True)
@@ -197,7 +198,7 @@ class Runner:
                 # tracks averaged these down: thesis-sd demo tracked 3–5 km 7.4 → 10.7 %, 10+ km
                 # 43 → 49 %)
                 wl = dataclasses.replace(
-                    wl, v=y1[i] - o, method="box-offset", found=False, sigma_px=float(max(1.0, 0.15 * h[i])),
+                    wl, v=y1[i] - o, method="box-offset", found=False, sigma_px=box_bottom_sigma_px(dets[i].box),
                     reason=(f"edge {y1[i] - float(wl.v):.2f} px above the box bottom, this detector's are "
                             f"{o:.2f} ± {spread[i]:.2f} px; box bottom − {o:.2f} px"))
             out.append(wl)

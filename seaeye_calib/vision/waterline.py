@@ -158,10 +158,15 @@ def _linear(px: np.ndarray, image: np.ndarray, gamma: float | None) -> np.ndarra
     return 255.0 * (np.clip(px.astype(np.float64) / scale, 0, None) ** g)
 
 
+def box_bottom_sigma_px(box) -> float:
+    """1-σ (px) of a waterline taken from a box's bottom: 1 px, or 15 % of the box height when more
+    (a big hull's box ends anywhere on its bow wave)."""
+    return float(max(1.0, 0.15 * max(float(box[3]) - float(box[1]), 1.0)))
+
+
 def _fallback(box, reason: str) -> Waterline:
     x0, y0, x1, y1 = box
-    h = max(y1 - y0, 1.0)
-    return Waterline(u=0.5 * (x0 + x1), v=float(y1), sigma_px=float(max(1.0, 0.15 * h)), found=False,
+    return Waterline(u=0.5 * (x0 + x1), v=float(y1), sigma_px=box_bottom_sigma_px(box), found=False,
                      method="box-bottom", reason=reason)
 
 
