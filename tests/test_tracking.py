@@ -207,3 +207,69 @@ def test_a_confidently_wrong_start_does_not_hold_the_track():
     for k in range(1, 12):
         e2 = plain.update(2.0 * k, [6000.0], [1800.0], [8.0], [0.05])
     assert abs(e2[0].range_m / 6000.0 - 1.0) > 0.25, e2[0]
+
+
+# ------------------------------------------------------------------ ranges measured as a depression
+
+_H, _R = 20.0, 6_371_000.0 / (1.0 - 0.13)
+
+
+def test_depression_and_its_slope_are_the_earth_models():
+    import jax
+    from seaeye_calib.estimate.tracking import depression_rad
+    from seaeye_calib.geometry import earth
+    s = np.array([150.0, 1000.0, 5000.0, 12000.0, 17000.0])
+    d, slope = depression_rad(s, _H, _R)
+    np.testing.assert_allclose(d, np.asarray(earth.depression_of_range(s, _H, _R)), rtol=1e-12)
+    grad = jax.vmap(jax.grad(lambda x: earth.depression_of_range(x, _H, _R)))(s)
+    np.testing.assert_allclose(slope, np.asarray(grad), rtol=1e-9, atol=1e-16)
+    s_h = float(earth.horizon_distance_m(_H, _R))
+    assert abs(depression_rad(s_h, _H, _R)[1]) < 1e-14   # no range information at the horizon
+
+
+def test_extended_update_is_the_kalman_equations_with_a_slope():
+    from seaeye_calib.estimate.tracking import _update
+    x, P3 = np.array([[1.0, 0.5]]), np.array([[0.2, 0.05, 0.1]])
+    Pm = np.array([[0.2, 0.05], [0.05, 0.1]])
+    H, r, z, zp = -0.3, 0.02, 0.7, 0.4
+    xu, Pu = _update(x, P3, np.array([z]), np.array([r]), np.array([H]), np.array([zp]))
+    Hm = np.array([[H, 0.0]])
+    K = Pm @ Hm.T / (Hm @ Pm @ Hm.T + r)
+    np.testing.assert_allclose(xu[0], x[0] + K[:, 0] * (z - zp), rtol=1e-14)
+    P_ref = (np.eye(2) - K @ Hm) @ Pm
+    np.testing.assert_allclose(Pu[0], [P_ref[0, 0], P_ref[0, 1], P_ref[1, 1]], rtol=1e-12)
+
+
+def test_far_tracks_are_not_pulled_near_by_the_range_sigma_asymmetry():
+    """A vessel at 7 km seen from 20 m, f = 1400 px (1.4 px below the horizon), waterline rows with
+    0.4 px noise: a row too
+    high (towards the horizon) gives a range much too far with a large σ, a row too low a range a
+    little too near with a small one. Weighted by those σ a log-range track leans near; measured
+    as the ray's depression (the pixel's own, symmetric error) it does not."""
+    from seaeye_calib.estimate.tracking import depression_rad
+    from seaeye_calib.geometry import earth
+    rng = np.random.default_rng(11)
+    f_px, sig_v = 1400.0, 0.4
+    n_runs, n_frames = 200, 30
+    t = 2.0 * np.arange(n_frames)
+    s_true = 7000.0 - 3.0 * t
+    err = {"log-range": [], "depression": []}
+    for run in range(n_runs):
+        dv = sig_v * rng.standard_normal(n_frames)
+        d_true, _ = depression_rad(s_true, _H, _R)
+        s_meas = np.asarray(earth.range_of_depression(d_true + dv / f_px, _H, _R))
+        _, slope = depression_rad(s_meas, _H, _R)
+        sig_s = sig_v / f_px / np.abs(slope)   # the linearised range σ at the measured range
+        for name, tr in (("log-range", Tracker()), ("depression", Tracker(height_m=_H, r_eff_m=_R))):
+            last = None
+            for k in range(n_frames):   # (a row at or above the horizon has no range: not tracked)
+                est = tr.update(t[k], [s_meas[k]], [sig_s[k]], [3.0], [0.05])
+                last = (est[0], k) if est[0] is not None else last
+            err[name].append(last[0].range_m / s_true[last[1]] - 1.0)
+            assert last[0].track == 1
+    bias = {k: float(np.median(v)) for k, v in err.items()}
+    spread = {k: float(np.median(np.abs(v))) for k, v in err.items()}
+    print(f"\nafter 30 frames at 7 km: median error {bias}, median |error| {spread}")
+    assert bias["log-range"] < -0.012                     # the asymmetry's pull (≈ −2 % here)
+    assert abs(bias["depression"]) < 0.01                 # (the median's standard error ≈ 0.2 %)
+    assert spread["depression"] < spread["log-range"]

@@ -152,7 +152,8 @@ class Runner:
         self._prior = None  # last found HorizonResult (narrows the next search)
         self.counts = {"horizon": 0, "last-horizon": 0, "nominal": 0}
         self._box_offsets = collections.deque(maxlen=max(self.settings.box_offset_window, 1))
-        self.tracker = Tracker(tracker_settings or TrackerSettings()) if self.settings.tracking else None
+        self.tracker = (Tracker(tracker_settings or TrackerSettings(), height_m=float(self.cam.height_m),
+                                r_eff_m=float(self.cam.r_eff_m)) if self.settings.tracking else None)
         self._last_t = None   # the last frame's time for the tracks (s)
 
     # -- waterline ----------------------------------------------------------------------------

@@ -14,6 +14,19 @@ Model. Per track two independent constant-velocity Kalman filters:
 * relative bearing b (degrees) with its rate; process noise σ ``bearing_accel_dps2`` (the own
   ship's turns and yaw move every relative bearing).
 
+Measurement. With the camera's height and effective Earth radius (``Tracker(height_m=, r_eff_m=)``,
+as the runner builds it) a range is measured as the depression δ(s) of its ray
+(geometry.earth.depression_of_range) with σ_δ = σ_s·|dδ/ds| at the measured range — the waterline
+pixel's own error as an angle, the same whether the row lands high (a range far too far, with a
+σ to match) or low (a little too near, a small σ) — through an iterated extended Kalman update,
+δ linearised at the track's log-range (re-linearised 3 times at the updated one; tracks are kept
+within 0.995 of the horizon distance, where δ stops telling ranges apart). Weighted by σ_s taken
+at the measured range instead (log-range measurements, the mode without a camera), a far track
+leaned near: −2 % after 30 frames at 7 km with 0.4 px noise (tests/test_tracking.py), and on the
+thesis-sd demo 5–10 km tracks had 29.4 % median error (28.0 % now; frames 14.5 %: what is left
+there is the frames' own error, which drifts as the detector's box bottoms do and no filter
+removes).
+
 The measurement σ is the detection's per-frame part — the waterline fit and this frame's attitude
 (``range_points``' ``range_sigma_frame_m``): the kept part — the calibration's, the waterline
 model's share that a vessel keeps frame after frame (a far hull's edge taken on the same wave
@@ -75,15 +88,31 @@ def _predict(x, P, dt, q):
     return x, P
 
 
-def _update(x, P, z, r):
-    """The Kalman update of states (T, 2), covariances (T, 3) by measurements z (T,) of the value
-    with variances r (T,): gain k = P[:, 0] / (P₀₀ + r)."""
+def _update(x, P, z, r, H=None, z_pred=None):
+    """The (extended) Kalman update of states (T, 2), covariances (T, 3) by measurements z (T,) of
+    variances r (T,). Without ``H`` the measurement is the value itself; with it, z is a function
+    g of the value with slope H = g′ (T,) and predicted value ``z_pred`` = g(x₀) at the state:
+    S = H² P₀₀ + r, gain K = (P₀₀, P₀₁) H / S, x ← x + K (z − z_pred), P ← (I − K [H 0]) P."""
     a, b, c = P.T
-    s = a + r
-    nu = z - x[:, 0]
-    x = np.stack([x[:, 0] + a / s * nu, x[:, 1] + b / s * nu], 1)
-    P = np.stack([a * r / s, b * r / s, c - b * b / s], 1)
+    if H is None:
+        H, z_pred = np.ones_like(a), x[:, 0]
+    s = H * H * a + r
+    nu = z - z_pred
+    x = np.stack([x[:, 0] + a * H / s * nu, x[:, 1] + b * H / s * nu], 1)
+    P = np.stack([a * r / s, b * r / s, c - H * H * b * b / s], 1)
     return x, P
+
+
+def depression_rad(s_m, height_m: float, r_eff_m: float):
+    """Depression below the horizontal (rad) of the sea point at surface distance s (m) and its
+    slope dδ/ds (rad/m), numpy (geometry.earth.depression_of_range's formula): δ = atan2(N, D),
+    N = h + R(1 − cos φ), D = R sin φ, φ = s/R; dδ/ds = (D sin φ − N cos φ) / (N² + D²), zero at
+    the horizon."""
+    phi = np.asarray(s_m, float) / r_eff_m
+    phi = np.where(np.isfinite(phi), phi, np.nan)
+    n = height_m + 2.0 * r_eff_m * np.sin(0.5 * phi) ** 2
+    d = r_eff_m * np.sin(phi)
+    return np.arctan2(n, d), (d * np.sin(phi) - n * np.cos(phi)) / (n * n + d * d)
 
 
 @dataclass(frozen=True)
@@ -112,6 +141,8 @@ class Tracker:
     go back: a frame earlier than the last one starts afresh (a new clip, ``reset``)."""
 
     settings: TrackerSettings = field(default_factory=TrackerSettings)
+    height_m: float | None = None
+    r_eff_m: float | None = None
     ids: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     updates: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
@@ -162,6 +193,19 @@ class Tracker:
         live = t - self.t <= st.max_coast_s
         if not live.all():
             self._keep(live)
+        depr = self.height_m is not None and self.r_eff_m is not None
+        if depr:
+            # the range measured as the depression of its ray: a waterline pixel's error is the
+            # same angle whether it lands high (far, towards the horizon) or low (near), while a
+            # range's σ taken at the measured range is far larger for the high one — weighted by
+            # those, a track leaned towards the too-near ranges (thesis-sd demo, 5–10 km: tracks
+            # 29 % median error against the frames' own 15 %)
+            with np.errstate(invalid="ignore", over="ignore"):
+                z_d, slope = depression_rad(s, self.height_m, self.r_eff_m)
+                r_d = (ss * slope) ** 2
+                ok &= np.isfinite(r_d) & (r_d > 0)
+            h, R = self.height_m, self.r_eff_m
+            ell_max = math.log(0.995 * R * math.atan2(math.sqrt(2.0 * R * h + h * h), R))  # 0.995 × horizon
         idx = np.flatnonzero(ok)
         ell, r_ell = np.log(s[idx]), (ss[idx] / s[idx]) ** 2
         bb, r_b = b[idx], sb[idx] ** 2
@@ -170,10 +214,19 @@ class Tracker:
         dt = np.maximum(t - self.t, 0.0)
         L, PL = _predict(self.L, self.PL, dt, (st.accel_mps2 / np.maximum(np.exp(self.L[:, 0]), 1.0)) ** 2)
         B, PB = _predict(self.B, self.PB, dt, np.full(dt.shape, st.bearing_accel_dps2 ** 2))
+        if depr:
+            # each track's predicted depression and its slope in log-range, H = dδ/dℓ = s·dδ/ds
+            # (kept short of the horizon, where a pixel says nothing of the range)
+            L[:, 0] = np.minimum(L[:, 0], ell_max)
+            g, H = depression_rad(np.exp(L[:, 0]), self.height_m, self.r_eff_m)
+            H = H * np.exp(L[:, 0])
+            z_m, r_m = z_d[idx], r_d[idx]
+        else:
+            g, H, z_m, r_m = L[:, 0], np.ones(self.n_tracks), ell, r_ell
         tr_of = np.full(idx.size, -1)
         if self.n_tracks and idx.size:
             db = wrap180(bb[None, :] - B[:, :1])
-            d2 = (ell[None, :] - L[:, :1]) ** 2 / (PL[:, :1] + r_ell) + db ** 2 / (PB[:, :1] + r_b)
+            d2 = (z_m[None, :] - g[:, None]) ** 2 / (H[:, None] ** 2 * PL[:, :1] + r_m) + db ** 2 / (PB[:, :1] + r_b)
             for i_tr, j_det in gated_pairs(d2, st.gate ** 2):
                 tr_of[j_det] = i_tr
         # the paired tracks updated (the bearing measurement unwrapped next to the prediction) …
@@ -182,10 +235,22 @@ class Tracker:
         # a track whose innovations keep one sign is wrong, not unlucky (an early, confidently wrong
         # waterline holds a filter whose later measurements are less certain): it restarts from this
         # measurement, keeping its number
-        nu = (ell[k] - L[i, 0]) / np.sqrt(PL[i, 0] + r_ell[k])
+        nu = (z_m[k] - g[i]) / np.sqrt(H[i] ** 2 * PL[i, 0] + r_m[k])
         self.drift[i] = 0.5 * self.drift[i] + 0.5 * nu
-        self.L[i], self.PL[i] = _update(L[i], PL[i], ell[k], r_ell[k])
-        self.kept[i] += kept_new[k]
+        self.L[i], self.PL[i] = _update(L[i], PL[i], z_m[k], r_m[k], H[i], g[i])
+        Hi = H[i]
+        if depr:
+            # iterated: the depression re-linearised at the updated range (a far-off prediction's
+            # slope overshoots), z_pred = g(ℓⱼ) + H(ℓⱼ)·(ℓ_pred − ℓⱼ)
+            for _ in range(3):
+                lj = np.minimum(self.L[i, 0], ell_max)
+                gj, Hi = depression_rad(np.exp(lj), self.height_m, self.r_eff_m)
+                Hi = Hi * np.exp(lj)
+                self.L[i], self.PL[i] = _update(L[i], PL[i], z_m[k], r_m[k], Hi, gj + Hi * (L[i, 0] - lj))
+            self.L[i, 0] = np.minimum(self.L[i, 0], ell_max)
+        # the information each measurement gave the log-range: H²/r (1/r_ℓ without the depression)
+        w_l = Hi ** 2 / r_m[k]
+        self.kept[i] += np.stack([w_l, w_l * kept_new[k, 1] / kept_new[k, 0], kept_new[k, 2], kept_new[k, 3]], 1)
         restart = i[np.abs(self.drift[i]) > st.drift_sigma]
         kr = k[np.abs(self.drift[i]) > st.drift_sigma]
         if restart.size:
