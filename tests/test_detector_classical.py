@@ -3,7 +3,8 @@ scene drawn here with a different sea (not the simulator's), and the API's edge 
 
 The default run uses small datasets (thesis-sd, 8 frames; fullhd, 3 frames) made once per session;
 ``-m slow`` runs the acceptance figures of docs/detector.md on larger ones (both presets, four seeds
-each; two of them, with 14 targets, seeds the detector was not tuned on). Numbers are printed
+each, with 14 targets on four of them, and eight fresh sets the detector was not tuned on, held as
+xfail: the goal is not met there). Numbers are printed
 (``-s``) and repeated in assertion messages.
 """
 
@@ -176,6 +177,43 @@ def _drawn_frame(seed=0, w=704, h=576, boats=()):
     return bgr, _flat_sea_scene(w, h, horizon, tilt), truth
 
 
+@pytest.mark.parametrize("hfov_deg, height_m", [(30.0, 10.0), (50.0, 10.0), (30.0, 25.0)])
+def test_real_surf_frames_with_a_nominal_camera(hfov_deg, height_m):
+    """39 real infrared frames of a vessel-free sea with breaking waves (shared/data/ir_horizon,
+    written by nobody on this project), their hand-labelled horizons, and a pinhole camera of the
+    given field of view and height (the set has no calibration) for the range and size rules:
+    every detection is false. Without a camera the detector finds ~11 per frame there — the dark
+    sea between the foam lines, 3–4 % darker than its rows — and the rules a camera enables (a
+    blob nearer than 1.5 km needs a 15 % contrast; sizes in metres) are what remove them."""
+    from conftest import shared
+    from seaeye_calib.geometry import earth
+    d = shared("ir_horizon")
+    import cv2
+    det = ClassicalDetector()
+    w = 384
+    f = 0.5 * w / np.tan(np.radians(0.5 * hfov_deg))
+    r_eff = float(earth.effective_radius_m())
+    dip = float(earth.dip_rad(height_m, r_eff))
+    n_det = n_frames = 0
+    for line in (d / "labels.jsonl").read_text().splitlines():
+        lab = json.loads(line)
+        img = cv2.imread(str(d / "images" / Path(lab["raw_file"]).name), cv2.IMREAD_COLOR)
+        assert img is not None and img.shape[1] == w
+        hv = np.interp(np.arange(w), lab["x_coordinate"], lab["y_coordinate"]).astype(float)
+
+        def range_m(u, v, hv=hv):
+            dv = np.asarray(v, float) - np.interp(np.asarray(u, float), np.arange(w), hv)
+            s = np.asarray(earth.range_of_depression(dip + np.maximum(dv, 0.0) / f, height_m, r_eff))
+            return np.where(dv > 0, s, np.nan)
+
+        scene = FrameScene(horizon_v=hv, px_per_m=lambda u, v, r=range_m: f / r(u, v), range_m=range_m)
+        n_det += len(det.detect(img, scene))
+        n_frames += 1
+    print(f"\nreal surf frames, hfov {hfov_deg}°, height {height_m} m: {n_det} detections in {n_frames} frames")
+    assert n_frames == 39
+    assert n_det <= 0.5 * n_frames   # measured 2026-12-21: 9, 4, 12
+
+
 def test_drawn_scene_boats_found_once_each():
     """Far small boats near the horizon, a near hull with a superstructure (one box), two boats side
     by side with sea between them (two boxes), a bright boat; nothing else."""
@@ -309,9 +347,11 @@ _GLITTER_TUG = pytest.mark.xfail(strict=False, reason=(
     # seeds the detector was not tuned on, 14 targets
     ("thesis-sd", 24, 12, 14), ("thesis-sd", 24, 13, 14),
     pytest.param("fullhd", 16, 11, 14, marks=_GLITTER_TUG), ("fullhd", 16, 13, 14),
-    # seeds never used in tuning (measured after session 6's change): the goal is not met there
+    # seeds never used in tuning (14, 15 measured after session 6's change, 16, 17 drawn in
+    # session 7 and scored after its change): the goal is met on 1 of the 8
     *(pytest.param(p, f, s, 14, marks=_FRESH) for p, f, s in
-      (("thesis-sd", 24, 14), ("fullhd", 16, 14), ("thesis-sd", 24, 15), ("fullhd", 16, 15)))])
+      (("thesis-sd", 24, 14), ("fullhd", 16, 14), ("thesis-sd", 24, 15), ("fullhd", 16, 15),
+       ("thesis-sd", 24, 16), ("fullhd", 16, 16), ("thesis-sd", 24, 17), ("fullhd", 16, 17)))])
 def test_acceptance_recall_and_false_detections(sim_base, preset, frames, seed, targets):
     ds = cached_dataset(sim_base, preset, frames, seed, **({} if targets is None else {"targets": targets}))
     r = score_dataset(ds)

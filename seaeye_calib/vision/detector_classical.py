@@ -119,7 +119,7 @@ class ClassicalSettings:
     near_range_m: float = 1500.0  # nearer than this a vessel needs …
     near_min_contrast: float = 0.15  # … a Weber contrast (mean |residual| / background) ≥ this
     near_peak_z: float = 18.0  # … or a peak |z| ≥ this × roughness (a hull much larger than its contrast)
-    snr_min: float = 10.0  # matched-filter SNR a group needs (× roughness)
+    snr_min: float = 8.0  # matched-filter SNR a group needs (× roughness)
     # output
     snr_scale: float = 20.0  # score = 1 − exp(−SNR / (roughness · snr_scale))
     min_score: float = 0.3
