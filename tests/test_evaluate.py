@@ -170,9 +170,16 @@ def test_detection_on_not_visible_target_is_neither():
     ts = [target(600.0, 550.0, 1500.0, visible=False), target(602.0, 550.0, 1600.0)]
     m = evaluate([det(600.0, 550.0, 1600.0)], truth(ts))
     assert m.counts["matched"] == 1 and m.counts["ignored_not_visible"] == 0
-    # a target with no waterline pixel is never matched: the detection is a false positive
+    # a target with no waterline pixel and no box is never matched: the detection is a false positive
     m = evaluate([det(600.0, 550.0, 1600.0)], truth([target(None, None, 25000.0, visible=False)]))
     assert m.counts["false_positives"] == 1 and m.recall is None
+    # a hull-down one with a box (its superstructure above the horizon): the middle of the box's
+    # bottom stands for it, and a detection there is neither (a real ship, not a false alarm)
+    hd = target(None, None, 22000.0, visible=False, box=[596.0, 546.0, 604.0, 550.0])
+    m = evaluate([det(600.0, 551.0, None)], truth([hd]))
+    assert m.counts["ignored_not_visible"] == 1 and m.counts["false_positives"] == 0 and m.precision is None
+    m = evaluate([det(600.0, 570.0, None)], truth([hd]))   # 20 px below it: outside the gate
+    assert m.counts["false_positives"] == 1
 
 
 def test_gate_scales_with_the_box():

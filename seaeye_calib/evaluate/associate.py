@@ -9,8 +9,9 @@ with the detection's box (else the truth's box, else g = gate_min_px). Among the
 assignment maximises the number of pairs and then minimises Σ |q_d − q_t| / g (Hungarian algorithm,
 ``scipy.optimize.linear_sum_assignment``). Two stages: first against the *visible* truth points
 (``visible`` true, u and v known) — these pairs are true positives; then the detections left over
-against the not-visible targets that still have a waterline pixel (occluded, …): those pairs are
-``ignored`` (neither true nor false positive, no error statistics). Detections left after both are
+against the not-visible targets that still have a waterline pixel (occluded, …), or a box (hull-down:
+the middle of the box's bottom stands for it): those pairs are ``ignored`` (neither true nor false
+positive, no error statistics). Detections left after both are
 unmatched (false positives when the truth is complete); visible truth points left are misses.
 
 Frames are identified as ``match`` does: the detection's ``frame`` equals the truth frame's file, or
@@ -20,6 +21,7 @@ index; without ``frame``, ``time_utc`` within 1.5 ms of the frame's.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -84,7 +86,8 @@ def associate_frame(frame: str, dets: list[Detection], points: list[TruthPoint],
     """Association records of one frame (module docstring): every detection and visible truth point
     appears exactly once."""
     visible = [t for t in points if t.visible]
-    hidden = [t for t in points if not t.visible and math.isfinite(t.u) and math.isfinite(t.v)]
+    hidden = [_hidden_point(t) for t in points if not t.visible]
+    hidden = [t for t in hidden if t is not None]
     out = []
     first = _assign(dets, visible, gate_min_px, gate_box_fraction)
     used_d = {i for i, _, _, _ in first}
@@ -103,6 +106,17 @@ def associate_frame(frame: str, dets: list[Detection], points: list[TruthPoint],
         if j not in used_t:
             out.append(Pair(UNMATCHED_TRUTH, frame, None, t, math.nan, math.nan))
     return out
+
+
+def _hidden_point(t: TruthPoint) -> TruthPoint | None:
+    """A not-visible target as a point to associate with: its waterline pixel, else (hull-down: the
+    Earth hides its waterline, a detector still sees its superstructure) the middle of its box's
+    bottom; None with neither."""
+    if math.isfinite(t.u) and math.isfinite(t.v):
+        return t
+    if t.box is None:
+        return None
+    return dataclasses.replace(t, u=0.5 * (t.box[0] + t.box[2]), v=float(t.box[3]))
 
 
 def _norm(p: str) -> str:
