@@ -273,3 +273,51 @@ def test_far_tracks_are_not_pulled_near_by_the_range_sigma_asymmetry():
     assert bias["log-range"] < -0.012                     # the asymmetry's pull (≈ −2 % here)
     assert abs(bias["depression"]) < 0.01                 # (the median's standard error ≈ 0.2 %)
     assert spread["depression"] < spread["log-range"]
+
+
+def test_iterated_update_reaches_the_posterior_mode():
+    """A track at 12 km (σ 30 %) meets a range of 6 km (σ 25 %): far apart on the depression's
+    curve, where one linearised update at the prediction lands 14 % off the posterior's mode.
+    The iterated update is Gauss–Newton on (ℓ − ℓ_pred)² / P + (δ − δ(ℓ))² / R: it reaches the
+    mode to < 1 %."""
+    from scipy.optimize import minimize_scalar
+
+    from seaeye_calib.estimate.tracking import _predict, depression_rad
+    tr = Tracker(height_m=_H, r_eff_m=_R)
+    tr.update(0.0, [12000.0], [3600.0], [2.0], [0.05])
+    Lp, Pp = _predict(tr.L, tr.PL, np.array([2.0]), np.array([(tr.settings.accel_mps2 / 12000.0) ** 2]))
+    s2, sig2 = 6000.0, 1500.0
+    z, slope = depression_rad(s2, _H, _R)
+    r = (sig2 * slope) ** 2
+    est = tr.update(2.0, [s2], [sig2], [2.0], [0.05])[0]
+    assert est.track == 1 and est.updates == 2
+
+    def cost(ell):
+        return (ell - Lp[0, 0]) ** 2 / Pp[0, 0] + (z - depression_rad(np.exp(ell), _H, _R)[0]) ** 2 / r
+    mode = float(np.exp(minimize_scalar(cost, bounds=(np.log(3000.0), np.log(16000.0)), method="bounded",
+                                        options={"xatol": 1e-10}).x))
+    g0, h0 = depression_rad(np.exp(Lp[0, 0]), _H, _R)
+    h0 = h0 * np.exp(Lp[0, 0])
+    once = float(np.exp(Lp[0, 0] + Pp[0, 0] * h0 / (h0 * h0 * Pp[0, 0] + r) * (z - g0)))
+    assert abs(est.range_m / mode - 1.0) < 0.01, (est.range_m, mode)
+    assert abs(once / mode - 1.0) > 0.05, (once, mode)   # why it iterates
+
+
+def test_a_range_beyond_the_horizon_is_not_tracked_as_a_depression():
+    """δ(s) turns back beyond the horizon (17 km at 20 m): a 25 km range would read as a nearer one
+    on the visible side. The runner never gives one (no ray below the dip meets the sea there);
+    the tracker leaves it out."""
+    tr = Tracker(height_m=_H, r_eff_m=_R)
+    for k in range(5):
+        est = tr.update(2.0 * k, [12000.0], [600.0], [2.0], [0.05])
+    est = tr.update(10.0, [12000.0, 25700.0], [600.0, 3000.0], [2.0, 2.1], [0.05, 0.05])
+    assert est[1] is None and est[0].updates == 6
+    assert est[0].range_m == pytest.approx(12000.0, rel=0.02)
+
+
+def test_the_runner_tracks_with_its_camera(thesis_camera):
+    from seaeye_calib.camera_file import CameraFile
+    from seaeye_calib.estimate.runner import Runner
+    r = Runner(CameraFile(thesis_camera), lambda img, scene: [])
+    assert r.tracker.height_m == pytest.approx(float(thesis_camera.height_m))
+    assert r.tracker.r_eff_m == pytest.approx(float(thesis_camera.r_eff_m))

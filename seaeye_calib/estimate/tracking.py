@@ -35,7 +35,8 @@ frame, filtering does not shrink it, and it is added back to the track's σ
 (``range_sigma_kept_m``).
 
 Association. Every track is predicted to the frame's time; a detection and a track may pair when
-the normalised innovation d² = Δℓ² / (P_ℓ + R_ℓ) + Δb² / (P_b + R_b) is at most ``gate²``; among
+the normalised innovation d² = Δℓ² / (P_ℓ + R_ℓ) + Δb² / (P_b + R_b) — with the depression,
+Δδ² / (H² P_ℓ + R_δ) in place of the first term — is at most ``gate²``; among
 the allowed pairs the assignment minimises Σ d² with a track or detection left unpaired costing
 gate² (``nav.assignment.gated_pairs``, the AIS matcher's).
 Detections left over start tracks; a track not updated for ``max_coast_s`` is dropped.
@@ -91,7 +92,8 @@ def _predict(x, P, dt, q):
 def _update(x, P, z, r, H=None, z_pred=None):
     """The (extended) Kalman update of states (T, 2), covariances (T, 3) by measurements z (T,) of
     variances r (T,). Without ``H`` the measurement is the value itself; with it, z is a function
-    g of the value with slope H = g′ (T,) and predicted value ``z_pred`` = g(x₀) at the state:
+    g of the value with slope H = g′ (T,) and predicted value ``z_pred`` (g(x₀) at the state; in
+    an iterated update g(ℓⱼ) + H(ℓⱼ)(x₀ − ℓⱼ), linearised at ℓⱼ):
     S = H² P₀₀ + r, gain K = (P₀₀, P₀₁) H / S, x ← x + K (z − z_pred), P ← (I − K [H 0]) P."""
     a, b, c = P.T
     if H is None:
@@ -166,9 +168,10 @@ class Tracker:
         for name in ("ids", "t", "updates", "L", "PL", "B", "PB", "drift", "kept"):
             setattr(self, name, getattr(self, name)[keep])
 
-    def _start_log_range(self, ell, r_ell):
-        """Log-range filters (state, covariance) started at measurements ``ell`` of variance ``r_ell``,
-        rate 0 with the σ of ``rate_sigma_mps`` (relative to the range)."""
+    def _start_log_range(self, ell, r_ell, ell_max=np.inf):
+        """Log-range filters (state, covariance) started at measurements ``ell`` of variance ``r_ell``
+        (at most ``ell_max``), rate 0 with the σ of ``rate_sigma_mps`` (relative to the range)."""
+        ell = np.minimum(ell, ell_max)
         rate_var = (self.settings.rate_sigma_mps / np.exp(ell)) ** 2
         z = np.zeros(ell.size)
         return np.stack([ell, z], 1), np.stack([r_ell, z, rate_var], 1)
@@ -194,18 +197,21 @@ class Tracker:
         if not live.all():
             self._keep(live)
         depr = self.height_m is not None and self.r_eff_m is not None
+        ell_max = np.inf
         if depr:
             # the range measured as the depression of its ray: a waterline pixel's error is the
             # same angle whether it lands high (far, towards the horizon) or low (near), while a
             # range's σ taken at the measured range is far larger for the high one — weighted by
             # those, a track leaned towards the too-near ranges (thesis-sd demo, 5–10 km: tracks
             # 29 % median error against the frames' own 15 %)
+            h, R = self.height_m, self.r_eff_m
+            s_h = R * math.atan2(math.sqrt(2.0 * R * h + h * h), R)   # the horizon's distance
+            ell_max = math.log(0.995 * s_h)
             with np.errstate(invalid="ignore", over="ignore"):
                 z_d, slope = depression_rad(s, self.height_m, self.r_eff_m)
                 r_d = (ss * slope) ** 2
-                ok &= np.isfinite(r_d) & (r_d > 0)
-            h, R = self.height_m, self.r_eff_m
-            ell_max = math.log(0.995 * R * math.atan2(math.sqrt(2.0 * R * h + h * h), R))  # 0.995 × horizon
+                # (beyond the horizon δ(s) turns back: such a range would read as a nearer one)
+                ok &= np.isfinite(r_d) & (r_d > 0) & (s < s_h)
         idx = np.flatnonzero(ok)
         ell, r_ell = np.log(s[idx]), (ss[idx] / s[idx]) ** 2
         bb, r_b = b[idx], sb[idx] ** 2
@@ -254,7 +260,7 @@ class Tracker:
         restart = i[np.abs(self.drift[i]) > st.drift_sigma]
         kr = k[np.abs(self.drift[i]) > st.drift_sigma]
         if restart.size:
-            self.L[restart], self.PL[restart] = self._start_log_range(ell[kr], r_ell[kr])
+            self.L[restart], self.PL[restart] = self._start_log_range(ell[kr], r_ell[kr], ell_max)
             self.drift[restart] = 0.0
             self.kept[restart, :2] = kept_new[kr, :2]
         self.B[i], self.PB[i] = _update(B[i], PB[i], B[i, 0] + wrap180(bb[k] - B[i, 0]), r_b[k])
@@ -267,7 +273,7 @@ class Tracker:
         if m:
             ids = np.arange(self._next_id, self._next_id + m)
             self._next_id += m
-            L0, PL0 = self._start_log_range(ell[new], r_ell[new])
+            L0, PL0 = self._start_log_range(ell[new], r_ell[new], ell_max)
             self.ids = np.concatenate([self.ids, ids])
             self.t = np.concatenate([self.t, np.full(m, t)])
             self.updates = np.concatenate([self.updates, np.ones(m, int)])
