@@ -298,6 +298,35 @@ def test_bottom_steps_cut_two_waterlines_not_a_slanted_hull():
     assert _bottom_steps(np.array([9.0, 10.0, 11.0, 12.0, 13.0, 12.0, 11.0, 9.0] + [9.0] * 6), 2.0) == []
 
 
+def test_a_boat_in_front_of_a_long_ship_is_cut_out_with_its_own_parts():
+    """A boat (rows 14–25, columns 20–34) in front of a long ship (rows 10–20, columns 0–59), one
+    group: the bottom outline steps down and up at the boat's ends. The boat's box is its own
+    part, not the ship's hull above it, and the ship is one box over all its columns (not a piece
+    each side of the boat); when boat and ship are one part, the columns decide."""
+    from seaeye_calib.vision.detector_classical import _Blob, _split_by_bottom
+    lab = np.zeros((30, 60), np.int64)
+    lab[10:21, 0:60] = 1
+    lab[14:26, 20:35] = 2
+    group = (lab > 0).astype(np.int64)
+    blob = _Blob(10, 25, 0, 59, [1, 2])
+    _, out = _split_by_bottom(group, [blob], 0.15, lab=lab)
+    boxes = sorted((b.d0, b.d1, b.u0, b.u1) for b in out)
+    assert boxes == [(10, 20, 0, 59), (14, 25, 20, 34)], boxes
+    # one part: the boat's columns are its piece, ship rows above it included; the ship's two
+    # ends, on one waterline, are one box
+    _, out = _split_by_bottom(group, [blob], 0.15, lab=group)
+    boxes = sorted((b.d0, b.d1, b.u0, b.u1) for b in out)
+    assert boxes == [(10, 20, 0, 59), (10, 25, 20, 34)], boxes
+    # the boat at 15 of 60 columns is a quarter of its piece, not of the group: cut (the rule
+    # that judged each cut against the whole group's width kept it merged)
+    lab2 = np.zeros((30, 60), np.int64)
+    lab2[10:21, 0:60] = 1
+    lab2[14:26, 45:57] = 2   # 12 columns near the right end: 12 < ¼ · 60, ≥ ¼ of its piece (45…59)
+    group2 = (lab2 > 0).astype(np.int64)
+    _, out = _split_by_bottom(group2, [_Blob(10, 25, 0, 59, [1, 2])], 0.15, lab=lab2)
+    assert sorted((b.d0, b.d1, b.u0, b.u1) for b in out) == [(10, 20, 0, 59), (14, 25, 45, 56)]
+
+
 def test_parts_link_through_their_group_on_one_waterline():
     """A faint hull beside its bridge and a small sunlit face: the face's bottom is not the
     hull's, so the parts do not link pairwise, but the bridge and the face together lie beside
@@ -327,11 +356,6 @@ def test_match_truth_rules():
 
 # ------------------------------------------------------------------------------ acceptance (slow)
 
-_NEAR_FERRY = pytest.mark.xfail(strict=False, reason=(
-    "known limit (docs/detector.md): a 185 px ferry at 370-430 m whose grey hull side matches the sea "
-    "comes out in fragments (false detections) and hides a fishing boat in front of it"))
-
-
 _FRESH = pytest.mark.xfail(strict=False, reason=(
     "not met on seeds the detector was not tuned on (docs/detector.md): far vessels over a nearer ship's deck "
     "merged as its superstructure, 2 px tugs, near multi-tone ships in fragments"))
@@ -343,15 +367,16 @@ _GLITTER_TUG = pytest.mark.xfail(strict=False, reason=(
 @pytest.mark.slow
 @pytest.mark.parametrize("preset,frames,seed,targets", [
     ("thesis-sd", 40, 11, None), ("thesis-sd", 30, 21, None), ("fullhd", 20, 12, None),
-    pytest.param("fullhd", 12, 3, None, marks=_NEAR_FERRY),
+    ("fullhd", 12, 3, None),
     # seeds the detector was not tuned on, 14 targets
     ("thesis-sd", 24, 12, 14), ("thesis-sd", 24, 13, 14),
     pytest.param("fullhd", 16, 11, 14, marks=_GLITTER_TUG), ("fullhd", 16, 13, 14),
     # seeds never used in tuning (14, 15 measured after session 6's change, 16, 17 drawn in
-    # session 7 and scored after its change): the goal is met on 1 of the 8
+    # session 7): the goal is met on 1 of the 8 (fullhd seed 16, since session 7's split)
     *(pytest.param(p, f, s, 14, marks=_FRESH) for p, f, s in
       (("thesis-sd", 24, 14), ("fullhd", 16, 14), ("thesis-sd", 24, 15), ("fullhd", 16, 15),
-       ("thesis-sd", 24, 16), ("fullhd", 16, 16), ("thesis-sd", 24, 17), ("fullhd", 16, 17)))])
+       ("thesis-sd", 24, 16), ("thesis-sd", 24, 17), ("fullhd", 16, 17))),
+    ("fullhd", 16, 16, 14)])
 def test_acceptance_recall_and_false_detections(sim_base, preset, frames, seed, targets):
     ds = cached_dataset(sim_base, preset, frames, seed, **({} if targets is None else {"targets": targets}))
     r = score_dataset(ds)

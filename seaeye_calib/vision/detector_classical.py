@@ -36,8 +36,10 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    sunlit face, which link only as a group). A group whose bottom outline steps by more than
    ``split_step`` of its height and more than 2 rows (from one column to the next, or over up to
    3 columns between level stretches) is cut there (a far vessel behind a near one: different
-   waterline rows); ``split_step`` is not below ``side_bottom``, so that a cut does not undo a
-   side-by-side link.
+   waterline rows), the biggest step first, each judged within the piece it cuts; parts cut by a
+   piece's edge stay whole where most of them lies (``_pieces_of_parts``: a ship's hull above a
+   boat in front of it is the ship's). ``split_step`` is not below ``side_bottom``, so that a cut
+   does not undo a side-by-side link.
 7. **Plausibility** of each group: the bottom below the horizon (or ≤ ``hull_down_px`` above: a
    hull-down ship is cut by it); ``min_aspect`` ≤ width/height ≤ ``max_aspect``; in metres from
    ``FrameScene.px_per_m`` at the bottom centre: height in [``min_height_m``, ``max_height_m``],
@@ -348,7 +350,7 @@ class ClassicalDetector:
             lut[bl.labels] = i + 1
         group = lut[lab]
         if s.split_step > 0:
-            group, blobs = _split_by_bottom(group, blobs, s.split_step)
+            group, blobs = _split_by_bottom(group, blobs, s.split_step, lab=lab)
         gidx = np.arange(1, len(blobs) + 1)
         f_g = _features(gidx, group, r, z, sig, sig_c, grad, bgi)
         vv, uu = np.nonzero(group)
@@ -616,14 +618,19 @@ def _bottom_steps(bottom: np.ndarray, thr: float, span: int = 3, flat: int = 4) 
     return [c + 1 for c in out]
 
 
-def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_part: float = 0.25):
+def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_part: float = 0.25,
+                     lab: np.ndarray | None = None):
     """Split merged blobs where their bottom outline jumps: two vessels overlapping in the image
     (a far one behind a near one) have waterlines on different rows, while one hull's bottom edge
     is continuous. A jump of more than max(2, ``step`` × blob height) rows (``_bottom_steps``: from
     one column to the next, or over up to 3 columns between level stretches), with at least
-    max(4, ``min_part`` × width) columns on either side, cuts a blob at least 12 columns wide there
-    (narrower pieces are more often a superstructure standing on a low-contrast hull)."""
+    max(4, ``min_part`` × width of the piece it cuts) columns on either side (the biggest jump
+    first: a small near boat in front of a long ship is a narrow share of the whole group, not of
+    its piece), cuts a blob at least 12 columns wide there (narrower pieces are more often a
+    superstructure standing on a low-contrast hull). ``lab``: the parts' component labels, which
+    keep a part cut by a piece's edge whole (below)."""
     out = []
+    level = {}   # group → (its bottom outline, the step threshold)
     for gi, b in enumerate(blobs, start=1):
         sub = group[b.d0:b.d1 + 1, b.u0:b.u1 + 1] == gi
         has = sub.any(axis=0)
@@ -634,30 +641,79 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
         cols = np.flatnonzero(has)
         bottom = np.interp(np.arange(sub.shape[1]), cols, bottom[cols])
         thr = max(2.0, step * sub.shape[0])
+        level[gi] = (bottom, thr)
         cuts = _bottom_steps(bottom, thr)
-        edges = [0]
-        wmin = max(4, int(np.ceil(min_part * sub.shape[1])))
-        for c in cuts:
-            if c - edges[-1] >= wmin and sub.shape[1] - c >= wmin:
-                edges.append(c)
-        edges.append(sub.shape[1])
+        size = [abs(float(np.median(bottom[c:c + 3])) - float(np.median(bottom[max(c - 3, 0):c]))) for c in cuts]
+        edges = [0, sub.shape[1]]
+        for _, c in sorted(zip(size, cuts), reverse=True):
+            k = int(np.searchsorted(edges, c))
+            a, z = edges[k - 1], edges[k]
+            wmin = max(4, int(np.ceil(min_part * (z - a))))
+            if c - a >= wmin and z - c >= wmin:
+                edges.insert(k, c)
         for a, z in zip(edges[:-1], edges[1:]):
             out.append((gi, b.u0 + a, b.u0 + z - 1))
     if len(out) == len(blobs):
         return group, blobs
-    new = np.zeros_like(group)
-    nblobs = []
-    for k, (gi, ua, ub) in enumerate(out, start=1):
+    # each group's pixels to its pieces by column, then whole parts moved (``_pieces_of_parts``)
+    piece_of = np.zeros_like(group)
+    piece_group = []
+    for gi in range(1, len(blobs) + 1):
+        pieces = [(ua, ub) for g, ua, ub in out if g == gi]
         b = blobs[gi - 1]
-        sub = group[b.d0:b.d1 + 1, ua:ub + 1] == gi
-        rows = np.flatnonzero(sub.any(axis=1))
-        if rows.size == 0:
-            continue
-        new[b.d0:b.d1 + 1, ua:ub + 1][sub] = len(nblobs) + 1
-        cols = np.flatnonzero(sub.any(axis=0))
-        nblobs.append(_Blob(b.d0 + int(rows[0]), b.d0 + int(rows[-1]), ua + int(cols[0]), ua + int(cols[-1]),
-                            list(b.labels), b.dark))
+        win = (slice(b.d0, b.d1 + 1), slice(b.u0, b.u1 + 1))
+        sub = group[win] == gi
+        cols = np.arange(b.u0, b.u1 + 1)[None, :]
+        pid = np.zeros(sub.shape, np.int64)
+        for j, (ua, ub) in enumerate(pieces):
+            pid[sub & (cols >= ua) & (cols <= ub)] = j
+        if len(pieces) > 1 and lab is not None:
+            bottom, thr = level[gi]
+            lv = np.array([np.median(bottom[ua - b.u0:ub - b.u0 + 1]) for ua, ub in pieces])
+            _, part = np.unique(lab[win][sub], return_inverse=True)
+            pid[sub] = _pieces_of_parts(pid[sub], part, lv, thr)
+        piece_of[win][sub] = (len(piece_group) + 1 + pid)[sub]
+        piece_group += [gi] * len(pieces)
+    used = np.unique(piece_of[piece_of > 0])   # (a piece may have lost all its pixels)
+    remap = np.zeros(len(piece_group) + 1, np.int64)
+    remap[used] = np.arange(1, used.size + 1)
+    new = remap[piece_of]
+    nblobs = []
+    for j, sl in zip(used, ndimage.find_objects(new)):
+        b = blobs[piece_group[j - 1] - 1]
+        nblobs.append(_Blob(sl[0].start, sl[0].stop - 1, sl[1].start, sl[1].stop - 1, list(b.labels), b.dark))
     return new, nblobs
+
+
+def _pieces_of_parts(piece: np.ndarray, part: np.ndarray, level: np.ndarray, thr: float) -> np.ndarray:
+    """Pixels of one group (flat), their piece by column (0…P−1) and their part (component, 0…):
+    each pixel's piece after two moves. First, a piece none of whose parts has most of its
+    pixels there, lying on the waterline (``level``, its bottom row, within ``thr``) of the piece
+    its pixels' parts mostly belong to, joins that piece: a long ship's end beyond a boat in front
+    of it is the ship's. Then a part with most of its pixels (≥ ½) in one piece goes there whole,
+    out of every piece that keeps a part of its own: the ship's hull above the boat is the
+    ship's, not the boat's (seen: the boat's piece carried it and missed its IoU). When the boat
+    and the ship are one part, the columns decide."""
+    n = len(level)
+    if n < 2 or piece.size == 0:
+        return piece
+
+    def shares(piece):
+        cnt = np.zeros((int(part.max()) + 1, n), np.int64)
+        np.add.at(cnt, (part, piece), 1)
+        major = np.argmax(cnt, axis=1)
+        return major, cnt.max(axis=1) >= 0.5 * cnt.sum(axis=1)
+
+    major, _ = shares(piece)
+    for p in np.flatnonzero(np.bincount(major, minlength=n) == 0):
+        here = piece == p
+        if here.any():
+            q = int(np.argmax(np.bincount(major[part[here]], minlength=n)))
+            if abs(level[q] - level[p]) <= thr:
+                piece = np.where(here, q, piece)
+    major, most = shares(piece)
+    own = np.bincount(major[most], minlength=n) > 0
+    return np.where(own[piece] & most[part] & (major[part] != piece), major[part], piece)
 
 
 def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf) -> list[_Blob]:
