@@ -325,6 +325,14 @@ def test_a_boat_in_front_of_a_long_ship_is_cut_out_with_its_own_parts():
     group2 = (lab2 > 0).astype(np.int64)
     _, out = _split_by_bottom(group2, [_Blob(10, 25, 0, 59, [1, 2])], 0.15, lab=lab2)
     assert sorted((b.d0, b.d1, b.u0, b.u1) for b in out) == [(10, 20, 0, 59), (14, 25, 45, 56)]
+    # a boat 8 columns from the ship's end, one part with it (fullhd seed 17, a fishing boat's
+    # mast on a ferry's hull): the cut at its far side fits only once the near side's cut has
+    # narrowed the piece; the ship's end then joins the ship
+    group3 = np.zeros((30, 63), np.int64)
+    group3[10:21, :] = 1
+    group3[14:26, 47:55] = 1
+    _, out = _split_by_bottom(group3, [_Blob(10, 25, 0, 62, [1])], 0.15, lab=group3)
+    assert sorted((b.d0, b.d1, b.u0, b.u1) for b in out) == [(10, 20, 0, 62), (10, 25, 47, 54)]
 
 
 def test_parts_link_through_their_group_on_one_waterline():

@@ -645,12 +645,20 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
         cuts = _bottom_steps(bottom, thr)
         size = [abs(float(np.median(bottom[c:c + 3])) - float(np.median(bottom[max(c - 3, 0):c]))) for c in cuts]
         edges = [0, sub.shape[1]]
-        for _, c in sorted(zip(size, cuts), reverse=True):
-            k = int(np.searchsorted(edges, c))
-            a, z = edges[k - 1], edges[k]
-            wmin = max(4, int(np.ceil(min_part * (z - a))))
-            if c - a >= wmin and z - c >= wmin:
-                edges.insert(k, c)
+        todo = [c for _, c in sorted(zip(size, cuts), reverse=True)]
+        while todo:   # again after each pass: a cut may fit once another has narrowed its piece
+            left = []
+            for c in todo:
+                k = int(np.searchsorted(edges, c))
+                a, z = edges[k - 1], edges[k]
+                wmin = max(4, int(np.ceil(min_part * (z - a))))
+                if c - a >= wmin and z - c >= wmin:
+                    edges.insert(k, c)
+                else:
+                    left.append(c)
+            if len(left) == len(todo):
+                break
+            todo = left
         for a, z in zip(edges[:-1], edges[1:]):
             out.append((gi, b.u0 + a, b.u0 + z - 1))
     if len(out) == len(blobs):
