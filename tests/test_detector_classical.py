@@ -335,6 +335,21 @@ def test_a_boat_in_front_of_a_long_ship_is_cut_out_with_its_own_parts():
     assert sorted((b.d0, b.d1, b.u0, b.u1) for b in out) == [(10, 20, 0, 62), (10, 25, 47, 54)]
 
 
+def test_a_box_inside_another_ending_above_it_is_a_part():
+    from seaeye_calib.vision.detector_classical import _inside_another
+    # a ship, a mast on it (inside, ending on its deck), a boat in front (ends below the ship), a part
+    # on the ship's waterline (inside, same bottom: kept — it is not "above"), a separate vessel
+    boxes = np.array([[100, 50, 200, 80], [150, 52, 152, 60], [120, 70, 140, 90], [110, 60, 130, 80],
+                      [300, 50, 320, 60]], float)
+    got = _inside_another(*boxes.T, f=1.0)
+    assert got.tolist() == [False, True, False, False, False]
+    # the mast's top 1 px above the ship's box: still inside (work-pixel rounding); 3 px: not
+    boxes[1, 1] = 49.0
+    assert _inside_another(*boxes.T, f=1.0)[1]
+    boxes[1, 1] = 47.0
+    assert not _inside_another(*boxes.T, f=1.0)[1]
+
+
 def test_parts_link_through_their_group_on_one_waterline():
     """A faint hull beside its bridge and a small sunlit face: the face's bottom is not the
     hull's, so the parts do not link pairwise, but the bridge and the face together lie beside

@@ -48,7 +48,9 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    band's bottom edge (own ship's bow and rails, the nearest sea); matched-filter SNR =
    Σ|r| / (σ √n) ≥ ``snr_min``·e.
 8. **Score** = 1 − exp(−SNR / (e · ``snr_scale``)), halved for a box touching the frame's left or
-   right edge (own-ship structure, cut vessels); kept when ≥ ``min_score``.
+   right edge (own-ship structure, cut vessels); kept when ≥ ``min_score``. A kept box inside
+   another kept box, its bottom ≥ 2 work px above the other's, is a part of that vessel (a mast,
+   a superstructure, a sunlit face that did not link) and is dropped.
 
 Pixel convention: docs/conventions.md ((0, 0) is the centre of the top-left pixel). Boxes are the
 extents (pixel edges, ±0.5) of the group's pixels.
@@ -406,6 +408,11 @@ class ClassicalDetector:
         score = np.where(at_side, 0.5 * score, score)
         reason[ok & (score < s.min_score)] = "score"
         ok &= score >= s.min_score
+        if ok.sum() > 1:
+            k_ = np.flatnonzero(ok)
+            part = k_[_inside_another(x0[k_], y0[k_], x1[k_], y1[k_], f)]
+            reason[part] = "inside another"
+            ok[part] = False
         if debug:
             self.last_debug["candidates"] = [
                 dict(box=(x0[i], y0[i], x1[i], y1[i]), reason=reason[i], score=float(score[i]),
@@ -415,6 +422,19 @@ class ClassicalDetector:
                          score=float(score[i]), label="boat") for i in np.flatnonzero(ok)]
         out.sort(key=lambda d: -d.score)
         return out[: s.max_detections]
+
+
+def _inside_another(x0, y0, x1, y1, f: float = 1.0) -> np.ndarray:
+    """Which boxes (arrays of their edges, px) lie inside another box of the set — its columns, its
+    rows to ``f`` px at the top — and end ≥ 2·``f`` px above its bottom: a part of that vessel (a
+    mast, a superstructure, a sunlit face that did not link), not a vessel. (A boat in front of
+    a ship ends below it; a far vessel seen above a near one's deck is lost with this — its box
+    bottom is the near deck, a wrong range anyway.) ``f``: the detector's work-pixel size."""
+    x0, y0, x1, y1 = (np.asarray(a, float) for a in (x0, y0, x1, y1))
+    inside = ((x0[:, None] >= x0[None] - 0.01) & (x1[:, None] <= x1[None] + 0.01)
+              & (y0[:, None] >= y0[None] - f) & (y1[:, None] <= y1[None] - 2.0 * f))
+    np.fill_diagonal(inside, False)
+    return inside.any(axis=1)
 
 
 def _odd(n: int) -> int:
