@@ -333,6 +333,14 @@ def test_a_boat_in_front_of_a_long_ship_is_cut_out_with_its_own_parts():
     group3[14:26, 47:55] = 1
     _, out = _split_by_bottom(group3, [_Blob(10, 25, 0, 62, [1])], 0.15, lab=group3)
     assert sorted((b.d0, b.d1, b.u0, b.u1) for b in out) == [(10, 20, 0, 62), (10, 25, 47, 54)]
+    # the biggest step first: an 8-row step at column 45 and a 3-row one at 30 both fit that way;
+    # taken left to right, the piece from 30 on is too wide for the cut at 45 (15 < ¼ · 70)
+    group4 = np.zeros((30, 100), np.int64)
+    group4[10:21, 0:30] = 1
+    group4[10:24, 30:45] = 1
+    group4[10:16, 45:100] = 1
+    _, out = _split_by_bottom(group4, [_Blob(10, 23, 0, 99, [1])], 0.15)
+    assert sorted((b.u0, b.u1) for b in out) == [(0, 29), (30, 44), (45, 99)]
 
 
 def test_a_box_inside_another_ending_above_it_is_a_part():

@@ -36,9 +36,11 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    sunlit face, which link only as a group). A group whose bottom outline steps by more than
    ``split_step`` of its height and more than 2 rows (from one column to the next, or over up to
    3 columns between level stretches) is cut there (a far vessel behind a near one: different
-   waterline rows), the biggest step first, each judged within the piece it cuts; parts cut by a
-   piece's edge stay whole where most of them lies (``_pieces_of_parts``: a ship's hull above a
-   boat in front of it is the ship's). ``split_step`` is not below ``side_bottom``, so that a cut
+   waterline rows), the biggest step first, each judged within the piece it cuts (and tried again
+   once others have narrowed it); a piece that is no part's main piece joins the piece on its
+   waterline where its parts lie (a ship's two ends beyond a boat), and parts cut by a piece's
+   edge stay whole where most of them lies (``_pieces_of_parts``: a ship's hull above a boat in
+   front of it is the ship's). ``split_step`` is not below ``side_bottom``, so that a cut
    does not undo a side-by-side link.
 7. **Plausibility** of each group: the bottom below the horizon (or ≤ ``hull_down_px`` above: a
    hull-down ship is cut by it); ``min_aspect`` ≤ width/height ≤ ``max_aspect``; in metres from
@@ -646,9 +648,10 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
     one column to the next, or over up to 3 columns between level stretches), with at least
     max(4, ``min_part`` × width of the piece it cuts) columns on either side (the biggest jump
     first: a small near boat in front of a long ship is a narrow share of the whole group, not of
-    its piece), cuts a blob at least 12 columns wide there (narrower pieces are more often a
-    superstructure standing on a low-contrast hull). ``lab``: the parts' component labels, which
-    keep a part cut by a piece's edge whole (below)."""
+    its piece; a jump that does not fit is tried again once other cuts have narrowed its piece),
+    cuts a blob at least 12 columns wide there (narrower pieces are more often a superstructure
+    standing on a low-contrast hull). ``lab``: the parts' component labels; ``_pieces_of_parts``
+    then joins a piece on another's waterline to it and keeps a part cut by a piece's edge whole."""
     out = []
     level = {}   # group → (its bottom outline, the step threshold)
     for gi, b in enumerate(blobs, start=1):
@@ -684,10 +687,13 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
     if len(out) == len(blobs):
         return group, blobs
     # each group's pixels to its pieces by column, then whole parts moved (``_pieces_of_parts``)
+    pieces_of: dict[int, list] = {}
+    for g, ua, ub in out:
+        pieces_of.setdefault(g, []).append((ua, ub))
     piece_of = np.zeros_like(group)
     piece_group = []
     for gi in range(1, len(blobs) + 1):
-        pieces = [(ua, ub) for g, ua, ub in out if g == gi]
+        pieces = pieces_of.get(gi, [])
         b = blobs[gi - 1]
         win = (slice(b.d0, b.d1 + 1), slice(b.u0, b.u1 + 1))
         sub = group[win] == gi
@@ -715,13 +721,21 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
 
 def _pieces_of_parts(piece: np.ndarray, part: np.ndarray, level: np.ndarray, thr: float) -> np.ndarray:
     """Pixels of one group (flat), their piece by column (0…P−1) and their part (component, 0…):
-    each pixel's piece after two moves. First, a piece none of whose parts has most of its
-    pixels there, lying on the waterline (``level``, its bottom row, within ``thr``) of the piece
-    its pixels' parts mostly belong to, joins that piece: a long ship's end beyond a boat in front
-    of it is the ship's. Then a part with most of its pixels (≥ ½) in one piece goes there whole,
-    out of every piece that keeps a part of its own: the ship's hull above the boat is the
-    ship's, not the boat's (seen: the boat's piece carried it and missed its IoU). When the boat
-    and the ship are one part, the columns decide."""
+    each pixel's piece after two moves.
+
+    1. A piece that is no part's main piece (the one holding the largest share of it), lying on
+       the waterline (``level``, its median bottom row, within ``thr``) of the piece where its
+       pixels' parts mainly lie, joins that piece: a long ship's end beyond a boat in front of it
+       is the ship's.
+    2. A part with more than half its pixels in one piece goes there whole, out of every other
+       piece that keeps a part of its own: the ship's hull above the boat is the ship's (seen:
+       the boat's piece carried it and missed its IoU). When boat and ship are one part, the
+       columns decide. (Not mended: when the boat's hull is one part with the ship's and its
+       cabin is a part of its own, the hull goes to the ship — the boat's piece keeps its cabin
+       alone and the ship's box reaches down to the boat's waterline. Keeping a piece's largest
+       part in it mends that case but not fullhd seed 3's near ferry, whose pieces are then
+       fragments again: 16 sets pooled recall 87.5 → 87.2 %, false detections 2.7 → 3.2 %.)
+    """
     n = len(level)
     if n < 2 or piece.size == 0:
         return piece
@@ -729,19 +743,20 @@ def _pieces_of_parts(piece: np.ndarray, part: np.ndarray, level: np.ndarray, thr
     def shares(piece):
         cnt = np.zeros((int(part.max()) + 1, n), np.int64)
         np.add.at(cnt, (part, piece), 1)
-        major = np.argmax(cnt, axis=1)
-        return major, cnt.max(axis=1) >= 0.5 * cnt.sum(axis=1)
+        return cnt, np.argmax(cnt, axis=1)
 
-    major, _ = shares(piece)
-    for p in np.flatnonzero(np.bincount(major, minlength=n) == 0):
+    _, main = shares(piece)
+    for p in np.flatnonzero(np.bincount(main, minlength=n) == 0):
         here = piece == p
         if here.any():
-            q = int(np.argmax(np.bincount(major[part[here]], minlength=n)))
+            q = int(np.argmax(np.bincount(main[part[here]], minlength=n)))
             if abs(level[q] - level[p]) <= thr:
                 piece = np.where(here, q, piece)
-    major, most = shares(piece)
-    own = np.bincount(major[most], minlength=n) > 0
-    return np.where(own[piece] & most[part] & (major[part] != piece), major[part], piece)
+    cnt, main = shares(piece)
+    most = cnt.max(axis=1) > 0.5 * cnt.sum(axis=1)
+    own = np.bincount(main[most], minlength=n) > 0
+    move = own[piece] & most[part] & (main[part] != piece)
+    return np.where(move, main[part], piece)
 
 
 def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf) -> list[_Blob]:
