@@ -235,6 +235,29 @@ def test_drawn_scene_boats_found_once_each():
     assert all(0.0 <= d.score <= 1.0 for d in dets)
 
 
+def test_detect_drops_what_inside_another_marks(monkeypatch):
+    """The wiring of step 8's inside-box rule: with a rule that marks every kept box but the first
+    as a part, the drawn scene's five boats come out as one detection, and the debug record
+    gives the reason."""
+    import seaeye_calib.vision.detector_classical as dc
+    boats = [(100.0, 158.3, 14.0, 4.0, 40.0, None), (300.0, 170.6, 40.0, 9.0, 30.0, (12.0, 10.0)),
+             (480.0, 195.2, 30.0, 12.0, 35.0, None), (200.0, 230.4, 30.0, 14.0, 250.0, None)]
+    img, scene, _ = _drawn_frame(seed=4, boats=boats)
+    det = ClassicalDetector()
+    assert len(det.detect(img, scene)) == 4
+    calls = []
+
+    def all_but_first(x0, y0, x1, y1, f=1.0):
+        calls.append(f)
+        out = np.ones(len(x0), bool)
+        out[0] = False
+        return out
+
+    monkeypatch.setattr(dc, "_inside_another", all_but_first)
+    assert len(det.detect(img, scene, debug=True)) == 1 and calls == [1.0]
+    assert sum(c["reason"] == "inside another" for c in det.last_debug["candidates"]) == 3
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_drawn_scene_without_boats(seed):
     img, scene, _ = _drawn_frame(seed=seed)
