@@ -59,23 +59,46 @@ def test_automatic_chain_needs_frames(tmp_path, capsys):
     assert not (tmp_path / "c.json").exists()
 
 
-def test_box_bottom_waterlines_are_matched_but_not_fitted(tmp_path):
+def test_box_bottom_waterlines_are_fitted_by_their_column_only(tmp_path):
     """Matches whose waterline is a detector's fallback (matches.csv's ``waterline`` column, carried
-    from detections.jsonl by match) are not fitted; those given without a method are; nothing is
-    dropped when too few would remain."""
+    from detections.jsonl by match) are fitted by their column: the reader gives their row the
+    fallback σ (30 px), edges and those given without a method none; when too few edges would
+    carry the rows, the fallbacks' rows count too (their method blanked in the fit's copy)."""
     import csv
-    from seaeye_calib.fit.auto import _without_box_bottoms
+    from seaeye_calib.fit.auto import _fit_matches
+    from seaeye_calib.fit.observations import FALLBACK_V_SIGMA_PX, read_matches_csv
     m = tmp_path / "m.csv"
     methods = ["box-bottom"] * 3 + ["box-offset"] * 2 + ["edge"] * 23 + [""] * 2
     with open(m, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["frame", "mmsi", "u", "v", "range_m", "waterline"])
+        w.writerow(["frame", "time_utc", "mmsi", "u", "v", "range_m", "rel_bearing_deg", "range_sigma_m", "waterline"])
         for i, meth in enumerate(methods):
-            w.writerow([f"f{i}.png", 100 + i, f"{10.0 + i:.3f}", "100.250", 1000.0, meth])
+            w.writerow([f"f{i}.png", "", 100 + i, f"{10.0 + i:.3f}", "100.250", 1000.0, 1.0, 10.0, meth])
     said = []
-    out = _without_box_bottoms(m, tmp_path / "m_fit.csv", said.append)
-    rows = list(csv.DictReader(open(out)))
-    assert out != m and len(rows) == 25 and all(int(r["mmsi"]) >= 105 for r in rows)
-    assert "5 of 30" in said[0]
-    assert _without_box_bottoms(m, tmp_path / "m2.csv", said.append, min_kept=26) == m
+    assert _fit_matches(m, tmp_path / "m_fit.csv", said.append) == m
+    assert "5 of 30" in said[0] and "column" in said[0]
+    vs = read_matches_csv(m)["vs"]
+    assert vs == [FALLBACK_V_SIGMA_PX] * 5 + [0.0] * 25
+    out = _fit_matches(m, tmp_path / "m2.csv", said.append, min_kept=26)
+    assert out != m and read_matches_csv(out)["vs"] == [0.0] * 30 and "fitted fully" in said[1]
+    assert len(list(csv.DictReader(open(out)))) == 30
 
+
+def test_a_fallback_row_has_no_weight_beside_its_column():
+    """The AIS point's whitening: a fallback's row σ (30 px) added to v only; its column keeps the
+    weight of an edge match's."""
+    import numpy as np
+    from seaeye_calib.fit.observations import Observations
+    from seaeye_calib.fit.problem import ais_whitening
+    from seaeye_calib.geometry.camera import Camera
+    cam = Camera.make("LENSMODEL_PINHOLE", [500.0, 500.0, 352.0, 288.0], (704, 576), height_m=20.0, pitch_deg=-1.0)
+    base = dict(frames=["a"], a_frame=np.zeros(2, int), a_q=np.array([[300.0, 300.0], [300.0, 300.0]]),
+                a_range_m=np.full(2, 3000.0), a_bearing_rad=np.zeros(2), a_range_sigma_m=np.full(2, 5.0),
+                a_bearing_sigma_rad=np.full(2, 1e-4), a_mmsi=np.arange(2))
+    W = ais_whitening(cam, Observations(**base, a_v_sigma_px=np.array([0.0, 30.0])), np.zeros((1, 2)), 0.5)
+    C = np.linalg.inv(np.swapaxes(W, 1, 2) @ W)   # the pixel covariance back
+    assert C[1, 1, 1] - C[0, 1, 1] == pytest.approx(900.0, rel=1e-9)
+    np.testing.assert_allclose([C[1, 0, 0], C[1, 0, 1]], [C[0, 0, 0], C[0, 0, 1]], rtol=1e-9, atol=1e-12)
+    # without the field (old constructors), no extra σ
+    W0 = ais_whitening(cam, Observations(**base), np.zeros((1, 2)), 0.5)
+    np.testing.assert_allclose(W0[1], W0[0], rtol=1e-12)

@@ -8,8 +8,8 @@ The loop (DESIGN §6, "refit and re-associate"):
 3. match AIS to the detections with the INIT camera → WORK/matches_0.csv; a bootstrap fit of the
    few parameters a datasheet INIT gets most wrong and the first matches can carry (f, k1, pitch,
    roll, yaw — or only the attitude when the first matches come from too few vessels);
-   matches whose waterline is the box-bottom fallback (no hull–sea edge) are not fitted
-   (WORK/matches_k_fit.csv): they are biased by pixels;
+   matches whose waterline is the box-bottom fallback (no hull–sea edge) are fitted by their
+   column only (fit/observations.py, ``FALLBACK_V_SIGMA_PX``): their row is biased by pixels;
 4. re-match with the fitted camera (a tighter prediction, so more and surer pairs) → matches_k.csv;
    refit; stop when the set of (frame, MMSI) pairs changes by at most 1% (pairs at the gate's
    edge flip), or after ``max_rounds``.
@@ -28,6 +28,7 @@ from typing import Callable
 from seaeye_calib.atomic import atomic_open
 from seaeye_calib.camera_file import CameraFile, write_camera
 from seaeye_calib.errors import RefusedError
+from seaeye_calib.fit.observations import FALLBACK_WATERLINES
 
 
 def detect_horizons(dataset: Path, out_csv: Path, camera=None, progress: bool = True) -> tuple[int, int]:
@@ -52,31 +53,37 @@ def detect_horizons(dataset: Path, out_csv: Path, camera=None, progress: bool = 
     return found, len(refs)
 
 
-FALLBACK_WATERLINES = frozenset({"box-bottom", "box-offset"})
-
-
-def _without_box_bottoms(mcsv: Path, out: Path, say, min_kept: int = 20) -> Path:
-    """The matches whose waterline is a hull–sea edge (→ ``out``), or ``mcsv`` itself when none is
-    a fallback (matches.csv's ``waterline`` column) or too few would remain.
+def _fit_matches(mcsv: Path, out: Path, say, min_kept: int = 20) -> Path:
+    """The matches to fit: ``mcsv`` itself, whose fallback waterlines (matches.csv's ``waterline``
+    column) the fit counts by their column only (fit/observations.py); or, when fewer than
+    ``min_kept`` edge waterlines would carry the rows, a copy (→ ``out``) with the fallbacks'
+    method blanked, so that their rows count too (biased, but the only range information).
 
     A box-bottom fallback is not the waterline: on the simulated thesis-sd demo it lies +1.6 px
     (far) to +4.3 px (< 1 km) below the true one (median), while edge waterlines are unbiased
-    (|median| ≤ 0.12 px); near AIS points fix the height, so biased ones moved it by a metre and
-    more. They are matched (leaving them out of matching gave their AIS targets to wrong
-    detections) but not fitted. Waterlines given without a method (by hand, from truth) are kept.
+    (|median| ≤ 0.12 px); near AIS points fix the height, so biased rows moved it by a metre and
+    more. Their columns are the box centres, as good as an edge match's (before session 7 they were
+    left out altogether: thesis-sd demo bearing MAE 0.121°, now 0.086°). Waterlines given without a
+    method (by hand, from truth) count fully.
     """
     with open(mcsv, newline="") as f:
         reader = csv.DictReader(f)
         fields, rows = reader.fieldnames or [], list(reader)
-    keep = [r for r in rows if r.get("waterline", "") not in FALLBACK_WATERLINES]
-    if len(keep) == len(rows) or len(keep) < min_kept:
+    fb = [r for r in rows if (r.get("waterline") or "").strip() in FALLBACK_WATERLINES]
+    if not fb:
         return mcsv
+    if len(rows) - len(fb) >= min_kept:
+        say(f"auto: {len(fb)} of {len(rows)} matches have no hull–sea edge (box-bottom waterline): "
+            f"their column is fitted, not their row")
+        return mcsv
+    for r in fb:
+        r["waterline"] = ""
     with atomic_open(out, newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
-        w.writerows(keep)
-    say(f"auto: {len(rows) - len(keep)} of {len(rows)} matches have no hull–sea edge (box-bottom waterline): "
-        f"not fitted → {out.name}")
+        w.writerows(rows)
+    say(f"auto: {len(fb)} of {len(rows)} matches have no hull–sea edge (box-bottom waterline), too many to "
+        f"leave their rows out: fitted fully → {out.name}")
     return out
 
 
@@ -130,7 +137,7 @@ def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Pa
             # a pair or two at the gate's edge may flip each round; that does not move the fit
             say(f"auto: the matches changed by {len(pairs ^ prev)} pairs (≤ 1%): converged after {k} refits")
             break
-        fit_csv = _without_box_bottoms(mcsv, work / f"matches_{k}_fit.csv", say)
+        fit_csv = _fit_matches(mcsv, work / f"matches_{k}_fit.csv", say)
         if k == 0:
             result, cf = _bootstrap(fit, hcsv, fit_csv, free, say)
             prev = None  # the bootstrap camera is not the answer: always re-match and fit everything

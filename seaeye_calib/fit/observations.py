@@ -5,6 +5,9 @@ row, name the file and line of anything wrong, and never silently drop a valid r
 
 horizon.csv  ``frame,u,v,weight``   (weight in (0, 1]: 1 = a point of nominal accuracy)
 matches.csv  ``frame,time_utc,mmsi,u,v,range_m,rel_bearing_deg,range_sigma_m`` [``bearing_sigma_deg``]
+             [``waterline``]: a row whose waterline is a detector's fallback (``box-bottom``,
+             ``box-offset``: no hull–sea edge was found) has its row counted with
+             ``FALLBACK_V_SIGMA_PX`` and its column fully
 """
 
 from __future__ import annotations
@@ -18,6 +21,15 @@ import numpy as np
 from seaeye_calib.csvio import csv_rows
 from seaeye_calib.errors import InputFileError
 
+FALLBACK_WATERLINES = frozenset({"box-bottom", "box-offset"})
+# a fallback waterline is not the hull–sea edge: on the simulated thesis-sd demo it lies +1.6 px
+# (far) to +4.3 px (< 1 km) below the true one (median; edges: |median| ≤ 0.12 px) — a bias, which
+# near AIS points turn into a metre of height — while its column, the box centre, is as good as an
+# edge match's. So its row counts for nothing beside edges (σ 30 px) and its column fully: on the
+# thesis-sd demo, bearing MAE 0.121° → 0.086° (173 such matches beside 199 edges, most of them far,
+# where an AIS position's error is a small angle), the range bands within 0.2 points.
+FALLBACK_V_SIGMA_PX = 30.0
+
 
 @dataclass
 class Observations:
@@ -25,7 +37,8 @@ class Observations:
 
     Horizon: ``h_frame`` (int), ``h_q`` (N, 2) px, ``h_sigma_px`` (N,).
     AIS: ``a_frame`` (int), ``a_q`` (M, 2) px (detected waterline), ``a_range_m``, ``a_bearing_rad``
-    (AIS truth at that frame's time), ``a_range_sigma_m``, ``a_bearing_sigma_rad``, ``a_mmsi``.
+    (AIS truth at that frame's time), ``a_range_sigma_m``, ``a_bearing_sigma_rad``, ``a_mmsi``;
+    ``a_v_sigma_px`` (M,) an extra σ of the waterline row (px: a fallback's, else 0; may be empty).
     """
 
     frames: list[str]
@@ -39,6 +52,7 @@ class Observations:
     a_range_sigma_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
     a_bearing_sigma_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
     a_mmsi: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    a_v_sigma_px: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def n_frames(self) -> int:
@@ -49,7 +63,12 @@ class Observations:
         return Observations(frames=self.frames, h_frame=self.h_frame, h_q=self.h_q, h_sigma_px=self.h_sigma_px,
                             a_frame=self.a_frame[keep], a_q=self.a_q[keep], a_range_m=self.a_range_m[keep],
                             a_bearing_rad=self.a_bearing_rad[keep], a_range_sigma_m=self.a_range_sigma_m[keep],
-                            a_bearing_sigma_rad=self.a_bearing_sigma_rad[keep], a_mmsi=self.a_mmsi[keep])
+                            a_bearing_sigma_rad=self.a_bearing_sigma_rad[keep], a_mmsi=self.a_mmsi[keep],
+                            a_v_sigma_px=self.v_sigma_px()[keep])
+
+    def v_sigma_px(self) -> np.ndarray:
+        """(M,) each AIS point's extra σ of its waterline row (px; 0 when not given)."""
+        return self.a_v_sigma_px if len(self.a_v_sigma_px) == len(self.a_frame) else np.zeros(len(self.a_frame))
 
     def thin_horizon(self, per_frame: int) -> "Observations":
         """Keep at most ``per_frame`` horizon points per frame, evenly spread along the curve.
@@ -67,7 +86,7 @@ class Observations:
                             h_sigma_px=self.h_sigma_px[keep], a_frame=self.a_frame, a_q=self.a_q,
                             a_range_m=self.a_range_m, a_bearing_rad=self.a_bearing_rad,
                             a_range_sigma_m=self.a_range_sigma_m, a_bearing_sigma_rad=self.a_bearing_sigma_rad,
-                            a_mmsi=self.a_mmsi)
+                            a_mmsi=self.a_mmsi, a_v_sigma_px=self.a_v_sigma_px)
 
 
 def _float(path, line, row, key, *, lo=None, lo_open=False):
@@ -93,10 +112,11 @@ def read_horizon_csv(path: str | os.PathLike, *, sigma_px: float = 0.3):
     return frames, np.asarray(q, float).reshape(-1, 2), np.asarray(sig, float)
 
 
-def read_matches_csv(path: str | os.PathLike):
-    """Rows of matches.csv as arrays: frame names, (M, 2) px, range, bearing (rad), σs, mmsi."""
+def read_matches_csv(path: str | os.PathLike, *, fallback_v_sigma_px: float = FALLBACK_V_SIGMA_PX):
+    """Rows of matches.csv as arrays: frame names, (M, 2) px, range, bearing (rad), σs, mmsi, and
+    each row's extra σ of v (``fallback_v_sigma_px`` for a fallback waterline, else 0)."""
     cols = ["frame", "time_utc", "mmsi", "u", "v", "range_m", "rel_bearing_deg", "range_sigma_m"]
-    out = {k: [] for k in ("frame", "q", "s", "b", "ss", "sb", "mmsi")}
+    out = {k: [] for k in ("frame", "q", "s", "b", "ss", "sb", "mmsi", "vs")}
     for line, row in csv_rows(path, cols):
         s = _float(path, line, row, "range_m", lo=0.0, lo_open=True)
         ss = _float(path, line, row, "range_sigma_m", lo=0.0, lo_open=True)
@@ -105,6 +125,7 @@ def read_matches_csv(path: str | os.PathLike):
         out["s"].append(s)
         out["b"].append(math.radians(_float(path, line, row, "rel_bearing_deg")))
         out["ss"].append(ss)
+        out["vs"].append(fallback_v_sigma_px if (row.get("waterline") or "").strip() in FALLBACK_WATERLINES else 0.0)
         if row.get("bearing_sigma_deg") not in (None, ""):
             out["sb"].append(math.radians(_float(path, line, row, "bearing_sigma_deg", lo=0.0, lo_open=True)))
         else:
@@ -117,11 +138,12 @@ def read_matches_csv(path: str | os.PathLike):
 
 
 def observations_from_files(horizon_csv=None, matches_csv=None, *, frame_order: list[str] | None = None,
-                            horizon_sigma_px: float = 0.3) -> Observations:
+                            horizon_sigma_px: float = 0.3,
+                            fallback_v_sigma_px: float = FALLBACK_V_SIGMA_PX) -> Observations:
     """Assemble Observations from horizon.csv and/or matches.csv (frames ordered as ``frame_order``)."""
     h = read_horizon_csv(horizon_csv, sigma_px=horizon_sigma_px) if horizon_csv else ([], np.zeros((0, 2)), np.zeros(0))
-    m = read_matches_csv(matches_csv) if matches_csv else {"frame": [], "q": [], "s": [], "b": [], "ss": [], "sb": [],
-                                                           "mmsi": []}
+    m = read_matches_csv(matches_csv, fallback_v_sigma_px=fallback_v_sigma_px) if matches_csv else {"frame": [], "q": [], "s": [], "b": [], "ss": [], "sb": [],
+                                                           "mmsi": [], "vs": []}
     seen = set(h[0]) | set(m["frame"])
     order = [f for f in (frame_order or []) if f in seen]
     order += sorted(seen - set(order))
@@ -131,4 +153,5 @@ def observations_from_files(horizon_csv=None, matches_csv=None, *, frame_order: 
                         a_frame=np.array([index[f] for f in m["frame"]], int),
                         a_q=np.asarray(m["q"], float).reshape(-1, 2), a_range_m=np.asarray(m["s"], float),
                         a_bearing_rad=np.asarray(m["b"], float), a_range_sigma_m=np.asarray(m["ss"], float),
-                        a_bearing_sigma_rad=np.asarray(m["sb"], float), a_mmsi=np.asarray(m["mmsi"], np.int64))
+                        a_bearing_sigma_rad=np.asarray(m["sb"], float), a_mmsi=np.asarray(m["mmsi"], np.int64),
+                        a_v_sigma_px=np.asarray(m["vs"], float))
