@@ -52,6 +52,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from seaeye_calib.geometry import earth
 from seaeye_calib.nav.assignment import gated_pairs
 from seaeye_calib.nav.geodesy import wrap180
 
@@ -107,7 +108,9 @@ def _update(x, P, z, r, H=None, z_pred=None):
 
 def depression_rad(s_m, height_m: float, r_eff_m: float):
     """Depression below the horizontal (rad) of the sea point at surface distance s (m) and its
-    slope dδ/ds (rad/m), numpy (geometry.earth.depression_of_range's formula): δ = atan2(N, D),
+    slope dδ/ds (rad/m), numpy: geometry.earth.depression_of_range's formula (tested against it and
+    its JAX gradient), written again because it runs per frame on a handful of tracks, where a
+    JAX call and its gradient cost more than the arithmetic: δ = atan2(N, D),
     N = h + R(1 − cos φ), D = R sin φ, φ = s/R; dδ/ds = (D sin φ − N cos φ) / (N² + D²), zero at
     the horizon."""
     phi = np.asarray(s_m, float) / r_eff_m
@@ -155,6 +158,16 @@ class Tracker:
     drift: np.ndarray = field(default_factory=lambda: np.zeros(0))   # mean normalised log-range innovation
     kept: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     _next_id: int = 1
+    _s_horizon: float = field(init=False, default=math.inf)   # the camera's horizon distance (m)
+
+    def __post_init__(self):
+        if self.height_m is not None and self.r_eff_m is not None:
+            self._s_horizon = float(earth.horizon_distance_m(self.height_m, self.r_eff_m))
+
+    @property
+    def _ell_max(self) -> float:
+        """Tracks are kept within 0.995 of the horizon distance (inf without a camera)."""
+        return math.log(0.995 * self._s_horizon)
 
     @property
     def n_tracks(self) -> int:
@@ -168,10 +181,10 @@ class Tracker:
         for name in ("ids", "t", "updates", "L", "PL", "B", "PB", "drift", "kept"):
             setattr(self, name, getattr(self, name)[keep])
 
-    def _start_log_range(self, ell, r_ell, ell_max=np.inf):
+    def _start_log_range(self, ell, r_ell):
         """Log-range filters (state, covariance) started at measurements ``ell`` of variance ``r_ell``
-        (at most ``ell_max``), rate 0 with the σ of ``rate_sigma_mps`` (relative to the range)."""
-        ell = np.minimum(ell, ell_max)
+        (kept short of the horizon), rate 0 with the σ of ``rate_sigma_mps`` (relative to the range)."""
+        ell = np.minimum(ell, self._ell_max)
         rate_var = (self.settings.rate_sigma_mps / np.exp(ell)) ** 2
         z = np.zeros(ell.size)
         return np.stack([ell, z], 1), np.stack([r_ell, z, rate_var], 1)
@@ -196,22 +209,19 @@ class Tracker:
         live = t - self.t <= st.max_coast_s
         if not live.all():
             self._keep(live)
-        depr = self.height_m is not None and self.r_eff_m is not None
-        ell_max = np.inf
+        depr = math.isfinite(self._ell_max)
+        ell_max = self._ell_max
         if depr:
             # the range measured as the depression of its ray: a waterline pixel's error is the
             # same angle whether it lands high (far, towards the horizon) or low (near), while a
             # range's σ taken at the measured range is far larger for the high one — weighted by
             # those, a track leaned towards the too-near ranges (thesis-sd demo, 5–10 km: tracks
             # 29 % median error against the frames' own 15 %)
-            h, R = self.height_m, self.r_eff_m
-            s_h = R * math.atan2(math.sqrt(2.0 * R * h + h * h), R)   # the horizon's distance
-            ell_max = math.log(0.995 * s_h)
             with np.errstate(invalid="ignore", over="ignore"):
                 z_d, slope = depression_rad(s, self.height_m, self.r_eff_m)
                 r_d = (ss * slope) ** 2
                 # (beyond the horizon δ(s) turns back: such a range would read as a nearer one)
-                ok &= np.isfinite(r_d) & (r_d > 0) & (s < s_h)
+                ok &= np.isfinite(r_d) & (r_d > 0) & (s < self._s_horizon)
         idx = np.flatnonzero(ok)
         ell, r_ell = np.log(s[idx]), (ss[idx] / s[idx]) ** 2
         bb, r_b = b[idx], sb[idx] ** 2
@@ -243,24 +253,24 @@ class Tracker:
         # measurement, keeping its number
         nu = (z_m[k] - g[i]) / np.sqrt(H[i] ** 2 * PL[i, 0] + r_m[k])
         self.drift[i] = 0.5 * self.drift[i] + 0.5 * nu
-        self.L[i], self.PL[i] = _update(L[i], PL[i], z_m[k], r_m[k], H[i], g[i])
-        Hi = H[i]
-        if depr:
-            # iterated: the depression re-linearised at the updated range (a far-off prediction's
-            # slope overshoots), z_pred = g(ℓⱼ) + H(ℓⱼ)·(ℓ_pred − ℓⱼ)
-            for _ in range(3):
-                lj = np.minimum(self.L[i, 0], ell_max)
+        # with the depression an iterated update: linearised at the prediction, then 3 times again
+        # at the updated range (a far-off prediction's slope overshoots), z_pred = g(ℓⱼ) + H(ℓⱼ)·(ℓ_pred − ℓⱼ)
+        Hi, zp = H[i], g[i]
+        for it in range(4 if depr else 1):
+            self.L[i], self.PL[i] = _update(L[i], PL[i], z_m[k], r_m[k], Hi, zp)
+            self.L[i, 0] = np.minimum(self.L[i, 0], ell_max)
+            if it < 3 and depr:
+                lj = self.L[i, 0]
                 gj, Hi = depression_rad(np.exp(lj), self.height_m, self.r_eff_m)
                 Hi = Hi * np.exp(lj)
-                self.L[i], self.PL[i] = _update(L[i], PL[i], z_m[k], r_m[k], Hi, gj + Hi * (L[i, 0] - lj))
-            self.L[i, 0] = np.minimum(self.L[i, 0], ell_max)
+                zp = gj + Hi * (L[i, 0] - lj)
         # the information each measurement gave the log-range: H²/r (1/r_ℓ without the depression)
         w_l = Hi ** 2 / r_m[k]
         self.kept[i] += np.stack([w_l, w_l * kept_new[k, 1] / kept_new[k, 0], kept_new[k, 2], kept_new[k, 3]], 1)
         restart = i[np.abs(self.drift[i]) > st.drift_sigma]
         kr = k[np.abs(self.drift[i]) > st.drift_sigma]
         if restart.size:
-            self.L[restart], self.PL[restart] = self._start_log_range(ell[kr], r_ell[kr], ell_max)
+            self.L[restart], self.PL[restart] = self._start_log_range(ell[kr], r_ell[kr])
             self.drift[restart] = 0.0
             self.kept[restart, :2] = kept_new[kr, :2]
         self.B[i], self.PB[i] = _update(B[i], PB[i], B[i, 0] + wrap180(bb[k] - B[i, 0]), r_b[k])
@@ -273,7 +283,7 @@ class Tracker:
         if m:
             ids = np.arange(self._next_id, self._next_id + m)
             self._next_id += m
-            L0, PL0 = self._start_log_range(ell[new], r_ell[new], ell_max)
+            L0, PL0 = self._start_log_range(ell[new], r_ell[new])
             self.ids = np.concatenate([self.ids, ids])
             self.t = np.concatenate([self.t, np.full(m, t)])
             self.updates = np.concatenate([self.updates, np.ones(m, int)])
