@@ -38,7 +38,8 @@ class Observations:
     Horizon: ``h_frame`` (int), ``h_q`` (N, 2) px, ``h_sigma_px`` (N,).
     AIS: ``a_frame`` (int), ``a_q`` (M, 2) px (detected waterline), ``a_range_m``, ``a_bearing_rad``
     (AIS truth at that frame's time), ``a_range_sigma_m``, ``a_bearing_sigma_rad``, ``a_mmsi``;
-    ``a_v_sigma_px`` (M,) an extra σ of the waterline row (px: a fallback's, else 0; may be empty).
+    ``a_v_sigma_px`` (M,) an extra σ of the waterline row (px: a fallback's, else 0; zeros when not
+    given).
     """
 
     frames: list[str]
@@ -54,6 +55,10 @@ class Observations:
     a_mmsi: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     a_v_sigma_px: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
+    def __post_init__(self):
+        if len(self.a_v_sigma_px) != len(self.a_frame):
+            self.a_v_sigma_px = np.zeros(len(self.a_frame))
+
     @property
     def n_frames(self) -> int:
         return len(self.frames)
@@ -64,11 +69,7 @@ class Observations:
                             a_frame=self.a_frame[keep], a_q=self.a_q[keep], a_range_m=self.a_range_m[keep],
                             a_bearing_rad=self.a_bearing_rad[keep], a_range_sigma_m=self.a_range_sigma_m[keep],
                             a_bearing_sigma_rad=self.a_bearing_sigma_rad[keep], a_mmsi=self.a_mmsi[keep],
-                            a_v_sigma_px=self.v_sigma_px()[keep])
-
-    def v_sigma_px(self) -> np.ndarray:
-        """(M,) each AIS point's extra σ of its waterline row (px; 0 when not given)."""
-        return self.a_v_sigma_px if len(self.a_v_sigma_px) == len(self.a_frame) else np.zeros(len(self.a_frame))
+                            a_v_sigma_px=self.a_v_sigma_px[keep])
 
     def thin_horizon(self, per_frame: int) -> "Observations":
         """Keep at most ``per_frame`` horizon points per frame, evenly spread along the curve.

@@ -230,7 +230,7 @@ def ais_whitening(cam: Camera, obs: Observations, attitude_rad: np.ndarray, dete
     D[:, 0, 0] = obs.a_range_sigma_m ** 2
     D[:, 1, 1] = obs.a_bearing_sigma_rad ** 2
     C = J @ D @ np.swapaxes(J, -1, -2) + detection_sigma_px ** 2 * np.eye(2)
-    C[:, 1, 1] += obs.v_sigma_px() ** 2   # a fallback waterline's row (observations.py)
+    C[:, 1, 1] += obs.a_v_sigma_px ** 2   # a fallback waterline's row (observations.py)
     C = np.where(np.isfinite(C), C, 1e12 * np.eye(2))  # a point that does not project: no weight
     L = np.linalg.cholesky(C)
     return np.linalg.inv(L)  # W = L⁻¹: |W r|² = rᵀ C⁻¹ r
