@@ -418,6 +418,10 @@ _GLITTER_TUG = pytest.mark.xfail(strict=False, reason=(
     "roughness-scaled seed threshold, and a cargo ship at 4 km merges with a nearer vessel"))
 
 
+_FRESH_SEEDS = (14, 15, 16, 17)   # never used in tuning (docs/detector.md)
+_POOLED: dict = {}   # (preset, seed) → score_dataset's result, over the sets run so far
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("preset,frames,seed,targets", [
     ("thesis-sd", 40, 11, None), ("thesis-sd", 30, 21, None), ("fullhd", 20, 12, None),
@@ -436,5 +440,16 @@ def test_acceptance_recall_and_false_detections(sim_base, preset, frames, seed, 
     r = score_dataset(ds)
     msg = _fmt(f"{preset} seed {seed}", r)
     print("\n" + msg)
+    # the pooled figures docs/detector.md quotes: printed after each set, over the sets run so far
+    # (all of them, the fresh and the tuning ones apart, after the last)
+    _POOLED[(preset, seed)] = r
+    for name, keep in (("all sets", lambda k: True), ("fresh sets", lambda k: k[1] in _FRESH_SEEDS),
+                       ("tuning sets", lambda k: k[1] not in _FRESH_SEEDS)):
+        rs = [v for k, v in _POOLED.items() if keep(k)]
+        if rs:
+            tp, n, fp, nd = (sum(v[x] for v in rs) for x in ("tp2", "n_eval2", "fp", "n_det"))
+            good = sum(v["recall_2px"] >= 0.90 and v["fp_rate"] <= 0.05 for v in rs)
+            print(f"pooled over {len(rs)} {name}: recall of boxes ≥ 2 px {tp / max(n, 1):.1%}, false detections "
+                  f"{fp / max(nd, 1):.1%}; {good} meet ≥ 90 % / ≤ 5 %")
     assert r["recall_2px"] >= 0.90, msg
     assert r["fp_rate"] <= 0.05, msg
