@@ -2,10 +2,10 @@
 scene drawn here with a different sea (not the simulator's), and the API's edge cases.
 
 The default run uses small datasets (thesis-sd, 8 frames; fullhd, 3 frames) made once per session;
-``-m slow`` runs the acceptance figures of docs/detector.md on larger ones (both presets, four seeds
-each, with 14 targets on four of them, and eight fresh sets the detector was not tuned on, held as
-xfail: the goal is not met there). Numbers are printed
-(``-s``) and repeated in assertion messages.
+``-m slow`` runs the acceptance figures of docs/detector.md on larger ones: 8 sets the detector
+was tuned on (both presets, four seeds each, 14 targets on four of them) and 24 fresh ones it was
+not (seeds 14–25, both presets, 14 targets), those where the goal is not met held as xfail.
+Numbers are printed (``-s``, pooled after the last set) and repeated in assertion messages.
 """
 
 from __future__ import annotations
@@ -138,11 +138,12 @@ def _flat_sea_scene(w, h, horizon_row, tilt, cam_height_m=25.0, focal_px=None):
     return FrameScene(horizon_v=hv, px_per_m=ppm, range_m=rng)
 
 
-def _drawn_frame(seed=0, w=704, h=576, boats=()):
+def _drawn_frame(seed=0, w=704, h=576, boats=(), rough=1.0):
     """A synthetic frame unlike the simulator's: sky gradient with soft cloud bands, a sea whose
     brightness falls with depression, a random plane-wave texture growing towards the camera,
     Gaussian noise, a tilted horizon, and dark or bright rectangles (boats: (u0, v_bottom, width,
-    height, level, superstructure(width, height) or None)), area-sampled, 8-bit BGR."""
+    height, level, superstructure(width, height) or None)), area-sampled, 8-bit BGR. ``rough``
+    scales the texture's growth towards the camera (3: a rough, glittering near sea)."""
     import cv2
     rng = np.random.default_rng(seed)
     tilt = 0.03
@@ -158,7 +159,7 @@ def _drawn_frame(seed=0, w=704, h=576, boats=()):
         k = rng.uniform(0.05, 0.5)
         th = rng.uniform(-0.5, 0.5)
         tex += np.sin(k * (uu * np.sin(th) + vv * 3 * np.cos(th)) + rng.uniform(0, 6.3))
-    sea = sea + tex * (0.6 + 6 * (1 - np.exp(-depth / 80)))
+    sea = sea + tex * (0.6 + 6 * rough * (1 - np.exp(-depth / 80)))
     cover = np.clip(d + 0.5, 0, 1)  # area-sampled horizon
     img = (1 - cover) * sky + cover * sea
     truth = []
@@ -233,6 +234,37 @@ def test_drawn_scene_boats_found_once_each():
     assert all(m >= 0.5 for m in matched), msg
     assert len(dets) == len(truth), msg
     assert all(0.0 <= d.score <= 1.0 for d in dets)
+
+
+def test_a_big_dark_hull_in_rough_sea_is_strong_by_its_mean():
+    """A 60 × 30 px dark hull in a rough near sea (σ ≈ 11 grey levels there, its darkest pixel
+    z ≈ −13: below the roughness-scaled seed threshold) is found by its mean |z| (``k_mean_dark``)
+    and missed without that rule; the same rough sea without the hull gets no detection from it
+    (its troughs are as dark, but bands: ``aspect_mean_dark``)."""
+    hull = [(300.0, 225.0, 60.0, 30.0, 40.0, None)]
+    img, scene, truth = _drawn_frame(seed=3, boats=hull, rough=4.0)
+    iou = lambda dets: max((box_iou(d.box, truth[0]) for d in dets), default=0.0)
+    assert iou(ClassicalDetector().detect(img, scene)) >= 0.5
+    assert iou(ClassicalDetector(ClassicalSettings(k_mean_dark=0.0)).detect(img, scene)) < 0.3
+    for seed in range(6):
+        img, scene, _ = _drawn_frame(seed=seed, boats=(), rough=4.0)
+        n = [len(ClassicalDetector(ClassicalSettings(**kw)).detect(img, scene)) for kw in ({}, {"k_mean_dark": 0.0})]
+        assert n[0] == n[1], (seed, n)
+
+
+def test_a_near_small_boat_with_a_dark_hull_and_a_bright_cabin_is_not_faint():
+    """A boat at ~1 km, a 24 × 3 px hull 18 grey levels darker than the sea and a 5 × 2 px cabin 45
+    brighter: Weber contrast 0.07 as a whole, below the near rule's 0.15, and no pixel past its
+    peak threshold, but a dark and a bright part each past 6σ (``near_bipolar_z``): kept, and
+    rejected as "faint near" without that exemption."""
+    vb, u0 = 163.0, 300.0
+    boats = [(u0, vb, 24.0, 3.0, 126.0, None), (u0 + 6, vb - 3.0, 5.0, 2.0, 189.0, None)]
+    img, scene, _ = _drawn_frame(seed=2, boats=boats)
+    boat = (u0, vb - 5.0, u0 + 24.0, vb)
+    assert 900 < float(scene.range_m(u0 + 12, vb)) < 1100
+    found = lambda s: max((box_iou(d.box, boat) for d in ClassicalDetector(s).detect(img, scene)), default=0.0)
+    assert found(ClassicalSettings()) >= 0.5
+    assert found(ClassicalSettings(near_bipolar_z=0.0)) < 0.3
 
 
 def test_detect_drops_what_inside_another_marks(monkeypatch):
@@ -319,6 +351,11 @@ def test_bottom_steps_cut_two_waterlines_not_a_slanted_hull():
     assert _bottom_steps(blurred, 4.5) == []                    # a 4-row step below the threshold
     # level on one side only: a hull's bow rising to its stem is not two vessels
     assert _bottom_steps(np.array([9.0, 10.0, 11.0, 12.0, 13.0, 12.0, 11.0, 9.0] + [9.0] * 6), 2.0) == []
+    # a notch (one column of the bottom row missing where a hull's dark and bright parts meet,
+    # seen on thesis-sd seed 19: 8 … 8, 7, 4, 6, 7 … 7) is no step: the level is the same beyond it
+    assert _bottom_steps(np.array([8.0] * 6 + [7.0, 4.0, 6.0] + [7.0] * 8), 2.0) == []
+    # … but a narrow far vessel's 3-column stretch next to a near hull is (the level 3 columns out)
+    assert _bottom_steps(np.array([8.0] * 8 + [14.0, 14.5, 15.0] + [3.0] * 8), 2.0) != []
 
 
 def test_a_boat_in_front_of_a_long_ship_is_cut_out_with_its_own_parts():
@@ -411,30 +448,34 @@ def test_match_truth_rules():
 # ------------------------------------------------------------------------------ acceptance (slow)
 
 _FRESH = pytest.mark.xfail(strict=False, reason=(
-    "not met on seeds the detector was not tuned on (docs/detector.md): far vessels over a nearer ship's deck "
-    "merged as its superstructure, 2 px tugs, near multi-tone ships in fragments"))
-_GLITTER_TUG = pytest.mark.xfail(strict=False, reason=(
-    "known limits (docs/detector.md): a dark tug at 340-390 m in sun glitter stays below the "
-    "roughness-scaled seed threshold, and a cargo ship at 4 km merges with a nearer vessel"))
+    "not met on seeds the detector was not tuned on (docs/detector.md): vessels merged with another "
+    "one they touch in the image (most misses), 2 px tugs, near multi-tone ships in fragments"))
+_MERGED_CARGO = pytest.mark.xfail(strict=False, reason=(
+    "known limit (docs/detector.md): a cargo ship at 4 km merges with a nearer vessel"))
 
 
-_FRESH_SEEDS = (14, 15, 16, 17)   # never used in tuning (docs/detector.md)
-_POOLED: dict = {}   # (preset, seed) → score_dataset's result, over the sets run so far
+_FRESH_SEEDS = (14, 15, 16, 17, *range(18, 26))   # never used in tuning (docs/detector.md)
+_POOLED: dict = {}   # (preset, frames, seed) → (score_dataset's result, fresh?), over the sets run so far
+# fresh sets that meet the goal (measured 2026-12-21, session 8): the others are xfail
+_FRESH_MET = {("fullhd", 16), ("fullhd", 20), ("fullhd", 21), ("fullhd", 24), ("fullhd", 25), ("thesis-sd", 25)}
+
+
+def _fresh(preset, seed):
+    frames = 24 if preset == "thesis-sd" else 16
+    marks = () if (preset, seed) in _FRESH_MET else (_FRESH,)
+    return pytest.param(preset, frames, seed, 14, marks=marks, id=f"{preset}-{seed}-fresh")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("preset,frames,seed,targets", [
     ("thesis-sd", 40, 11, None), ("thesis-sd", 30, 21, None), ("fullhd", 20, 12, None),
     ("fullhd", 12, 3, None),
-    # seeds the detector was not tuned on, 14 targets
+    # seeds the detector was tuned on in session 6 and later, 14 targets
     ("thesis-sd", 24, 12, 14), ("thesis-sd", 24, 13, 14),
-    pytest.param("fullhd", 16, 11, 14, marks=_GLITTER_TUG), ("fullhd", 16, 13, 14),
-    # seeds never used in tuning (14, 15 measured after session 6's change, 16, 17 drawn in
-    # session 7): the goal is met on 1 of the 8 (fullhd seed 16, since session 7's split)
-    *(pytest.param(p, f, s, 14, marks=_FRESH) for p, f, s in
-      (("thesis-sd", 24, 14), ("fullhd", 16, 14), ("thesis-sd", 24, 15), ("fullhd", 16, 15),
-       ("thesis-sd", 24, 16), ("thesis-sd", 24, 17), ("fullhd", 16, 17))),
-    ("fullhd", 16, 16, 14)])
+    pytest.param("fullhd", 16, 11, 14, marks=_MERGED_CARGO), ("fullhd", 16, 13, 14),
+    # seeds never used in tuning, 14 targets: 14, 15 measured after session 6's change, 16, 17
+    # drawn in session 7, 18–25 in session 8 (18–21 looked at for its changes, 22–25 held out)
+    *(_fresh(p, s) for s in _FRESH_SEEDS for p in ("thesis-sd", "fullhd"))])
 def test_acceptance_recall_and_false_detections(sim_base, preset, frames, seed, targets):
     ds = cached_dataset(sim_base, preset, frames, seed, **({} if targets is None else {"targets": targets}))
     r = score_dataset(ds)
@@ -442,10 +483,11 @@ def test_acceptance_recall_and_false_detections(sim_base, preset, frames, seed, 
     print("\n" + msg)
     # the pooled figures docs/detector.md quotes: printed after each set, over the sets run so far
     # (all of them, the fresh and the tuning ones apart, after the last)
-    _POOLED[(preset, seed)] = r
-    for name, keep in (("all sets", lambda k: True), ("fresh sets", lambda k: k[1] in _FRESH_SEEDS),
-                       ("tuning sets", lambda k: k[1] not in _FRESH_SEEDS)):
-        rs = [v for k, v in _POOLED.items() if keep(k)]
+    # (thesis-sd seed 21 is a tuning set with 30 frames and 12 targets and a fresh one with 24 and 14)
+    _POOLED[(preset, frames, seed)] = (r, targets == 14 and seed in _FRESH_SEEDS)
+    for name, keep in (("all sets", lambda fresh: True), ("fresh sets", lambda fresh: fresh),
+                       ("tuning sets", lambda fresh: not fresh)):
+        rs = [v for v, fresh in _POOLED.values() if keep(fresh)]
         if rs:
             tp, n, fp, nd = (sum(v[x] for v in rs) for x in ("tp2", "n_eval2", "fp", "n_det"))
             good = sum(v["recall_2px"] >= 0.90 and v["fp_rate"] <= 0.05 for v in rs)

@@ -103,6 +103,10 @@ class ClassicalSettings:
     k_high: float = 5.0  # dark seed threshold (× roughness)
     k_low_bright: float = 3.5  # bright region threshold
     k_high_bright: float = 8.0  # bright seed threshold (× roughness; glitter is bright)
+    k_mean_dark: float = 4.0  # … or, dark, a mean |z| ≥ this (no roughness factor) …
+    n_mean_dark: int = 12  # … over ≥ this many work px …
+    weber_mean_dark: float = 0.3  # … with a Weber contrast ≥ this (a big dark hull in sun glitter) …
+    aspect_mean_dark: float = 4.0  # … and a width ≤ this × its height
     k_low_wide: float = 3.0  # pass 1, wide channel: region …
     k_high_wide: float = 5.0  # … and seed thresholds
     rel_peak: float = 0.25  # a component keeps its pixels with ≥ this share of its peak contrast
@@ -125,6 +129,7 @@ class ClassicalSettings:
     near_range_m: float = 1500.0  # nearer than this a vessel needs …
     near_min_contrast: float = 0.15  # … a Weber contrast (mean |residual| / background) ≥ this
     near_peak_z: float = 18.0  # … or a peak |z| ≥ this × roughness (a hull much larger than its contrast)
+    near_bipolar_z: float = 6.0  # … or a dark and a bright part, each past this |z| × roughness
     snr_min: float = 8.0  # matched-filter SNR a group needs (× roughness)
     # output
     snr_scale: float = 20.0  # score = 1 − exp(−SNR / (roughness · snr_scale))
@@ -330,6 +335,13 @@ class ClassicalDetector:
         f_c = _features(cand, lab, r, z, sig, sig_c, grad, bgi)
         e_c = np.maximum(1.0, f_c["sigma"] / ref) ** s.rough_exponent
         strong = np.where(is_dark, f_c["z_min"] <= -s.k_high * e_c, f_c["z_max"] >= s.k_high_bright * e_c)
+        # … but the roughness factor is for single pixels' heavy tails: a big dark hull in glitter
+        # (σ 12 grey levels, z −13 at its darkest, Weber 0.8) is strong by its mean; a trough of
+        # rough sea can be as dark, but is a band (wider than ``aspect_mean_dark`` × its height)
+        strong |= (is_dark & (s.k_mean_dark > 0) & (f_c["n"] >= s.n_mean_dark)
+                   & (f_c["mean_abs_r"] >= s.k_mean_dark * f_c["sigma"])
+                   & (f_c["mean_abs_r"] >= s.weber_mean_dark * f_c["bg"])
+                   & (stats[cand, 2] <= s.aspect_mean_dark * stats[cand, 3]))
         coherent = np.abs(f_c["mean_r"]) >= s.k_coherent * f_c["sigma_c"]
         sharp_ok = f_c["sharp"] >= s.min_sharpness
         comp_ok = strong & coherent & sharp_ok
@@ -398,7 +410,11 @@ class ClassicalDetector:
                 # clear; a wave trough or cloud reflection is faint all over)
                 e_n = np.maximum(1.0, f_g["sigma"] / ref) ** s.rough_exponent
                 peak_z = np.maximum(-f_g["z_min"], f_g["z_max"]) / e_n
-                faint = ok & (rng < s.near_range_m) & (weber < s.near_min_contrast) & (peak_z < s.near_peak_z)
+                # … or it has both a clearly dark and a clearly bright part (a small boat's hull and
+                # its sunlit cabin, Weber 0.03–0.06 as a whole; sea clutter is one or the other)
+                bipolar = (s.near_bipolar_z > 0) & (np.minimum(-f_g["z_min"], f_g["z_max"]) / e_n >= s.near_bipolar_z)
+                faint = (ok & (rng < s.near_range_m) & (weber < s.near_min_contrast) & (peak_z < s.near_peak_z)
+                         & ~bipolar)
                 reason[faint] = "faint near"
                 ok &= ~faint
         e = np.maximum(1.0, f_g["sigma"] / ref) ** s.rough_exponent
@@ -619,7 +635,8 @@ def _bottom_steps(bottom: np.ndarray, thr: float, span: int = 3, flat: int = 4) 
     included) — the waterlines of two vessels, blurred over a few columns, not a slanted hull,
     whose outline changes as much everywhere. A cut lies after the steepest column of its step
     (one cut per step: the spans find a step several times, and neighbouring columns' jumps are
-    one step)."""
+    one step). The outline's level (median of 3 columns) must differ by more than ``thr`` across the
+    cut, next to it or 3 columns further out on both sides: a notch is not a step."""
     n = bottom.size
     jump = np.abs(np.diff(bottom))  # jump[c]: between columns c and c + 1, a cut at c + 1
     found = set(int(c) for c in np.flatnonzero(jump > thr))
@@ -637,7 +654,14 @@ def _bottom_steps(bottom: np.ndarray, thr: float, span: int = 3, flat: int = 4) 
                 out[-1] = c
         else:
             out.append(c)
-    return [c + 1 for c in out]
+    def med(a, b):   # the level over columns a … b − 1, clipped to the outline (never empty)
+        a = min(max(a, 0), n - 1)
+        return float(np.median(bottom[a:max(min(b, n), a + 1)]))
+
+    # a notch (one column of a hull's bottom row missing where two of its parts meet) is no step:
+    # the level, over 3 columns next to the cut or 3 columns further out, must change
+    return [c + 1 for c in out
+            if max(abs(med(c + 1, c + 4) - med(c - 2, c + 1)), abs(med(c + 4, c + 7) - med(c - 5, c - 2))) > thr]
 
 
 def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_part: float = 0.25,
