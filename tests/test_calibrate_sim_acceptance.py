@@ -50,6 +50,16 @@ def look_error_px(fit, true, n=24):
     return float(np.nanmedian(d)), float(np.nanmax(d))
 
 
+def centre_ray_error_deg(fit, true):
+    """Depression and azimuth (°) of the image centre's ray, fitted camera minus true one, at zero
+    ship attitude: where the camera points, which the data fix even where the mount angles and
+    the principal point trade (a pitch Δθ with cy moved by f·Δθ looks almost the same)."""
+    w, h = true.imagersize
+    q = jnp.asarray([(w - 1) / 2.0, (h - 1) / 2.0])
+    (az_f, de_f), (az_t, de_t) = (np.degrees(np.asarray(camgeom.pixel_to_azimuth_depression(c, q))) for c in (fit, true))
+    return float(de_f - de_t), float((az_f - az_t + 180.0) % 360.0 - 180.0)
+
+
 def lens_diff_px(fit, true):
     """Median and max of mrcal.projection_diff between the fitted and the true lens over the sea part
     of the image, the rotation between them fitted by mrcal over the whole image (cx trades with yaw and cy with pitch, so the
@@ -87,25 +97,27 @@ def test_fit_on_simulated_datasets(preset, tmp_path, request):
         fc, trc = camera_from_dict(fit).camera, camera_from_dict(tc).camera
         med, mx = look_error_px(fc, trc)
         lens_med, lens_max = lens_diff_px(fc, trc)
+        d_dep, d_az = centre_ray_error_deg(fc, trc)
         r = {"seed": seed, "n_ais": fit["fit"]["residuals"]["ais"]["count"],
              "height": fit["mount"]["height_m"] - tc["mount"]["height_m"],
              "pitch": fit["mount"]["pitch_deg"] - tc["mount"]["pitch_deg"],
              "roll": fit["mount"]["roll_deg"] - tc["mount"]["roll_deg"],
              "yaw": fit["mount"]["yaw_deg"] - tc["mount"]["yaw_deg"],
              "f_rel": fit["intrinsics"][0] / tc["intrinsics"][0] - 1,
-             "look_med_px": med, "look_max_px": mx, "lens_med_px": lens_med, "lens_max_px": lens_max,
+             "centre_dep": d_dep, "centre_az": d_az, "look_med_px": med, "look_max_px": mx, "lens_med_px": lens_med, "lens_max_px": lens_max,
              "horizon_bias_px": fit["fit"]["residuals"].get("horizon_bias_px"), "sigma": sig}
         rows.append(r)
     capman = request.config.pluginmanager.getplugin("capturemanager")
     with capman.global_and_fixture_disabled():
         print(f"\n{preset}: seed  n_AIS  Δheight(σ)  Δpitch°(σ)  Δroll°(σ)  Δyaw°(σ)  Δf%  look median/max px"
-              "  lens median/max px  horizon bias px")
+              "  lens median/max px  horizon bias px  centre ray Δdepression° Δazimuth°")
         for r in rows:
             s = r["sigma"]
             print(f"  {r['seed']:>4} {r['n_ais']:>6}  {r['height']:+.3f}({s['height']:.3f})  {r['pitch']:+.3f}({s['pitch']:.3f})"
                   f"  {r['roll']:+.4f}({s['roll']:.4f})  {r['yaw']:+.3f}({s['yaw']:.3f})  {100 * r['f_rel']:+.2f}"
                   f"  {r['look_med_px']:.2f}/{r['look_max_px']:.2f}  {r['lens_med_px']:.2f}/{r['lens_max_px']:.2f}"
-                  f"  {r['horizon_bias_px'] if r['horizon_bias_px'] is not None else float('nan'):+.3f}")
+                  f"  {r['horizon_bias_px'] if r['horizon_bias_px'] is not None else float('nan'):+.3f}"
+                  f"  {r['centre_dep']:+.4f} {r['centre_az']:+.4f}")
     # 2026-12-14, seeds 1-3: |height| 0.01-0.06 m on both presets; look median 0.54-0.56 px (thesis-sd),
     # 1.6-2.6 px (fullhd, where cy slides 10-13 px along the pitch valley and the lens error follows:
     # with --prior-intrinsics the mount angles meet their goals, tests/test_fit.py)
