@@ -56,7 +56,8 @@ def centre_ray_error_deg(fit, true):
     the principal point trade (a pitch Δθ with cy moved by f·Δθ looks almost the same)."""
     w, h = true.imagersize
     q = jnp.asarray([(w - 1) / 2.0, (h - 1) / 2.0])
-    (az_f, de_f), (az_t, de_t) = (np.degrees(np.asarray(camgeom.pixel_to_azimuth_depression(c, q))) for c in (fit, true))
+    ray = lambda c: np.degrees(np.asarray(camgeom.pixel_to_azimuth_depression(c, q)))  # (azimuth, depression)
+    (az_f, de_f), (az_t, de_t) = ray(fit), ray(true)
     return float(de_f - de_t), float((az_f - az_t + 180.0) % 360.0 - 180.0)
 
 
@@ -104,7 +105,8 @@ def test_fit_on_simulated_datasets(preset, tmp_path, request):
              "roll": fit["mount"]["roll_deg"] - tc["mount"]["roll_deg"],
              "yaw": fit["mount"]["yaw_deg"] - tc["mount"]["yaw_deg"],
              "f_rel": fit["intrinsics"][0] / tc["intrinsics"][0] - 1,
-             "centre_dep": d_dep, "centre_az": d_az, "look_med_px": med, "look_max_px": mx, "lens_med_px": lens_med, "lens_max_px": lens_max,
+             "centre_dep": d_dep, "centre_az": d_az,
+             "look_med_px": med, "look_max_px": mx, "lens_med_px": lens_med, "lens_max_px": lens_max,
              "horizon_bias_px": fit["fit"]["residuals"].get("horizon_bias_px"), "sigma": sig}
         rows.append(r)
     capman = request.config.pluginmanager.getplugin("capturemanager")

@@ -354,8 +354,10 @@ def test_bottom_steps_cut_two_waterlines_not_a_slanted_hull():
     # a notch (one column of the bottom row missing where a hull's dark and bright parts meet,
     # seen on thesis-sd seed 19: 8 … 8, 7, 4, 6, 7 … 7) is no step: the level is the same beyond it
     assert _bottom_steps(np.array([8.0] * 6 + [7.0, 4.0, 6.0] + [7.0] * 8), 2.0) == []
-    # … but a narrow far vessel's 3-column stretch next to a near hull is (the level 3 columns out)
-    assert _bottom_steps(np.array([8.0] * 8 + [14.0, 14.5, 15.0] + [3.0] * 8), 2.0) != []
+    assert _bottom_steps(np.array([8.0] * 8 + [4.0] + [8.0] * 8), 2.0) == []
+    # … but a step blurred over the columns next to the cut is seen by the level 3 columns out
+    # (next to the cut the medians differ by 3, 3 columns out by 4)
+    assert _bottom_steps(blurred, 3.5) == [10]
 
 
 def test_a_boat_in_front_of_a_long_ship_is_cut_out_with_its_own_parts():
@@ -454,7 +456,9 @@ _MERGED_CARGO = pytest.mark.xfail(strict=False, reason=(
     "known limit (docs/detector.md): a cargo ship at 4 km merges with a nearer vessel"))
 
 
-_FRESH_SEEDS = (14, 15, 16, 17, *range(18, 26))   # never used in tuning (docs/detector.md)
+# never used in tuning (docs/detector.md); fresh thesis-sd seed 21 would share the tuning set's camera,
+# sea and weather (a scenario's all but its fleet come from the seed), so thesis-sd takes 26 for it
+_FRESH_SEEDS = (14, 15, 16, 17, *range(18, 27))
 _POOLED: dict = {}   # (preset, frames, seed) → (score_dataset's result, fresh?), over the sets run so far
 # fresh sets that meet the goal (measured 2026-12-21, session 8): the others are xfail
 _FRESH_MET = {("fullhd", 16), ("fullhd", 20), ("fullhd", 21), ("fullhd", 24), ("fullhd", 25), ("thesis-sd", 25)}
@@ -475,11 +479,12 @@ def _fresh(preset, seed):
     pytest.param("fullhd", 16, 11, 14, marks=_MERGED_CARGO), ("fullhd", 16, 13, 14),
     # seeds never used in tuning, 14 targets: 14, 15 measured after session 6's change, 16, 17
     # drawn in session 7, 18–25 in session 8 (18–21 looked at for its changes, 22–25 held out)
-    *(_fresh(p, s) for s in _FRESH_SEEDS for p in ("thesis-sd", "fullhd"))])
+    *(_fresh(p, s) for s in _FRESH_SEEDS for p in ("thesis-sd", "fullhd")
+      if (p, s) not in {("thesis-sd", 21), ("fullhd", 26)})])
 def test_acceptance_recall_and_false_detections(sim_base, preset, frames, seed, targets):
     ds = cached_dataset(sim_base, preset, frames, seed, **({} if targets is None else {"targets": targets}))
     r = score_dataset(ds)
-    msg = _fmt(f"{preset} seed {seed}", r)
+    msg = _fmt(f"{preset} seed {seed} ({frames} frames{', fresh' if targets == 14 and seed in _FRESH_SEEDS else ''})", r)
     print("\n" + msg)
     # the pooled figures docs/detector.md quotes: printed after each set, over the sets run so far
     # (all of them, the fresh and the tuning ones apart, after the last)

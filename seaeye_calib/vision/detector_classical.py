@@ -25,7 +25,9 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    swell trough touching a hull falls away, a fainter hull touching a dark one stays). A component is kept when it is
    *strong* (a pixel past ``k_high``, or ``k_high_bright`` for bright ones, × the roughness factor
    e = max(1, σ/σ_ref)^``rough_exponent``, σ_ref the frame's smoothest σ: rough sea is heavy
-   tailed), *coherent* (|mean residual| ≥ ``k_coherent``·σ_c) and *sharp* (median |∇I|/|r| on its
+   tailed; or, dark, a mean |r| ≥ ``k_mean_dark`` × its mean σ over ≥ ``n_mean_dark`` px with a
+   Weber contrast ≥ ``weber_mean_dark`` and a width ≤ ``aspect_mean_dark`` × its height: a big
+   dark hull in sun glitter, whose mean has no heavy tail), *coherent* (|mean residual| ≥ ``k_coherent``·σ_c) and *sharp* (median |∇I|/|r| on its
    outline ≥ ``min_sharpness`` per px: a blurred step gives ≈ 1/blur, a soft patch of sea far less).
 6. **One box per vessel.** Parts are linked pairwise (single linkage on their own boxes): boxes
    that overlap or touch corner to corner, parts stacked vertically (columns overlapping by half
@@ -35,8 +37,9 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    groups side by side on one waterline, by the groups' boxes (a faint hull beside its bridge and a
    sunlit face, which link only as a group). A group whose bottom outline steps by more than
    ``split_step`` of its height and more than 2 rows (from one column to the next, or over up to
-   3 columns between level stretches) is cut there (a far vessel behind a near one: different
-   waterline rows), the biggest step first, each judged within the piece it cuts (and tried again
+   3 columns between level stretches), the outline's level differing across it next to the cut or
+   3 columns further out (a notch where two parts of a hull meet is no step), is cut there (a far
+   vessel behind a near one: different waterline rows), the biggest step first, each judged within the piece it cuts (and tried again
    once others have narrowed it); a piece that is no part's main piece joins the piece on its
    waterline where its parts lie (a ship's two ends beyond a boat), and parts cut by a piece's
    edge stay whole where most of them lies (``_pieces_of_parts``: a ship's hull above a boat in
@@ -46,7 +49,8 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    hull-down ship is cut by it); ``min_aspect`` ≤ width/height ≤ ``max_aspect``; in metres from
    ``FrameScene.px_per_m`` at the bottom centre: height in [``min_height_m``, ``max_height_m``],
    width ≤ ``max_length_m``; nearer than ``near_range_m`` a Weber contrast ≥ ``near_min_contrast``
-   (no haze there to excuse a faint blob) or a peak |z| ≥ ``near_peak_z``·e; not touching the
+   (no haze there to excuse a faint blob), a peak |z| ≥ ``near_peak_z``·e, or a dark and a bright
+   part each past ``near_bipolar_z``·e (a small boat's hull and cabin); not touching the
    band's bottom edge (own ship's bow and rails, the nearest sea); matched-filter SNR =
    Σ|r| / (σ √n) ≥ ``snr_min``·e.
 8. **Score** = 1 − exp(−SNR / (e · ``snr_scale``)), halved for a box touching the frame's left or
@@ -103,7 +107,7 @@ class ClassicalSettings:
     k_high: float = 5.0  # dark seed threshold (× roughness)
     k_low_bright: float = 3.5  # bright region threshold
     k_high_bright: float = 8.0  # bright seed threshold (× roughness; glitter is bright)
-    k_mean_dark: float = 4.0  # … or, dark, a mean |z| ≥ this (no roughness factor) …
+    k_mean_dark: float = 4.0  # … or, dark, a mean |r| ≥ this × its mean σ (no roughness factor) …
     n_mean_dark: int = 12  # … over ≥ this many work px …
     weber_mean_dark: float = 0.3  # … with a Weber contrast ≥ this (a big dark hull in sun glitter) …
     aspect_mean_dark: float = 4.0  # … and a width ≤ this × its height
@@ -340,7 +344,7 @@ class ClassicalDetector:
         # rough sea can be as dark, but is a band (wider than ``aspect_mean_dark`` × its height)
         strong |= (is_dark & (s.k_mean_dark > 0) & (f_c["n"] >= s.n_mean_dark)
                    & (f_c["mean_abs_r"] >= s.k_mean_dark * f_c["sigma"])
-                   & (f_c["mean_abs_r"] >= s.weber_mean_dark * f_c["bg"])
+                   & (f_c["mean_abs_r"] >= s.weber_mean_dark * np.maximum(f_c["bg"], 1.0))
                    & (stats[cand, 2] <= s.aspect_mean_dark * stats[cand, 3]))
         coherent = np.abs(f_c["mean_r"]) >= s.k_coherent * f_c["sigma_c"]
         sharp_ok = f_c["sharp"] >= s.min_sharpness
@@ -654,6 +658,7 @@ def _bottom_steps(bottom: np.ndarray, thr: float, span: int = 3, flat: int = 4) 
                 out[-1] = c
         else:
             out.append(c)
+
     def med(a, b):   # the level over columns a … b − 1, clipped to the outline (never empty)
         a = min(max(a, 0), n - 1)
         return float(np.median(bottom[a:max(min(b, n), a + 1)]))
