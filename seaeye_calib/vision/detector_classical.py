@@ -56,7 +56,9 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
 8. **Score** = 1 − exp(−SNR / (e · ``snr_scale``)), halved for a box touching the frame's left or
    right edge (own-ship structure, cut vessels); kept when ≥ ``min_score``. A kept box inside
    another kept box, its bottom ≥ 2 work px above the other's, is a part of that vessel (a mast,
-   a superstructure, a sunlit face that did not link) and is dropped.
+   a superstructure, a sunlit face that did not link) and is dropped; so is a narrow tall box
+   (≤ ``mast_share`` of the other's width, ≥ ``mast_tall`` × as tall as wide) sticking up out
+   of another's top and ending inside it (a crane or mast on a pale hull).
 
 Pixel convention: docs/conventions.md ((0, 0) is the centre of the top-left pixel). Boxes are the
 extents (pixel edges, ±0.5) of the group's pixels.
@@ -139,6 +141,8 @@ class ClassicalSettings:
     snr_scale: float = 20.0  # score = 1 − exp(−SNR / (roughness · snr_scale))
     min_score: float = 0.3
     max_detections: int = 50
+    mast_share: float = 0.25  # a box ≤ this share of another's width, within its columns, …
+    mast_tall: float = 1.5  # … ≥ this × as tall as wide and ending inside it above its bottom: a mast
 
 
 @dataclass
@@ -432,7 +436,7 @@ class ClassicalDetector:
         ok &= score >= s.min_score
         if ok.sum() > 1:
             k_ = np.flatnonzero(ok)
-            part = k_[_inside_another(x0[k_], y0[k_], x1[k_], y1[k_], f)]
+            part = k_[_inside_another(x0[k_], y0[k_], x1[k_], y1[k_], f, mast_share=s.mast_share, mast_tall=s.mast_tall)]
             reason[part] = "inside another"
             ok[part] = False
         if debug:
@@ -446,15 +450,24 @@ class ClassicalDetector:
         return out[: s.max_detections]
 
 
-def _inside_another(x0, y0, x1, y1, f: float = 1.0) -> np.ndarray:
+def _inside_another(x0, y0, x1, y1, f: float = 1.0, mast_share: float = 0.0, mast_tall: float = 1.5) -> np.ndarray:
     """Which boxes (arrays of their edges, px) lie inside another box of the set — its columns, its
     rows to ``f`` px at the top — and end ≥ 2·``f`` px above its bottom: a part of that vessel (a
     mast, a superstructure, a sunlit face that did not link), not a vessel. (A boat in front of
     a ship ends below it; a far vessel seen above a near one's deck is lost with this — its box
-    bottom is the near deck, a wrong range anyway.) ``f``: the detector's work-pixel size."""
+    bottom is the near deck, a wrong range anyway.) With ``mast_share`` > 0, also a box sticking
+    up out of another's top that is at most ``mast_share`` of its width and ≥ ``mast_tall`` × as
+    tall as wide, ending inside it (below its top, ≥ 2·``f`` above its bottom): a crane, mast or
+    funnel standing on a pale hull, whose foot did not link (a far vessel seen over a near deck
+    is as wide as tall or wider, and stays). ``f``: the detector's work-pixel size."""
     x0, y0, x1, y1 = (np.asarray(a, float) for a in (x0, y0, x1, y1))
     inside = ((x0[:, None] >= x0[None] - 0.01) & (x1[:, None] <= x1[None] + 0.01)
               & (y0[:, None] >= y0[None] - f) & (y1[:, None] <= y1[None] - 2.0 * f))
+    if mast_share > 0:
+        tall = (y1 - y0) >= mast_tall * (x1 - x0)
+        inside |= ((x0[:, None] >= x0[None] - 0.01) & (x1[:, None] <= x1[None] + 0.01)
+                   & ((x1 - x0)[:, None] <= mast_share * (x1 - x0)[None]) & tall[:, None]
+                   & (y1[:, None] > y0[None]) & (y1[:, None] <= y1[None] - 2.0 * f))
     np.fill_diagonal(inside, False)
     return inside.any(axis=1)
 
