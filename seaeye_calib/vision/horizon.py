@@ -264,9 +264,10 @@ def _measure(grey, guides, u_cols, polarity, search, K, s, blur0=1.0):
     return vg + delta, sig, blur, step, noise, ok
 
 
-def _features(grey, uf, v, sig, blur, step, noise, ok, settings, quick=False, fr=None) -> _Fine | None:
+def _features(grey, uf, v, sig, blur, step, noise, ok, settings, quick=False, fr=None, degree=None) -> _Fine | None:
     """Curve and features of one measured edge; ``fr`` a robust fit already made (by
-    ``fit_poly_batch``: the screening's cubic) of the points where ``ok``."""
+    ``fit_poly_batch``: the screening's cubic) of the points where ``ok``; ``degree``: the robust
+    polynomial's degree when known (tracking: the last full detection's), else chosen by BIC."""
     h, w = grey.shape
     if np.count_nonzero(ok) < 8:
         return None
@@ -275,6 +276,8 @@ def _features(grey, uf, v, sig, blur, step, noise, ok, settings, quick=False, fr
     else:
         if quick:  # candidate screening: one robust cubic
             fr = fit_poly(uf[ok], v[ok], sig[ok], degree=3, half_width=0.5 * (w - 1), u0=0.5 * (w - 1), n_iter=8)
+        elif degree is not None:
+            fr = fit_poly(uf[ok], v[ok], sig[ok], degree=degree, half_width=0.5 * (w - 1), u0=0.5 * (w - 1))
         else:
             fr = fit_poly_auto(uf[ok], v[ok], sig[ok], max_degree=settings.max_degree,
                                half_width=0.5 * (w - 1), u0=0.5 * (w - 1))
@@ -339,7 +342,7 @@ def _evaluate(grey, guides, pols, s, settings) -> list[_Fine | None]:
     return out
 
 
-def _fine_stage(grey, guide: PolyCurve, polarity, s, settings, blur=None) -> _Fine | None:
+def _fine_stage(grey, guide: PolyCurve, polarity, s, settings, blur=None, degree=None) -> _Fine | None:
     """Full measurement of one curve at all columns; with ``blur`` (the screening's measured edge
     blur, the guide then being a measured curve) in one pass in a narrow band, else in two."""
     h, w = grey.shape
@@ -351,7 +354,8 @@ def _fine_stage(grey, guide: PolyCurve, polarity, s, settings, blur=None) -> _Fi
     uf = u_cols.astype(float)
     if blur is not None and np.isfinite(blur):
         search = float(np.clip(1.5 * blur + 2.0, 2.5, 5.0))
-        return _features(grey, uf, *_measure(grey, guide, u_cols, polarity, search, K, 1.0, blur0=blur), settings)
+        return _features(grey, uf, *_measure(grey, guide, u_cols, polarity, search, K, 1.0, blur0=blur), settings,
+                         degree=degree)
     f = _features(grey, uf, *_measure(grey, guide, u_cols, polarity, 2.0 * s + 5.0, K, s), settings)
     if f is None:
         return None
@@ -608,7 +612,8 @@ def detect_horizon(image: np.ndarray, *, camera=None, prior: HorizonResult | Non
     if screened_ok:
         ft["track_factor"] = _ramp(margin, 0.0, 0.35) * tex_ok
         # and the edge it is: a tracked edge must stay like it (a jump to another edge is refused)
-        ft["track_ref"] = dict(step=f.feats["step"], snr=f.feats["snr"], quality=_quality(f, settings))
+        ft["track_ref"] = dict(step=f.feats["step"], snr=f.feats["snr"], quality=_quality(f, settings),
+                               blur=f.feats["blur_px"])
     # hard gates, with the reason a person can act on
     reason = ""
     if ft["snr"] < settings.min_snr:
@@ -651,14 +656,16 @@ def track_horizon(image: np.ndarray, prior: HorizonResult, *, settings: HorizonS
        strongest (the horizon is the top of the sea: a foam line or a hull below may be stronger),
        sub-pixel by a parabola; a robust straight line d(u) through those offsets (Tukey).
        The guide is the prior curve plus that line.
-    2. **Fine stage**, exactly as ``detect_horizon``'s final one (``_fine_stage`` with the prior's
-       edge blur): 64 columns in a narrow band around the guide, the robust polynomial by BIC.
+    2. **Fine stage**, as ``detect_horizon``'s final one (``_fine_stage`` with the prior's edge
+       blur): 64 columns in a narrow band around the guide, the robust polynomial of the prior's
+       degree (the lens's and the attitude's; ``detect_horizon`` chooses it by BIC).
     3. **Checks.** The hard gates of ``detect_horizon`` and its "horizon-like" thresholds (coverage
        ≥ 0.7, span ≥ 0.75), the curve within 2 px of the guide (median), the confidence
        ``quality × track_factor`` ≥ ``min_confidence``, where ``track_factor`` (the margin over
        rival edges and the sea-texture check) is carried from the last full detection: this path
        measures neither; and the same edge as that detection's (``track_ref``): signed contrast
-       within a factor 2, contrast/noise ≥ ½, quality ≥ 0.8 of it — a prior that has slipped onto
+       within a factor 2, contrast/noise ≥ ½, quality ≥ 0.8 of it, edge blur within a factor 1.5
+       — a prior that has slipped onto
        a wave or foam edge, or a horizon fading into fog, is left to ``detect_horizon``. Any
        failure returns None.
 
@@ -718,7 +725,8 @@ def track_horizon(image: np.ndarray, prior: HorizonResult, *, settings: HorizonS
     coeffs[-2:] += line.curve.coeffs
     guide = PolyCurve(coeffs, c.u0, c.half_width)
     # 2. the fine stage of ``detect_horizon``
-    f = _fine_stage(fine_img, guide, pol, 1.0, settings, blur=blur)
+    # (the curve's degree is the lens's and the attitude's, kept from the last full detection)
+    f = _fine_stage(fine_img, guide, pol, 1.0, settings, blur=blur, degree=c.degree)
     if f is None:
         return None
     # 3. checks
@@ -730,11 +738,14 @@ def track_horizon(image: np.ndarray, prior: HorizonResult, *, settings: HorizonS
     q = _quality(f, settings)
     conf = q * float(factor)
     # the same edge as the last full detection's: contrast within a factor 2, contrast/noise at
-    # least half, quality at least 0.8 of it (the references are that detection's, carried
-    # unchanged, so that a slow drift cannot compound over the tracked frames)
+    # least half, quality at least 0.8 of it, edge blur within a factor 1.5 (the references are
+    # that detection's, carried unchanged, so that a slow drift cannot compound over the tracked
+    # frames; the blur tells the sea horizon from a sharper or softer edge 40–80 px off, which the
+    # other tests can pass once the curve has the prior's degree)
     r_step = ft["step"] / ref["step"] if ref["step"] else 0.0
+    r_blur = ft["blur_px"] / ref["blur"] if ref.get("blur") else 1.0
     if (conf < settings.min_confidence or not 0.5 <= r_step <= 2.0 or ft["snr"] < 0.5 * ref["snr"]
-            or q < 0.8 * ref["quality"]):
+            or q < 0.8 * ref["quality"] or not (1 / 1.5 <= r_blur <= 1.5)):
         return None
     inl = f.inl
     pts = np.stack([f.u[inl], f.v[inl]], -1)
