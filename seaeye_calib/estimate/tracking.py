@@ -209,8 +209,8 @@ class Tracker:
         live = t - self.t <= st.max_coast_s
         if not live.all():
             self._keep(live)
-        depr = math.isfinite(self._ell_max)
         ell_max = self._ell_max
+        depr = math.isfinite(ell_max)   # (a camera's height and Earth radius given)
         if depr:
             # the range measured as the depression of its ray: a waterline pixel's error is the
             # same angle whether it lands high (far, towards the horizon) or low (near), while a

@@ -113,9 +113,9 @@ def read_horizon_csv(path: str | os.PathLike, *, sigma_px: float = 0.3):
     return frames, np.asarray(q, float).reshape(-1, 2), np.asarray(sig, float)
 
 
-def read_matches_csv(path: str | os.PathLike, *, fallback_v_sigma_px: float = FALLBACK_V_SIGMA_PX):
+def read_matches_csv(path: str | os.PathLike):
     """Rows of matches.csv as arrays: frame names, (M, 2) px, range, bearing (rad), σs, mmsi, and
-    each row's extra σ of v (``fallback_v_sigma_px`` for a fallback waterline, else 0)."""
+    each row's extra σ of v (``FALLBACK_V_SIGMA_PX`` for a fallback waterline, else 0)."""
     cols = ["frame", "time_utc", "mmsi", "u", "v", "range_m", "rel_bearing_deg", "range_sigma_m"]
     out = {k: [] for k in ("frame", "q", "s", "b", "ss", "sb", "mmsi", "vs")}
     for line, row in csv_rows(path, cols):
@@ -126,7 +126,7 @@ def read_matches_csv(path: str | os.PathLike, *, fallback_v_sigma_px: float = FA
         out["s"].append(s)
         out["b"].append(math.radians(_float(path, line, row, "rel_bearing_deg")))
         out["ss"].append(ss)
-        out["vs"].append(fallback_v_sigma_px if (row.get("waterline") or "").strip() in FALLBACK_WATERLINES else 0.0)
+        out["vs"].append(FALLBACK_V_SIGMA_PX if (row.get("waterline") or "").strip() in FALLBACK_WATERLINES else 0.0)
         if row.get("bearing_sigma_deg") not in (None, ""):
             out["sb"].append(math.radians(_float(path, line, row, "bearing_sigma_deg", lo=0.0, lo_open=True)))
         else:
@@ -139,12 +139,11 @@ def read_matches_csv(path: str | os.PathLike, *, fallback_v_sigma_px: float = FA
 
 
 def observations_from_files(horizon_csv=None, matches_csv=None, *, frame_order: list[str] | None = None,
-                            horizon_sigma_px: float = 0.3,
-                            fallback_v_sigma_px: float = FALLBACK_V_SIGMA_PX) -> Observations:
+                            horizon_sigma_px: float = 0.3) -> Observations:
     """Assemble Observations from horizon.csv and/or matches.csv (frames ordered as ``frame_order``)."""
     h = read_horizon_csv(horizon_csv, sigma_px=horizon_sigma_px) if horizon_csv else ([], np.zeros((0, 2)), np.zeros(0))
-    m = read_matches_csv(matches_csv, fallback_v_sigma_px=fallback_v_sigma_px) if matches_csv else {"frame": [], "q": [], "s": [], "b": [], "ss": [], "sb": [],
-                                                           "mmsi": [], "vs": []}
+    m = (read_matches_csv(matches_csv) if matches_csv
+         else {k: [] for k in ("frame", "q", "s", "b", "ss", "sb", "mmsi", "vs")})
     seen = set(h[0]) | set(m["frame"])
     order = [f for f in (frame_order or []) if f in seen]
     order += sorted(seen - set(order))

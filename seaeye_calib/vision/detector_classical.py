@@ -27,8 +27,9 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    e = max(1, σ/σ_ref)^``rough_exponent``, σ_ref the frame's smoothest σ: rough sea is heavy
    tailed; or, dark, a mean |r| ≥ ``k_mean_dark`` × its mean σ over ≥ ``n_mean_dark`` px with a
    Weber contrast ≥ ``weber_mean_dark`` and a width ≤ ``aspect_mean_dark`` × its height: a big
-   dark hull in sun glitter, whose mean has no heavy tail), *coherent* (|mean residual| ≥ ``k_coherent``·σ_c) and *sharp* (median |∇I|/|r| on its
-   outline ≥ ``min_sharpness`` per px: a blurred step gives ≈ 1/blur, a soft patch of sea far less).
+   dark hull in sun glitter, whose mean has no heavy tail), *coherent* (|mean residual| ≥
+   ``k_coherent``·σ_c) and *sharp* (median |∇I|/|r| on its outline ≥ ``min_sharpness`` per px: a
+   blurred step gives ≈ 1/blur, a soft patch of sea far less).
 6. **One box per vessel.** Parts are linked pairwise (single linkage on their own boxes): boxes
    that overlap or touch corner to corner, parts stacked vertically (columns overlapping by half
    the narrower, gap ≤ max(1, 0.35·taller)), side by side (rows overlapping by half, gap ≤
@@ -39,8 +40,8 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    ``split_step`` of its height and more than 2 rows (from one column to the next, or over up to
    3 columns between level stretches), the outline's level differing across it next to the cut or
    3 columns further out (a notch where two parts of a hull meet is no step), is cut there (a far
-   vessel behind a near one: different waterline rows), the biggest step first, each judged within the piece it cuts (and tried again
-   once others have narrowed it); a piece that is no part's main piece joins the piece on its
+   vessel behind a near one: different waterline rows), the biggest step first, each judged
+   within the piece it cuts (and tried again once others have narrowed it); a piece that is no part's main piece joins the piece on its
    waterline where its parts lie (a ship's two ends beyond a boat), and parts cut by a piece's
    edge stay whole where most of them lies (``_pieces_of_parts``: a ship's hull above a boat in
    front of it is the ship's). ``split_step`` is not below ``side_bottom``, so that a cut
@@ -461,13 +462,16 @@ def _inside_another(x0, y0, x1, y1, f: float = 1.0, mast_share: float = 0.0, mas
     funnel standing on a pale hull, whose foot did not link (a far vessel seen over a near deck
     is as wide as tall or wider, and stays). ``f``: the detector's work-pixel size."""
     x0, y0, x1, y1 = (np.asarray(a, float) for a in (x0, y0, x1, y1))
-    inside = ((x0[:, None] >= x0[None] - 0.01) & (x1[:, None] <= x1[None] + 0.01)
-              & (y0[:, None] >= y0[None] - f) & (y1[:, None] <= y1[None] - 2.0 * f))
+    # [i, j]: box i within box j's columns, ending ≥ 2 f above its bottom …
+    part = ((x0[:, None] >= x0[None] - 0.01) & (x1[:, None] <= x1[None] + 0.01)
+            & (y1[:, None] <= y1[None] - 2.0 * f))
+    # … and starting below its top (to f), or, a mast, sticking up out of it
+    rows = y0[:, None] >= y0[None] - f
     if mast_share > 0:
-        tall = (y1 - y0) >= mast_tall * (x1 - x0)
-        inside |= ((x0[:, None] >= x0[None] - 0.01) & (x1[:, None] <= x1[None] + 0.01)
-                   & ((x1 - x0)[:, None] <= mast_share * (x1 - x0)[None]) & tall[:, None]
-                   & (y1[:, None] > y0[None]) & (y1[:, None] <= y1[None] - 2.0 * f))
+        w = x1 - x0
+        mast = (w[:, None] <= mast_share * w[None]) & ((y1 - y0) >= mast_tall * w)[:, None] & (y1[:, None] > y0[None])
+        rows |= mast
+    inside = part & rows
     np.fill_diagonal(inside, False)
     return inside.any(axis=1)
 
@@ -671,15 +675,22 @@ def _bottom_steps(bottom: np.ndarray, thr: float, span: int = 3, flat: int = 4) 
                 out[-1] = c
         else:
             out.append(c)
+    # a notch (one column of a hull's bottom row missing where two of its parts meet) is no step:
+    # the level, over 3 columns next to the cut or 3 columns further out, must change
+    return [c + 1 for c in out if max(_level_change(bottom, c + 1), _level_change(bottom, c + 1, 3)) > thr]
 
-    def med(a, b):   # the level over columns a … b − 1, clipped to the outline (never empty)
+
+def _level_change(bottom: np.ndarray, cut: int, out: int = 0) -> float:
+    """|level after − level before| of a bottom outline at a cut before column ``cut``: the levels
+    are medians of 3 columns, ``out`` columns away from the cut on either side (clipped to the
+    outline, never empty)."""
+    n = bottom.size
+
+    def level(a, b):
         a = min(max(a, 0), n - 1)
         return float(np.median(bottom[a:max(min(b, n), a + 1)]))
 
-    # a notch (one column of a hull's bottom row missing where two of its parts meet) is no step:
-    # the level, over 3 columns next to the cut or 3 columns further out, must change
-    return [c + 1 for c in out
-            if max(abs(med(c + 1, c + 4) - med(c - 2, c + 1)), abs(med(c + 4, c + 7) - med(c - 5, c - 2))) > thr]
+    return abs(level(cut + out, cut + out + 3) - level(cut - out - 3, cut - out))
 
 
 def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_part: float = 0.25,
@@ -708,7 +719,7 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
         thr = max(2.0, step * sub.shape[0])
         level[gi] = (bottom, thr)
         cuts = _bottom_steps(bottom, thr)
-        size = [abs(float(np.median(bottom[c:c + 3])) - float(np.median(bottom[max(c - 3, 0):c]))) for c in cuts]
+        size = [_level_change(bottom, c) for c in cuts]
         edges = [0, sub.shape[1]]
         todo = [c for _, c in sorted(zip(size, cuts), reverse=True)]
         while todo:   # again after each pass: a cut may fit once another has narrowed its piece

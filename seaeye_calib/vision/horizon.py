@@ -344,7 +344,8 @@ def _evaluate(grey, guides, pols, s, settings) -> list[_Fine | None]:
 
 def _fine_stage(grey, guide: PolyCurve, polarity, s, settings, blur=None, degree=None) -> _Fine | None:
     """Full measurement of one curve at all columns; with ``blur`` (the screening's measured edge
-    blur, the guide then being a measured curve) in one pass in a narrow band, else in two."""
+    blur, the guide then being a measured curve) in one pass in a narrow band, else in two;
+    ``degree``: the final curve's polynomial degree (None: by BIC)."""
     h, w = grey.shape
     u_cols, K = _columns(w, settings.n_columns, settings)
     vg = guide(u_cols.astype(float))
@@ -361,7 +362,8 @@ def _fine_stage(grey, guide: PolyCurve, polarity, s, settings, blur=None, degree
         return None
     b_med = f.feats["blur_px"] if np.isfinite(f.feats["blur_px"]) else 1.5
     search = float(np.clip(1.5 * b_med + 1.5, 2.0, 5.0))
-    return _features(grey, uf, *_measure(grey, f.curve, u_cols, polarity, search, K, 1.0, blur0=b_med), settings)
+    return _features(grey, uf, *_measure(grey, f.curve, u_cols, polarity, search, K, 1.0, blur0=b_med), settings,
+                     degree=degree)
 
 
 def _passes(ft, settings) -> bool:
