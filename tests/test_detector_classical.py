@@ -485,6 +485,14 @@ _FRESH_MET = {("fullhd", 16), ("fullhd", 20), ("fullhd", 21), ("fullhd", 24), ("
               ("thesis-sd", 26), ("thesis-sd", 28)}
 
 
+# the pooled figures printed after each set (docs/detector.md quotes the last ones)
+_POOLS = (("all sets", lambda p, s, fresh: True), ("fresh sets", lambda p, s, fresh: fresh),
+          ("tuning sets", lambda p, s, fresh: not fresh),
+          ("fresh sets held out in session 8 (seeds 22-25)", lambda p, s, fresh: fresh and 22 <= s <= 25),
+          ("fresh sets drawn after session 8's rules", lambda p, s, fresh: fresh and (
+              (p, s) in {("fullhd", 26), ("thesis-sd", 27), ("fullhd", 27), ("thesis-sd", 28)})))
+
+
 def _fresh(preset, seed):
     frames = 24 if preset == "thesis-sd" else 16
     marks = () if (preset, seed) in _FRESH_MET else (_FRESH,)
@@ -511,9 +519,8 @@ def test_acceptance_recall_and_false_detections(sim_base, preset, frames, seed, 
     # (all of them, the fresh and the tuning ones apart, after the last)
     # (thesis-sd seed 21 is a tuning set with 30 frames and 12 targets and a fresh one with 24 and 14)
     _POOLED[(preset, frames, seed)] = (r, targets == 14 and seed in _FRESH_SEEDS)
-    for name, keep in (("all sets", lambda fresh: True), ("fresh sets", lambda fresh: fresh),
-                       ("tuning sets", lambda fresh: not fresh)):
-        rs = [v for v, fresh in _POOLED.values() if keep(fresh)]
+    for name, keep in _POOLS:
+        rs = [v for (p, fr, sd), (v, fresh) in _POOLED.items() if keep(p, sd, fresh)]
         if rs:
             tp, n, fp, nd = (sum(v[x] for v in rs) for x in ("tp2", "n_eval2", "fp", "n_det"))
             good = sum(v["recall_2px"] >= 0.90 and v["fp_rate"] <= 0.05 for v in rs)
