@@ -41,11 +41,14 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    3 columns between level stretches), the outline's level differing across it next to the cut or
    3 columns further out (a notch where two parts of a hull meet is no step), is cut there (a far
    vessel behind a near one: different waterline rows), the biggest step first, each judged
-   within the piece it cuts (and tried again once others have narrowed it); a piece that is no part's main piece joins the piece on its
-   waterline where its parts lie (a ship's two ends beyond a boat), and parts cut by a piece's
-   edge stay whole where most of them lies (``_pieces_of_parts``: a ship's hull above a boat in
-   front of it is the ship's). ``split_step`` is not below ``side_bottom``, so that a cut
-   does not undo a side-by-side link.
+   within the piece it cuts (and tried again once others have narrowed it) — at a column no part
+   crosses (two vessels whose parts only touch) also into pieces narrower than that
+   (``split_whole_px``), and a stretch of the outline lower than on both sides, which lie on one
+   row (a boat in front of a ship: ``tooth_outer``), at any width; a piece that is no part's
+   main piece joins the piece on its waterline where its parts lie (a ship's two ends beyond a
+   boat), and parts cut by a piece's edge stay whole where most of them lies
+   (``_pieces_of_parts``: a ship's hull above a boat in front of it is the ship's).
+   ``split_step`` is not below ``side_bottom``, so that a cut does not undo a side-by-side link.
 7. **Plausibility** of each group: the bottom below the horizon (or ≤ ``hull_down_px`` above: a
    hull-down ship is cut by it); ``min_aspect`` ≤ width/height ≤ ``max_aspect``; in metres from
    ``FrameScene.px_per_m`` at the bottom centre: height in [``min_height_m``, ``max_height_m``],
@@ -126,6 +129,10 @@ class ClassicalSettings:
     merge_gap_px: float = 2.0  # side-by-side parts merge across at most this gap …
     side_bottom: float = 0.15  # … when their bottoms differ by at most this share of the taller part
     split_step: float = 0.15  # cut a group where its bottom outline steps by more than this share of its height (and 2 rows)
+    split_whole_px: int = 4  # … also into pieces narrower than its share (≥ this many columns) where no
+    # part crosses the step: two vessels whose parts only touch (0: off)
+    tooth_outer: float = 0.5  # a stretch of the bottom outline lower than on both sides, one level there (a
+    # boat in front of a ship), is cut out at any width ≥ 4 columns when each side is ≥ this × its width (0: off)
     # plausibility (full-res px and metres)
     hull_down_px: float = 2.0  # the bottom may lie this far above the horizon
     min_aspect: float = 0.25  # width ≥ min_aspect · height
@@ -375,7 +382,8 @@ class ClassicalDetector:
             lut[bl.labels] = i + 1
         group = lut[lab]
         if s.split_step > 0:
-            group, blobs = _split_by_bottom(group, blobs, s.split_step, lab=lab)
+            group, blobs = _split_by_bottom(group, blobs, s.split_step, lab=lab, tooth=s.tooth_outer,
+                                            whole_px=s.split_whole_px)
         gidx = np.arange(1, len(blobs) + 1)
         f_g = _features(gidx, group, r, z, sig, sig_c, grad, bgi)
         vv, uu = np.nonzero(group)
@@ -694,7 +702,7 @@ def _level_change(bottom: np.ndarray, cut: int, out: int = 0) -> float:
 
 
 def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_part: float = 0.25,
-                     lab: np.ndarray | None = None):
+                     lab: np.ndarray | None = None, tooth: float = 0.0, whole_px: int = 0):
     """Split merged blobs where their bottom outline jumps: two vessels overlapping in the image
     (a far one behind a near one) have waterlines on different rows, while one hull's bottom edge
     is continuous. A jump of more than max(2, ``step`` × blob height) rows (``_bottom_steps``: from
@@ -703,9 +711,17 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
     first: a small near boat in front of a long ship is a narrow share of the whole group, not of
     its piece; a jump that does not fit is tried again once other cuts have narrowed its piece),
     cuts a blob at least 12 columns wide there (narrower pieces are more often a superstructure
-    standing on a low-contrast hull). ``lab``: the parts' component labels; ``_pieces_of_parts``
-    then joins a piece on another's waterline to it and keeps a part cut by a piece's edge whole."""
+    standing on a low-contrast hull). With ``whole_px`` > 0 and ``lab``, a jump at a column no
+    part crosses (``_whole_parts_cut``: two vessels whose parts only touch), the outline's level
+    next to it changing by more than the threshold (not a blurred step), cuts at any piece width
+    ≥ ``whole_px`` columns (a superstructure lies within its hull's columns; a narrow piece cut
+    through a part is more often one ship's fragment). With ``tooth`` > 0, a stretch between two
+    jumps lying lower than the outline on both sides (``_teeth``: a boat in front of a ship) is
+    cut out at any width, its rows above the ship's bottom row going to the ship's piece on its
+    left. ``lab``: the parts' component labels; ``_pieces_of_parts`` then joins a piece on
+    another's waterline to it and keeps a part cut by a piece's edge whole."""
     out = []
+    teeth = []   # (group, a tooth's first column, the ship's bottom row beside it)
     level = {}   # group → (its bottom outline, the step threshold)
     for gi, b in enumerate(blobs, start=1):
         sub = group[b.d0:b.d1 + 1, b.u0:b.u1 + 1] == gi
@@ -721,6 +737,8 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
         cuts = _bottom_steps(bottom, thr)
         size = [_level_change(bottom, c) for c in cuts]
         edges = [0, sub.shape[1]]
+        whole = (_whole_parts_cut(lab[b.d0:b.d1 + 1, b.u0:b.u1 + 1], sub) if whole_px > 0 and lab is not None
+                 and cuts else None)
         todo = [c for _, c in sorted(zip(size, cuts), reverse=True)]
         while todo:   # again after each pass: a cut may fit once another has narrowed its piece
             left = []
@@ -728,6 +746,8 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
                 k = int(np.searchsorted(edges, c))
                 a, z = edges[k - 1], edges[k]
                 wmin = max(4, int(np.ceil(min_part * (z - a))))
+                if whole is not None and whole(c) and _level_change(bottom, c) > thr:
+                    wmin = min(wmin, whole_px)
                 if c - a >= wmin and z - c >= wmin:
                     edges.insert(k, c)
                 else:
@@ -735,6 +755,12 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
             if len(left) == len(todo):
                 break
             todo = left
+        if tooth > 0:
+            for c1, c2, ship in _teeth(bottom, cuts, thr, tooth):
+                for c in (c1, c2):
+                    if c not in edges:
+                        edges.insert(int(np.searchsorted(edges, c)), c)
+                teeth.append((gi, b.u0 + c1, b.d0 + ship))
         for a, z in zip(edges[:-1], edges[1:]):
             out.append((gi, b.u0 + a, b.u0 + z - 1))
     if len(out) == len(blobs):
@@ -754,6 +780,12 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
         pid = np.zeros(sub.shape, np.int64)
         for j, (ua, ub) in enumerate(pieces):
             pid[sub & (cols >= ua) & (cols <= ub)] = j
+        rows = np.arange(b.d0, b.d1 + 1)[:, None]
+        for g, ua, ship in teeth:
+            # the boat's columns above the ship's waterline are the ship's hull behind it
+            j = next((j for j, (a, _) in enumerate(pieces) if a == ua), None) if g == gi else None
+            if j is not None:   # (a tooth has ≥ 4 columns of the ship on its left: j ≥ 1)
+                pid[sub & (pid == j) & (rows < ship)] = j - 1
         if len(pieces) > 1 and lab is not None:
             bottom, thr = level[gi]
             lv = np.array([np.median(bottom[ua - b.u0:ub - b.u0 + 1]) for ua, ub in pieces])
@@ -770,6 +802,44 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
         b = blobs[piece_group[j - 1] - 1]
         nblobs.append(_Blob(sl[0].start, sl[0].stop - 1, sl[1].start, sl[1].stop - 1, list(b.labels), b.dark))
     return new, nblobs
+
+
+def _whole_parts_cut(lab: np.ndarray, sub: np.ndarray):
+    """For a group's window (its parts' labels ``lab``, its pixels ``sub``): a test whether a cut
+    before column c leaves every part whole on one side (no part has columns on both sides)."""
+    part = lab[sub]
+    col = np.nonzero(sub)[1]
+    _, inv = np.unique(part, return_inverse=True)
+    first = np.full(inv.max() + 1, sub.shape[1])
+    last = np.full(inv.max() + 1, -1)
+    np.minimum.at(first, inv, col)
+    np.maximum.at(last, inv, col)
+    return lambda c: bool(np.all((last < c) | (first >= c)))
+
+
+def _teeth(bottom: np.ndarray, cuts: list[int], thr: float, outer: float, side: int = 4) -> list[tuple]:
+    """(first column, column after it, the sides' level — the higher of their two rows) of each
+    *tooth* of a bottom outline (rows per column): a stretch ≥ 4 columns wide between two
+    neighbouring ``cuts`` (its steps) whose median bottom row lies more than ``thr`` rows below
+    the outline's level on both sides (medians of ``side`` columns next to the cuts), those two
+    levels within ``thr`` of each other, and each side ≥ max(4, ``outer`` × the stretch's width)
+    columns long. That is a boat in front of a ship, its waterline nearer the camera (lower)
+    than the ship's on both of its ends, which continue on one row: two vessels at any width (seen:
+    fullhd seed 17, a 17 px fishing boat at 1.05 km in front of a 100 px ferry at 1.65 km, narrower
+    than the split's minimum share). A hull whose ends rise (bow, stern) has short sides and is
+    not cut."""
+    n = bottom.size
+    out: list[tuple] = []
+    cuts = sorted(cuts)
+    for c1, c2 in zip(cuts[:-1], cuts[1:]):
+        if c2 - c1 < 4 or min(c1, n - c2) < max(4, outer * (c2 - c1)):
+            continue
+        inner = float(np.median(bottom[c1:c2]))
+        before = float(np.median(bottom[max(0, c1 - side):c1]))
+        after = float(np.median(bottom[c2:c2 + side]))
+        if inner - before > thr and inner - after > thr and abs(before - after) <= thr:
+            out.append((c1, c2, int(min(before, after))))
+    return out
 
 
 def _pieces_of_parts(piece: np.ndarray, part: np.ndarray, level: np.ndarray, thr: float) -> np.ndarray:
