@@ -688,17 +688,17 @@ def _bottom_steps(bottom: np.ndarray, thr: float, span: int = 3, flat: int = 4) 
     return [c + 1 for c in out if max(_level_change(bottom, c + 1), _level_change(bottom, c + 1, 3)) > thr]
 
 
+def _level(bottom: np.ndarray, a: int, b: int) -> float:
+    """The level of a bottom outline over columns a … b − 1: their median row (the range clipped
+    to the outline, never empty)."""
+    a = min(max(a, 0), bottom.size - 1)
+    return float(np.median(bottom[a:max(min(b, bottom.size), a + 1)]))
+
+
 def _level_change(bottom: np.ndarray, cut: int, out: int = 0) -> float:
     """|level after − level before| of a bottom outline at a cut before column ``cut``: the levels
-    are medians of 3 columns, ``out`` columns away from the cut on either side (clipped to the
-    outline, never empty)."""
-    n = bottom.size
-
-    def level(a, b):
-        a = min(max(a, 0), n - 1)
-        return float(np.median(bottom[a:max(min(b, n), a + 1)]))
-
-    return abs(level(cut + out, cut + out + 3) - level(cut - out - 3, cut - out))
+    of 3 columns, ``out`` columns away from the cut on either side."""
+    return abs(_level(bottom, cut + out, cut + out + 3) - _level(bottom, cut - out - 3, cut - out))
 
 
 def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_part: float = 0.25,
@@ -721,7 +721,7 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
     left. ``lab``: the parts' component labels; ``_pieces_of_parts`` then joins a piece on
     another's waterline to it and keeps a part cut by a piece's edge whole."""
     out = []
-    teeth = []   # (group, a tooth's first column, the ship's bottom row beside it)
+    teeth: dict[int, list] = {}   # group → [(a tooth's first column, the ship's bottom row beside it)]
     level = {}   # group → (its bottom outline, the step threshold)
     for gi, b in enumerate(blobs, start=1):
         sub = group[b.d0:b.d1 + 1, b.u0:b.u1 + 1] == gi
@@ -735,18 +735,18 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
         thr = max(2.0, step * sub.shape[0])
         level[gi] = (bottom, thr)
         cuts = _bottom_steps(bottom, thr)
-        size = [_level_change(bottom, c) for c in cuts]
+        size = {c: _level_change(bottom, c) for c in cuts}
         edges = [0, sub.shape[1]]
         whole = (_whole_parts_cut(lab[b.d0:b.d1 + 1, b.u0:b.u1 + 1], sub) if whole_px > 0 and lab is not None
                  and cuts else None)
-        todo = [c for _, c in sorted(zip(size, cuts), reverse=True)]
+        todo = sorted(cuts, key=lambda c: (size[c], c), reverse=True)
         while todo:   # again after each pass: a cut may fit once another has narrowed its piece
             left = []
             for c in todo:
                 k = int(np.searchsorted(edges, c))
                 a, z = edges[k - 1], edges[k]
                 wmin = max(4, int(np.ceil(min_part * (z - a))))
-                if whole is not None and whole(c) and _level_change(bottom, c) > thr:
+                if whole is not None and size[c] > thr and whole(c):
                     wmin = min(wmin, whole_px)
                 if c - a >= wmin and z - c >= wmin:
                     edges.insert(k, c)
@@ -760,7 +760,7 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
                 for c in (c1, c2):
                     if c not in edges:
                         edges.insert(int(np.searchsorted(edges, c)), c)
-                teeth.append((gi, b.u0 + c1, b.d0 + ship))
+                teeth.setdefault(gi, []).append((b.u0 + c1, b.d0 + ship))
         for a, z in zip(edges[:-1], edges[1:]):
             out.append((gi, b.u0 + a, b.u0 + z - 1))
     if len(out) == len(blobs):
@@ -781,11 +781,12 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
         for j, (ua, ub) in enumerate(pieces):
             pid[sub & (cols >= ua) & (cols <= ub)] = j
         rows = np.arange(b.d0, b.d1 + 1)[:, None]
-        for g, ua, ship in teeth:
+        first = [ua for ua, _ in pieces]
+        for ua, ship in teeth.get(gi, []):
             # the boat's columns above the ship's waterline are the ship's hull behind it
-            j = next((j for j, (a, _) in enumerate(pieces) if a == ua), None) if g == gi else None
-            if j is not None:   # (a tooth has ≥ 4 columns of the ship on its left: j ≥ 1)
-                pid[sub & (pid == j) & (rows < ship)] = j - 1
+            # (a tooth has ≥ 4 columns of the ship on its left: its piece is not the first)
+            j = first.index(ua)
+            pid[sub & (pid == j) & (rows < ship)] = j - 1
         if len(pieces) > 1 and lab is not None:
             bottom, thr = level[gi]
             lv = np.array([np.median(bottom[ua - b.u0:ub - b.u0 + 1]) for ua, ub in pieces])
@@ -834,9 +835,7 @@ def _teeth(bottom: np.ndarray, cuts: list[int], thr: float, outer: float, side: 
     for c1, c2 in zip(cuts[:-1], cuts[1:]):
         if c2 - c1 < 4 or min(c1, n - c2) < max(4, outer * (c2 - c1)):
             continue
-        inner = float(np.median(bottom[c1:c2]))
-        before = float(np.median(bottom[max(0, c1 - side):c1]))
-        after = float(np.median(bottom[c2:c2 + side]))
+        inner, before, after = _level(bottom, c1, c2), _level(bottom, c1 - side, c1), _level(bottom, c2, c2 + side)
         if inner - before > thr and inner - after > thr and abs(before - after) <= thr:
             out.append((c1, c2, int(min(before, after))))
     return out
