@@ -41,6 +41,7 @@ horizon, or None when it cannot vouch for the result (then ``detect_horizon``).
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field, replace
 
@@ -49,7 +50,8 @@ import numpy as np
 
 from seaeye_calib.vision.horizon_coarse import Candidate, CoarseImage, find_candidates, sea_texture_above
 from seaeye_calib.vision.horizon_curve import PolyCurve, fit_poly, fit_poly_auto, fit_poly_batch, masked_median, median
-from seaeye_calib.vision.horizon_fine import fit_edges, initial_offsets, sample_strips, take_blocks, topmost_offsets
+from seaeye_calib.vision import horizon_track
+from seaeye_calib.vision.horizon_fine import fit_edges, initial_offsets, sample_strips, strip_blocks, take_blocks
 
 
 @dataclass(frozen=True)
@@ -301,9 +303,17 @@ def _features(grey, uf, v, sig, blur, step, noise, ok, settings, quick=False, fr
 
 
 def _columns(w, n, settings):
-    K = int(np.clip(w / settings.n_columns / 2 - 1, 1, 3))
-    n = min(n, w // 3)
-    return np.round(np.linspace(K, w - 1 - K, n)).astype(int), K
+    """``n`` sampled columns (at most a third of the width) and the strip half-width K (px)."""
+    return _columns_of(int(w), int(n), int(settings.n_columns))
+
+
+@functools.lru_cache(maxsize=64)
+def _columns_of(w, n, n_columns):
+    # (cached: a video asks for the same few column sets every frame; callers do not write to them)
+    K = int(np.clip(w / n_columns / 2 - 1, 1, 3))
+    u = np.round(np.linspace(K, w - 1 - K, min(n, w // 3))).astype(int)
+    u.flags.writeable = False
+    return u, K
 
 
 def _evaluate(grey, guides, pols, s, settings) -> list[_Fine | None]:
@@ -364,6 +374,40 @@ def _fine_stage(grey, guide: PolyCurve, polarity, s, settings, blur=None, degree
     search = float(np.clip(1.5 * b_med + 1.5, 2.0, 5.0))
     return _features(grey, uf, *_measure(grey, f.curve, u_cols, polarity, search, K, 1.0, blur0=b_med), settings,
                      degree=degree)
+
+
+def _tracked_fine(img, guide: PolyCurve, polarity, settings, blur: float, degree: int) -> _Fine | None:
+    """``_fine_stage(img, guide, polarity, 1.0, settings, blur=blur, degree=degree)`` with its
+    arithmetic in one jitted computation (``horizon_track.measure``): numpy gathers the blocks."""
+    h, w = img.shape
+    u_cols, K = _columns(w, settings.n_columns, settings)
+    uf = u_cols.astype(float)
+    col_in = (guide(uf) >= 0) & (guide(uf) <= h - 1)
+    if np.count_nonzero(col_in) < 8:
+        return None
+    search = float(np.clip(1.5 * blur + 2.0, 2.5, 5.0))
+    win = float(np.clip(2.5 * blur + 3.0, 4.0, 8.0))
+    R_s, R_w = int(np.ceil(search)), int(np.ceil(win))
+    R = R_s + R_w + 1  # the search's rows and the window's about its edge
+    if 2 * R + 1 > h or 2 * K + 1 > w:
+        return _fine_stage(img, guide, polarity, 1.0, settings, blur=blur, degree=degree)
+    I, r0, _, vg, v_c, col_ok = strip_blocks(img, guide, u_cols, R, K)
+    half = 0.5 * (w - 1)
+    cols, curve, ft = (np.asarray(a) for a in horizon_track.measure(
+        I, r0, vg, v_c, _strip_columns(col_ok, vg.shape), col_in, (uf - half) / half, polarity, h, search, win,
+        blur, R_s=R_s, R_w=R_w, degree=degree))
+    n_ok, n_in, coverage, span, rms, snr, blur_px, step = ft
+    if n_ok < 8:
+        return None
+    feats = dict(coverage=float(coverage), span=float(span), rms_px=float(rms), snr=float(snr), blur_px=float(blur_px),
+                 step=float(step), degree=degree, n_points=int(n_in), n_columns=int(np.count_nonzero(col_in)))
+    v, sig, inl = cols[:, col_in]
+    return _Fine(uf[col_in], v, sig, inl.astype(bool), PolyCurve(curve, half, half), feats)
+
+
+def _strip_columns(col_ok, shape):
+    """``strip_blocks``' col_ok, all True when it is None."""
+    return np.ones(shape, bool) if col_ok is None else col_ok
 
 
 def _passes(ft, settings) -> bool:
@@ -671,6 +715,9 @@ def track_horizon(image: np.ndarray, prior: HorizonResult, *, settings: HorizonS
        a wave or foam edge, or a horizon fading into fog, is left to ``detect_horizon``. Any
        failure returns None.
 
+    Steps 1 and 2 are each one jitted computation (vision/horizon_track.py: ``locate``,
+    ``measure``) on image blocks numpy gathers; step 3 is numpy.
+
     ARGUMENTS
         image: as for ``detect_horizon``; prior: a found ``HorizonResult`` of the previous frame
         of the same camera that carries ``features["track_factor"]`` (one from ``detect_horizon``
@@ -714,21 +761,21 @@ def track_horizon(image: np.ndarray, prior: HorizonResult, *, settings: HorizonS
     inside = (vp >= -band) & (vp <= h - 1 + band)
     if np.count_nonzero(inside) < 12:
         return None
-    u_cols, uf = u_cols[inside], uf[inside]
-    d, I, valid, _ = sample_strips(fine_img, prior.curve, u_cols, band, K)
-    off, found = topmost_offsets(d, I, valid, band, pol, smooth=0.8, share=0.5)
-    if np.count_nonzero(found) < 12:
-        return None
     c = prior.curve
-    line = fit_poly(uf[found], off[found], degree=1, n_iter=8, min_scale=0.3, half_width=c.half_width, u0=c.u0)
-    if np.count_nonzero(line.inliers) < 0.6 * len(uf):
+    R = int(np.ceil(band))
+    if 2 * R + 1 > h:
+        return None
+    I, r0, _, vg, v_c, col_ok = strip_blocks(fine_img, c, u_cols, R, K)
+    n_found, n_line, *line = np.asarray(horizon_track.locate(
+        I, r0, vg, v_c, _strip_columns(col_ok, vg.shape), inside, (uf - c.u0) / c.half_width, pol, band, R=R))
+    if n_found < 12 or n_line < 0.6 * np.count_nonzero(inside):
         return None
     coeffs = np.array(c.coeffs, float)
-    coeffs[-2:] += line.curve.coeffs
+    coeffs[-2:] += line
     guide = PolyCurve(coeffs, c.u0, c.half_width)
     # 2. the fine stage of ``detect_horizon``
     # (the curve's degree is the lens's and the attitude's, kept from the last full detection)
-    f = _fine_stage(fine_img, guide, pol, 1.0, settings, blur=blur, degree=c.degree)
+    f = _tracked_fine(fine_img, guide, pol, settings, blur, c.degree)
     if f is None:
         return None
     # 3. checks

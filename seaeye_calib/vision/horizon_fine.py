@@ -57,6 +57,37 @@ def take_blocks(img, r0, c0, nr: int, nc: int):
     return np.asarray(np.lib.stride_tricks.sliding_window_view(a, (nr, nc))[r0, c0], np.float64)
 
 
+def strip_blocks(grey, guide, u_cols, R: int, K: int, shift=None):
+    """The image blocks ``sample_strips`` reads: per column in ``u_cols`` (and per guide), rows
+    round(v_g(u) + shift) ± R and pixel columns u ± K, moved inside the image where they would
+    reach over its border (2R + 1 ≤ height and 2K + 1 ≤ width).
+
+    Returns I (m, 2R+1, 2K+1) grey levels (linear light for a ``_Linear`` frame), r0 (m,) each
+    block's first row, base (m,) its central row round(v_g(u) + shift), vg (m, 2K+1) the guide's
+    rows at the block's pixel columns, v_c (m,) at u itself, and col_ok (m, 2K+1) which pixel
+    columns lie within ±K of u (None when no block was moved sideways); m = G·N, guide after
+    guide.
+    """
+    h, w = grey.shape
+    guides = guide if isinstance(guide, (list, tuple)) else [guide]
+    u_cols = np.asarray(u_cols, int)
+    G = len(guides)
+    nr, nc = 2 * R + 1, 2 * K + 1
+    sh = np.zeros(G * len(u_cols)) if shift is None else np.asarray(shift, float)
+    c0 = np.clip(u_cols - K, 0, w - nc)
+    cols = c0[:, None] + np.arange(nc)[None]  # (N, 2K+1) the block's pixel columns
+    uf = np.concatenate([u_cols[:, None], cols], 1).astype(float)
+    vv = np.concatenate([np.broadcast_to(gd(uf), uf.shape) for gd in guides])  # (G·N, 2K+2)
+    v_c, vg = vv[:, 0], vv[:, 1:]
+    base = np.round(v_c + sh)
+    r0 = np.clip(base - R, 0, h - nr).astype(np.intp)
+    I = take_blocks(grey, r0, np.tile(c0, G), nr, nc)  # (G·N, 2R+1, 2K+1)
+    col_ok = None
+    if np.any(c0 != u_cols - K):
+        col_ok = np.tile(np.abs(cols - u_cols[:, None]) <= K, (G, 1))
+    return I, r0, base, vg, v_c, col_ok
+
+
 def sample_strips(grey: np.ndarray, guide, u_cols, half_rows: float, half_strip: int, shift=None):
     """Gather (d, I) samples around ``guide`` (callable v(u)) for each column in ``u_cols``.
 
@@ -66,33 +97,25 @@ def sample_strips(grey: np.ndarray, guide, u_cols, half_rows: float, half_strip:
 
     ``guide`` may be a list of G curves: the columns are then taken for each in turn (G·N strips,
     guide after guide; ``shift`` (G·N,)), in one gather. Each strip is one block of the image
-    (rows base ± R, pixel columns u ± K); a block reaching over the border is moved inside and
-    its extra pixels are marked invalid.
+    (``strip_blocks``: rows base ± R, pixel columns u ± K); a block reaching over the border is
+    moved inside and its extra pixels are marked invalid.
     """
     h, w = grey.shape
     guides = guide if isinstance(guide, (list, tuple)) else [guide]
     u_cols = np.asarray(u_cols, int)
-    n, G = len(u_cols), len(guides)
-    m = G * n
+    m = len(guides) * len(u_cols)
     R = int(np.ceil(half_rows))
     K = int(half_strip)
     nr, nc = 2 * R + 1, 2 * K + 1
     sh = np.zeros(m) if shift is None else np.asarray(shift, float)
     if nr > h or nc > w:  # frame smaller than a strip: pixel by pixel, outside pixels invalid
         return _sample_strips_px(grey, guides, u_cols, half_rows, K, sh)
-    c0 = np.clip(u_cols - K, 0, w - nc)
-    cols = c0[:, None] + np.arange(nc)[None]  # (N, 2K+1) the block's pixel columns
-    uf = np.concatenate([u_cols[:, None], cols], 1).astype(float)
-    vv = np.concatenate([np.broadcast_to(gd(uf), uf.shape) for gd in guides])  # (G·N, 2K+2)
-    v_c, vg = vv[:, 0], vv[:, 1:]
-    base = np.round(v_c + sh)
-    r0 = np.clip(base - R, 0, h - nr).astype(np.intp)
+    I, r0, base, vg, v_c, col_ok = strip_blocks(grey, guides, u_cols, R, K, sh)
     rows = r0[:, None] + np.arange(nr)[None]  # (G·N, 2R+1)
-    I = take_blocks(grey, r0, np.tile(c0, G), nr, nc)  # (G·N, 2R+1, 2K+1)
     d = rows[:, :, None] - vg[:, None, :]
     valid = (np.abs(d - sh[:, None, None]) <= half_rows) & (np.abs(rows - base[:, None]) <= R)[:, :, None]
-    if np.any(c0 != u_cols - K):
-        valid &= np.tile(np.abs(cols - u_cols[:, None]) <= K, (G, 1))[:, None, :]
+    if col_ok is not None:
+        valid &= col_ok[:, None, :]
     return d.reshape(m, -1), I.reshape(m, -1), valid.reshape(m, -1), v_c
 
 
@@ -155,10 +178,10 @@ def _spd_solve(A, b):
 _LOG_BLUR_MIN = float(np.log(0.25))
 
 
-@jax.jit
-def _fit_edges_jit(d, I, valid, delta0, window, blur0, blur_max, n_iter, prior_sigma):
-    """``fit_edges`` on padded (N, S) arrays: one XLA computation (per-column arithmetic only, so
-    padded columns and samples, with ``valid`` False, change nothing)."""
+def fit_edges_traced(d, I, valid, delta0, window, blur0, blur_max, n_iter, prior_sigma):
+    """``fit_edges`` on (N, S) arrays inside a jitted computation (``_fit_edges_jit``, and the
+    tracked horizon's, vision/horizon_track.py): per-column arithmetic only, so padded columns and
+    samples, with ``valid`` False, change nothing. ``window`` and ``prior_sigma`` are (N,)."""
     f32 = jnp.float32
     w = valid & (jnp.abs(d - delta0[:, None]) <= window[:, None])
     cnt = jnp.count_nonzero(w, axis=1).astype(float)
@@ -224,6 +247,9 @@ def _fit_edges_jit(d, I, valid, delta0, window, blur0, blur_max, n_iter, prior_s
     return delta, sig, jnp.exp(p[1]), p[3], p[5], jnp.sqrt(s2), ok
 
 
+_fit_edges_jit = jax.jit(fit_edges_traced)
+
+
 def fit_edges(d, I, valid, delta0, *, window, blur0: float = 1.0, n_iter: int = 6,
               blur_max: float = 8.0, prior_sigma=np.inf):
     """Batched LM fit of the edge model to samples with |d − δ0| ≤ window.
@@ -283,39 +309,3 @@ def initial_offsets(d, I, valid, half_rows, polarity, smooth: float = 1.0):
     score = g * (1.0 - 0.3 * (j / max(R, 1)) ** 2)[None]
     best = np.argmax(score, axis=1)
     return (best - R).astype(float), g[np.arange(n), best]
-
-
-def topmost_offsets(d, I, valid, half_rows, polarity, smooth: float = 1.0, share: float = 0.5):
-    """Offset of the topmost strong edge of ``polarity`` in each column's binned profile.
-
-    As ``initial_offsets`` (1-px bins of d, smoothed by σ ``smooth`` bins, the central-difference
-    gradient times ``polarity``), but of the gradient's local maxima at least ``share`` × the
-    column's strongest, the one with the smallest d (highest in the image) wins, refined to a
-    fraction of a bin by a parabola through it and its neighbours. Returns (offset (N,) px,
-    found (N,) bool: the column has a positive peak)."""
-    R = int(np.ceil(half_rows))
-    nb = 2 * R + 1
-    bins = np.clip(np.round(d).astype(int) + R, 0, 2 * R)
-    n = d.shape[0]
-    idx = (bins + nb * np.arange(n)[:, None]).ravel()
-    sums = np.bincount(idx, (I * valid).ravel(), minlength=n * nb).reshape(n, -1)
-    cnts = np.bincount(idx, valid.ravel(), minlength=n * nb).reshape(n, -1)
-    good = cnts > 0
-    col_mean = sums.sum(1, keepdims=True) / np.maximum(cnts.sum(1, keepdims=True), 1)
-    prof = np.where(good, sums / np.maximum(cnts, 1), col_mean)
-    ps = gaussian_filter1d(prof, smooth, axis=1, mode="nearest")
-    g = np.zeros_like(ps)
-    g[:, 1:-1] = 0.5 * (ps[:, 2:] - ps[:, :-2])
-    g *= np.broadcast_to(np.asarray(polarity, float), (n,))[:, None]
-    g[~good] = 0.0
-    peak = np.zeros(g.shape, bool)
-    peak[:, 1:-1] = (g[:, 1:-1] > g[:, :-2]) & (g[:, 1:-1] >= g[:, 2:]) & (g[:, 1:-1] > 0)
-    strongest = np.max(np.where(peak, g, 0.0), axis=1)
-    cand = peak & (g >= share * strongest[:, None])
-    found = cand.any(axis=1)
-    j = np.clip(np.argmax(cand, axis=1), 1, nb - 2)
-    rows = np.arange(n)
-    gm, g0, gp = g[rows, j - 1], g[rows, j], g[rows, j + 1]
-    den = gm - 2 * g0 + gp
-    sub = np.where(den < 0, 0.5 * (gm - gp) / np.where(den < 0, den, -1.0), 0.0)
-    return (j - R + np.clip(sub, -0.5, 0.5)).astype(float), found
