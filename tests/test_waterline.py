@@ -11,7 +11,7 @@ import pytest
 
 from seaeye_calib.vision.detection import FrameScene
 from seaeye_calib.vision.detector_classical import ClassicalDetector, match_truth
-from seaeye_calib.vision.waterline import Waterline, WaterlineSettings, refine_waterline
+from seaeye_calib.vision.waterline import Waterline, WaterlineSettings, refine_waterline, refine_waterlines
 from test_detector_classical import cached_dataset, frames_of
 
 
@@ -133,6 +133,54 @@ def test_fallbacks():
         assert isinstance(refine_waterline(img, b), Waterline)
     with pytest.raises(ValueError):
         refine_waterline(np.zeros((3, 3, 3, 3)), (0, 0, 1, 1))
+
+
+def test_wide_boxes_views_and_odd_boxes_in_one_batch():
+    """A box wider than ``max_columns`` (its columns spread evenly) is measured like a narrower one;
+    a strided view of a frame gives the same numbers as the frame (the pixels are read another
+    way); boxes with an infinite or NaN side are refused as outside the image, without warnings."""
+    import warnings
+    img, box, u_mid = _hull_frame(70.3, 0.02, w=360, x0=30.0, x1=330.0, seed=4)
+    st = WaterlineSettings()
+    assert 0.5 * (box[2] - box[0]) > 2 * st.max_columns
+    wl = refine_waterline(img, box, settings=st)
+    assert wl.found and abs(wl.v - (70.3 + 0.02 * (wl.u - u_mid))) <= 0.1, wl
+    big = np.zeros((img.shape[0] + 3, img.shape[1] + 7, 3), np.uint8)
+    big[:img.shape[0], :img.shape[1]] = img
+    view = big[:img.shape[0], :img.shape[1]]
+    assert not view.flags.c_contiguous
+    odd = [(0.0, 10.0, np.inf, 20.0), (-np.inf, 60.0, 100.0, 71.0), (40.0, 60.0, 50.0, np.nan), (5, 5, 5, 9)]
+    boxes = [box, (200.0, 62.0, 260.0, 70.8), (100.0, 66.0, 104.0, 70.6)] + odd
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ours = refine_waterlines(img, boxes, settings=st)
+        theirs = refine_waterlines(view, boxes, settings=st)
+    assert theirs[:3] == ours[:3] and ours[0] == wl   # (the odd boxes' NaN fields are never equal)
+    assert [w.reason for w in ours[3:6]] == [w.reason for w in theirs[3:6]] == ["outside the image"] * 3
+
+
+def test_batch_median_and_lines_match_their_references():
+    """``_median`` is ``horizon_curve.masked_median`` (the same numbers, NaN for an empty row);
+    ``_robust_lines`` (which stops once a fit keeps the same points) is ``_robust_line`` row by row."""
+    from seaeye_calib.vision.horizon_curve import masked_median
+    from seaeye_calib.vision.waterline import _median, _robust_line, _robust_lines
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 7, 64):
+        a = rng.normal(size=(6, n))
+        m = rng.random((6, n)) < 0.6
+        m[0] = False
+        m[1] = True
+        np.testing.assert_array_equal(_median(a, m), masked_median(a, m))
+        np.testing.assert_array_equal(_median(a, m, m.sum(1)), masked_median(a, m))
+    x = np.tile(np.arange(-10.0, 10.0), (5, 1))
+    y = 50.0 + 0.1 * x + rng.normal(0, 0.2, x.shape)
+    y[:, ::6] += rng.choice([-3.0, 4.0], size=y[:, ::6].shape)   # outliers
+    y[1] = 50.0 + 0.05 * x[1]                                       # a clean row: kept as is
+    mask = np.ones(x.shape, bool)
+    b, a = _robust_lines(x, y, mask, np.median(y, axis=1))
+    for r in range(len(x)):
+        want = _robust_line(x[r], y[r])
+        assert (b[r], a[r]) == pytest.approx(want, abs=1e-9), (r, b[r], a[r], want)
 
 
 def test_grey_input_is_taken_as_linear():

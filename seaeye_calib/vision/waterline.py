@@ -40,16 +40,14 @@ SYNOPSIS
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from seaeye_calib.vision.horizon_curve import masked_median
 from seaeye_calib.vision.horizon_fine import fit_edges
 
 _W_BGR = np.array([0.114, 0.587, 0.299])
-W_BIG = np.iinfo(np.int64).max  # a column index above any image's
 
 
 @dataclass(frozen=True)
@@ -137,6 +135,17 @@ def _lut(dtype, gamma: float, colour: bool) -> np.ndarray:
     return _LUTS[key]
 
 
+def _pixels(img: np.ndarray, r: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """``img[r, c]`` for integer index arrays r, c (broadcast together): pixel values (…) or
+    (…, channels). A contiguous frame is read as one flat array of pixels (2-D fancy indexing of
+    a full frame costs ~8× more)."""
+    if not img.flags.c_contiguous:
+        return img[r, c]
+    h, w = img.shape[:2]
+    flat = img.reshape(h * w, -1) if img.ndim == 3 else img.reshape(-1)
+    return flat.take(r * w + c, axis=0)
+
+
 def _linear(px: np.ndarray, image: np.ndarray, gamma: float | None) -> np.ndarray:
     """Linear-light grey values (0–255 scale, float64) of pixels ``px`` (…, [3+]) gathered from
     ``image``: gamma ``gamma`` (default 2.2 for colour frames, 1 for grey) undone, then the BT.601
@@ -149,8 +158,8 @@ def _linear(px: np.ndarray, image: np.ndarray, gamma: float | None) -> np.ndarra
     if a.dtype in (np.uint8, np.uint16):
         lut = _lut(a.dtype, g, colour)
         if not colour:
-            return lut[px]
-        return lut[0][px[..., 0]] + lut[1][px[..., 1]] + lut[2][px[..., 2]]
+            return lut.take(px)
+        return lut[0].take(px[..., 0]) + lut[1].take(px[..., 1]) + lut[2].take(px[..., 2])
     scale = 65535.0 if a.dtype == np.uint16 else (1.0 if a.dtype.kind == "f" and a.max() <= 1.0 else 255.0)
     if colour:
         x = px[..., :3].astype(np.float64) / scale
@@ -164,10 +173,10 @@ def box_bottom_sigma_px(box) -> float:
     return float(max(1.0, 0.15 * max(float(box[3]) - float(box[1]), 1.0)))
 
 
-def _fallback(box, reason: str) -> Waterline:
+def _fallback(box, reason: str, st: WaterlineSettings) -> Waterline:
     x0, y0, x1, y1 = box
     return Waterline(u=0.5 * (x0 + x1), v=float(y1), sigma_px=box_bottom_sigma_px(box), found=False,
-                     method="box-bottom", reason=reason)
+                     method="box-bottom", reason=reason, u_sigma_px=_centre_sigma(box, st))
 
 
 def refine_waterline(image: np.ndarray, box, *, horizon_v: np.ndarray | None = None, scene=None,
@@ -182,26 +191,16 @@ def refine_waterline(image: np.ndarray, box, *, horizon_v: np.ndarray | None = N
     return refine_waterlines(image, [box], horizon_v=horizon_v, scene=scene, settings=settings)[0]
 
 
-@dataclass(frozen=True)
-class _Roi:
-    """One box's measurement region: image rows r0 … r1 − 1, the columns ``cols``."""
-
-    i: int  # index of the box in the call
-    box: tuple
-    u_mid: float
-    cols: np.ndarray
-    r0: int
-    r1: int
-    up: float  # rows above the guide fitted (before the look for an edge above)
+_REFUSED = ("", "outside the image", "hull-down", "no columns", "too few rows")  # refine_waterlines' codes
 
 
 def refine_waterlines(image: np.ndarray, boxes, *, horizon_v: np.ndarray | None = None, scene=None,
                       settings: WaterlineSettings | None = None) -> list[Waterline]:
     """``refine_waterline`` of every box of one frame, in one batch: [Waterline] in box order.
 
-    The boxes' regions are gathered into one padded (B, R, C) stack (rows and columns beyond a
-    box's own region repeat its last ones and are masked out) and every step of the module
-    docstring is done for all boxes at once; the edge models are fitted in one
+    The measured columns of all boxes are gathered side by side into one strip of column profiles
+    (rows beyond a box's own region repeat its last one and are masked out) and every step of the
+    module docstring is done for all boxes at once; the edge models are fitted in one
     ``horizon_fine.fit_edges`` call. A box's result depends only on its own pixels (the padding
     is masked; only the order of floating-point sums can differ from a batch of one, ~1e-7).
     """
@@ -219,45 +218,54 @@ def refine_waterlines(image: np.ndarray, boxes, *, horizon_v: np.ndarray | None 
         hv = np.asarray(horizon_v, float)
         if hv.shape != (W,):
             hv = None
-    out: list = [None] * len(boxes)
-    rois: list[_Roi] = []
-    for i, box in enumerate(boxes):
-        x0, y0, x1, y1 = b = tuple(float(x) for x in box)
-        if not (x1 > x0 and y1 > y0) or x1 < -0.5 or x0 > W - 0.5 or y1 < -0.5 or y0 > H - 0.5:
-            out[i] = _fallback(b, "outside the image")
-            continue
-        u_mid = 0.5 * (x0 + x1)
-        if hv is not None:
-            h_at = float(np.interp(u_mid, np.arange(W), hv))
-            if np.isfinite(h_at) and y1 - 0.5 <= h_at + st.hull_down_px:
-                out[i] = _fallback(b, "hull-down")
-                continue
-        bw, bh = x1 - x0, y1 - y0
-        # columns: the middle share of the hull (pixel centres inside the box)
-        half = 0.5 * max(st.column_share * bw, 1.0)
-        c_lo = int(math.ceil(u_mid - half - 1e-9))
-        c_hi = int(math.floor(u_mid + half + 1e-9))
-        if c_hi < c_lo:
-            c_lo = c_hi = int(round(u_mid))
-        c_lo, c_hi = max(c_lo, 0), min(c_hi, W - 1)
-        if c_hi < c_lo:
-            out[i] = _fallback(b, "no columns")
-            continue
-        cols = np.arange(c_lo, c_hi + 1)
-        if cols.size > st.max_columns:
-            cols = np.unique(np.round(np.linspace(c_lo, c_hi, st.max_columns)).astype(int))
-        up = float(np.clip(st.above_share * bh, 1.5, st.above_max_px))
-        reach = min(max(st.search_px, st.search_share * bh), st.search_max_px)
-        r0 = int(max(0, math.floor(y1 - up - min(reach, 0.5 * bh) - 2)))
-        r1 = int(min(H, math.ceil(y1 + st.below_px + reach) + 2))
-        if r1 - r0 < 5:
-            out[i] = _fallback(b, "too few rows")
-            continue
-        rois.append(_Roi(i, b, u_mid, cols, r0, r1, up))
-    if rois:
-        for roi, wl in zip(rois, _refine_batch(img, rois, st)):
-            out[roi.i] = wl
-    return [replace(wl, u_sigma_px=_centre_sigma(box, st)) for wl, box in zip(out, boxes)]
+    n = len(boxes)
+    box = np.asarray(boxes, float).reshape(n, 4)
+    x0, y0, x1, y1 = box.T
+    # (an infinite side other than the top has no region either)
+    inside = ((x1 > x0) & (y1 > y0) & (x1 >= -0.5) & (x0 <= W - 0.5) & (y1 >= -0.5) & (y0 <= H - 0.5)
+              & np.isfinite(box[:, [0, 2, 3]]).all(1))
+    # step 1's regions, of all boxes at once (of a stand-in for a box outside: no NaN, no warnings)
+    x0, y0, x1, y1 = np.where(inside[:, None], box, 0.0).T
+    u_mid = 0.5 * (x0 + x1)
+    bw, bh = x1 - x0, y1 - y0
+    hull_down = np.zeros(n, bool)
+    if hv is not None:
+        h_at = np.interp(u_mid, np.arange(W), hv)
+        hull_down = np.isfinite(h_at) & (y1 - 0.5 <= h_at + st.hull_down_px)
+    # columns: the middle share of the hull (pixel centres inside the box), else the nearest one
+    half = 0.5 * np.maximum(st.column_share * bw, 1.0)
+    c_lo = np.ceil(u_mid - half - 1e-9)
+    c_hi = np.floor(u_mid + half + 1e-9)
+    narrow = c_hi < c_lo
+    c_lo = np.maximum(np.where(narrow, np.round(u_mid), c_lo), 0)
+    c_hi = np.minimum(np.where(narrow, np.round(u_mid), c_hi), W - 1)
+    up = np.clip(st.above_share * bh, 1.5, st.above_max_px)
+    reach = np.minimum(np.maximum(st.search_px, st.search_share * bh), st.search_max_px)
+    r0 = np.maximum(0, np.floor(y1 - up - np.minimum(reach, 0.5 * bh) - 2))
+    r1 = np.minimum(H, np.ceil(y1 + st.below_px + reach) + 2)
+    refused = np.array([~inside, hull_down, c_hi < c_lo, r1 - r0 < 5])  # (_REFUSED[1:], n)
+    code = np.where(refused.any(0), refused.argmax(0) + 1, 0)  # the first that applies
+    out: list = [None] * n
+    listed = box.tolist()
+    for i in np.flatnonzero(code).tolist():
+        out[i] = _fallback(tuple(listed[i]), _REFUSED[code[i]], st)
+    live = np.flatnonzero(code == 0)
+    if live.size:
+        c_lo, c_hi = c_lo[live], c_hi[live]
+        # every column of a box up to max_columns, else that many spread evenly (np.linspace's
+        # arithmetic, rounded; distinct, the step being more than a column)
+        span = c_hi - c_lo
+        n_cols = np.minimum(span + 1, st.max_columns).astype(np.intp)
+        owner = np.repeat(np.arange(live.size), n_cols)
+        j = np.arange(owner.size) - np.repeat(np.cumsum(n_cols) - n_cols, n_cols)
+        spread = (span >= st.max_columns)[owner]
+        step = (span / max(st.max_columns - 1, 1))[owner]
+        cols = np.where(spread, np.round(j * step + c_lo[owner]), c_lo[owner] + j).astype(np.intp)
+        r0 = r0[live].astype(np.intp)
+        for i, wl in zip(live.tolist(), _refine_batch(img, box[live], r0, r1[live].astype(np.intp) - r0, cols,
+                                                      owner, up[live], reach[live], st)):
+            out[i] = wl
+    return out
 
 
 def _centre_sigma(box, st: WaterlineSettings) -> float:
@@ -265,154 +273,183 @@ def _centre_sigma(box, st: WaterlineSettings) -> float:
     return st.centre_share * max(float(box[2]) - float(box[0]), 0.0)
 
 
-def _refine_batch(img, rois: list[_Roi], st: WaterlineSettings) -> list[Waterline]:
-    """Steps 2–4 of the module docstring for the regions ``rois`` (all boxes at once)."""
-    B = len(rois)
-    nR = np.array([r.r1 - r.r0 for r in rois])
-    nC = np.array([r.cols.size for r in rois])
-    Rm, Cm = int(nR.max()), int(nC.max())
-    ri = np.arange(Rm)
-    ci = np.arange(Cm)
-    r0 = np.array([r.r0 for r in rois])
-    # pixel indices, the padding repeating a region's last row / column (so that the "nearest"
-    # smoothing below sees at a region's bottom what it would see on the region alone)
-    RI = r0[:, None] + np.minimum(ri[None], nR[:, None] - 1)  # (B, Rm)
-    CI = np.stack([r.cols[np.minimum(ci, r.cols.size - 1)] for r in rois])  # (B, Cm)
-    lin = _linear(img[RI[:, :, None], CI[:, None, :]], img, st.gamma)  # (B, Rm, Cm)
-    rows = (r0[:, None] + ri[None]).astype(float)  # (B, Rm) image rows (beyond nR: padding)
-    row_ok = ri[None] < nR[:, None]  # (B, Rm)
-    col_ok = ci[None] < nC[:, None]  # (B, Cm)
-    x0, y0, x1, y1 = (np.array([r.box[k] for r in rois]) for k in range(4))
+def _refine_batch(img, box, r0, n_rows, cols, owner, up, reach, st: WaterlineSettings) -> list[Waterline]:
+    """Steps 2–4 of the module docstring for B boxes at once. ``box`` (B, 4); their regions' image
+    rows r0 … r0 + n_rows − 1 (B,); the measured pixel columns of all boxes side by side, ``cols``
+    (C,), box after box and in increasing order within each, ``owner`` (C,) the box of each;
+    ``up``, ``reach`` (B,) px: the rows above the guide fitted (before the look for an edge above)
+    and the guide search's reach about the box bottom (``refine_waterlines``)."""
+    B = len(box)
+    x0, y0, x1, y1 = box.T
     bh = y1 - y0
-    u_mid = np.array([r.u_mid for r in rois])
-    up = np.array([r.up for r in rois])
+    u_mid = 0.5 * (x0 + x1)
+    Rm = int(n_rows.max())
+    ri = np.arange(Rm)
+    nR, r0c = n_rows[owner, None], r0[owner, None]  # (C, 1), per strip column
+    # pixel rows, the padding repeating a region's last row (so that the "nearest" smoothing below
+    # sees at a region's bottom what it would see on the region alone); the profiles are the
+    # strip's rows, (C, Rm)
+    lin = _linear(_pixels(img, r0c + np.minimum(ri, nR - 1), cols[:, None]), img, st.gamma)
+    rows = (r0c + ri).astype(float)  # (C, Rm) image rows (beyond n_rows: padding)
+    row_ok = ri < nR
+    # per box, the entries of its columns in a (B, Cm) table (padded with its last, masked by col_ok):
+    # the medians and lines of step 2 are over a box's columns
+    n_cols = np.bincount(owner, minlength=B)
+    first = np.cumsum(n_cols) - n_cols
+    ci = np.arange(n_cols.max())
+    col_ok = ci < n_cols[:, None]
+    per_box = first[:, None] + np.minimum(ci, n_cols[:, None] - 1)
 
     # guide: per column, the lowest strong edge near the box bottom (a detector's box may end on a
     # superstructure above a low-contrast hull, or include a little sea), sub-pixel by a parabola
     prof = gaussian_filter1d(lin, 0.7, axis=1, mode="nearest")
     g = np.zeros_like(prof)
     g[:, 1:-1] = 0.5 * (prof[:, 2:] - prof[:, :-2])
-    inner = (ri[None] >= 1) & (ri[None] <= nR[:, None] - 2)  # rows with a central difference
-    g *= inner[:, :, None]
+    inner = (ri >= 1) & (ri <= nR - 2)  # rows with a central difference
+    g *= inner
     ag = np.abs(g)
     # a detector's box bottom may lie below the waterline as well as above it (the classical one's
     # is +1.3 … +1.9 px low, a big near hull's up to +4 px): the search reaches as far both ways
-    reach = np.minimum(np.maximum(st.search_px, st.search_share * bh), st.search_max_px)
     lo = y1 - 0.5 - np.minimum(reach, 0.5 * bh)
     hi = y1 - 0.5 + reach
-    win = ((rows >= lo[:, None]) & (rows <= hi[:, None]) & row_ok)[:, :, None]  # (B, Rm, 1)
+    win = (rows >= lo[owner, None]) & (rows <= hi[owner, None]) & row_ok
     peak = np.zeros(ag.shape, bool)
     peak[:, 1:-1] = (ag[:, 1:-1] >= ag[:, :-2]) & (ag[:, 1:-1] >= ag[:, 2:])
-    peak &= inner[:, :, None]
-    strongest = np.max(np.where(win & peak, ag, 0.0), axis=1)  # (B, Cm)
-    cand = (peak & win & (ag >= st.lowest_edge_share * strongest[:, None, :]) & (strongest[:, None, :] > 0)
-            & col_ok[:, None, :])
-    has = cand.any(axis=1)  # (B, Cm)
-    k = Rm - 1 - np.argmax(cand[:, ::-1], axis=1)  # lowest candidate row per column
-    kk = np.clip(k, 1, np.maximum(nR - 2, 1)[:, None])
-    take = lambda a, idx: np.take_along_axis(a, idx[:, None, :], axis=1)[:, 0]
-    gm, g0, gp = take(ag, kk - 1), take(ag, kk), take(ag, kk + 1)
+    peak &= inner
+    peak_in = peak & win
+    strongest = np.max(np.where(peak_in, ag, 0.0), axis=1, keepdims=True)  # (C, 1)
+    cand = peak_in & (ag >= st.lowest_edge_share * strongest) & (strongest > 0)
+    has = cand.any(axis=1)  # (C,)
+    kk = np.clip(Rm - 1 - np.argmax(cand[:, ::-1], axis=1), 1, np.maximum(nR[:, 0] - 2, 1))  # lowest candidate
+    c = np.arange(cols.size)  # the strip's columns
+    gm, g0, gp = ag[c, kk - 1], ag[c, kk], ag[c, kk + 1]
     den = gm - 2 * g0 + gp
     off = np.where(den < 0, 0.5 * (gm - gp) / np.where(den < 0, den, -1.0), 0.0)
-    v_col = np.take_along_axis(rows, kk, axis=1) + np.clip(off, -0.5, 0.5)  # (B, Cm)
-    gk = take(g, kk)
-    pol = np.sign(masked_median(gk, has))  # + : brighter below (a dark hull on the sea); NaN: no edge
-    good = has & (np.sign(gk) == pol[:, None])
-    cols = CI.astype(float) - u_mid[:, None]
-    slope, icpt = _robust_lines(cols, v_col, good)
-    med_v = masked_median(v_col, good)
-    spread = np.where(good, CI, -1).max(1) - np.where(good, CI, W_BIG).min(1)
-    few = (good.sum(1) < 4) | (spread <= 0) | (np.abs(slope) > st.max_slope)
+    v_col = rows[c, kk] + np.clip(off, -0.5, 0.5)  # (C,)
+    gk = g[c, kk]
+    has_b = has[per_box] & col_ok
+    pol = np.sign(_median(gk[per_box], has_b))  # + : brighter below (a dark hull on the sea); NaN: no edge
+    good = has & (np.sign(gk) == pol[owner])
+    good_b = good[per_box] & col_ok
+    v_b = v_col[per_box]
+    n_good = good_b.sum(1)
+    med_v = _median(v_b, good_b, n_good)
+    x = cols - u_mid[owner]  # (C,) columns about the box centre
+    slope, icpt = _robust_lines(x[per_box], v_b, good_b, med_v)
+    # a level guide where fewer than 4 columns have an edge (a box's columns are distinct, so 4 span
+    # 3 px or more) or where the line is steep
+    few = (n_good < 4) | (np.abs(slope) > st.max_slope)
     slope, icpt = np.where(few, 0.0, slope), np.where(few, med_v, icpt)
 
     # the window above the edge ends short of the next edge up (a thin hull under a bright
     # superstructure): per column, the nearest gradient peak above at least half as strong
-    above_peak = peak & (ag >= 0.5 * g0[:, None, :]) & (ri[None, :, None] < kk[:, None, :] - 1) & good[:, None, :]
-    has_up = above_peak.any(axis=1)  # (B, Cm), only good columns
+    above_peak = peak & (ag >= 0.5 * g0[:, None]) & (ri < kk[:, None] - 1) & good[:, None]
+    has_up = above_peak.any(axis=1)  # (C,), only good columns
     k_up = Rm - 1 - np.argmax(above_peak[:, ::-1], axis=1)
-    n_good = np.maximum(good.sum(1), 1)
-    share_up = has_up.sum(1) / n_good
-    med_dist = masked_median((kk - k_up).astype(float), has_up)
-    up = np.where(has_up.any(1) & (share_up >= 0.5), np.clip(med_dist - 1.0, 1.0, up), up)
+    up_b = has_up[per_box] & col_ok
+    share_up = up_b.sum(1) / np.maximum(n_good, 1)
+    med_dist = _median((kk - k_up).astype(float)[per_box], up_b)
+    up = np.where(up_b.any(1) & (share_up >= 0.5), np.clip(med_dist - 1.0, 1.0, up), up)
 
-    # samples relative to the guide, fitted by the blurred-step model (columns first, as one strip)
-    guide = icpt[:, None] + slope[:, None] * cols  # (B, Cm)
-    d = rows[:, :, None] - guide[:, None, :]  # (B, Rm, Cm)
-    valid = (d >= -up[:, None, None]) & (d <= st.below_px) & row_ok[:, :, None] & col_ok[:, None, :]
-    vv = valid.transpose(0, 2, 1).reshape(B, -1)
-    n_samp = vv.sum(1)
-    # only the samples in the window, moved to the front in their order (the model's cost is per
-    # sample, and most of a padded region lies outside the window)
-    order = np.argsort(~vv, axis=1, kind="stable")[:, :max(int(n_samp.max()), 1)]
-    dd = np.take_along_axis(d.transpose(0, 2, 1).reshape(B, -1), order, axis=1)
-    II = np.take_along_axis(lin.transpose(0, 2, 1).reshape(B, -1), order, axis=1)
-    vv = np.arange(order.shape[1])[None] < n_samp[:, None]
-    window = np.maximum(up, st.below_px) + 1.0
-    fit = np.flatnonzero(has.any(1) & (pol != 0) & np.isfinite(pol) & good.any(1) & (n_samp >= 12))
+    # samples relative to the guide, fitted by the blurred-step model
+    guide = icpt[owner] + slope[owner] * x  # (C,)
+    d = rows - guide[:, None]  # (C, Rm)
+    valid = (d >= -up[owner, None]) & (d <= st.below_px) & row_ok
+    n_samp = np.add.reduceat(valid.sum(1), first)
+    has_any, good_any = has_b.any(1), good_b.any(1)
+    fitted = has_any & (pol != 0) & np.isfinite(pol) & good_any & (n_samp >= 12)
+    fit = np.flatnonzero(fitted)
     res = {}
     if fit.size:
-        res = dict(zip(fit, zip(*fit_edges(dd[fit], II[fit], vv[fit], np.zeros(fit.size), window=window[fit],
-                                           blur0=1.0, n_iter=10, blur_max=st.max_blur,
-                                           prior_sigma=st.guide_sigma_px))))
+        # only the samples in the window (the model's cost is per sample, and most of a region lies
+        # outside it), each box's columns first in one row: the strip's C order, box after box
+        take = valid & fitted[owner, None]
+        vv = np.arange(max(int(n_samp.max()), 1)) < n_samp[fit, None]
+        dd, II = np.zeros(vv.shape), np.zeros(vv.shape)
+        dd[vv], II[vv] = d[take], lin[take]
+        window = np.maximum(up[fit], st.below_px) + 1.0
+        res = dict(zip(fit.tolist(), zip(*(r.tolist() for r in fit_edges(
+            dd, II, vv, np.zeros(fit.size), window=window, blur0=1.0, n_iter=10, blur_max=st.max_blur,
+            prior_sigma=st.guide_sigma_px)))))
     out = []
-    for j, roi in enumerate(rois):
-        b = roi.box
-        if not has[j].any():
-            out.append(_fallback(b, "no edge"))
-        elif not (pol[j] != 0 and np.isfinite(pol[j])):
-            out.append(_fallback(b, "no polarity"))
-        elif not good[j].any():
-            out.append(_fallback(b, "no edge of that polarity"))
-        elif n_samp[j] < 12:
-            out.append(_fallback(b, "too few samples"))
+    for j, (b, um, ic, sl, po, u_) in enumerate(zip(box.tolist(), u_mid.tolist(), icpt.tolist(), slope.tolist(),
+                                                    pol.tolist(), up.tolist())):
+        b = tuple(b)
+        if j in res:
+            out.append(_checked(b, um, ic, sl, po, u_, res[j], st))
+        elif not has_any[j]:
+            out.append(_fallback(b, "no edge", st))
+        elif not (po != 0 and math.isfinite(po)):
+            out.append(_fallback(b, "no polarity", st))
+        elif not good_any[j]:
+            out.append(_fallback(b, "no edge of that polarity", st))
         else:
-            out.append(_checked(b, roi.u_mid, float(icpt[j]), float(slope[j]), float(pol[j]), float(up[j]), res[j], st))
+            out.append(_fallback(b, "too few samples", st))
     return out
 
 
 def _checked(box, u_mid, icpt, slope, pol, up, fit, st: WaterlineSettings) -> Waterline:
-    """The waterline from one box's edge fit, or the fallback when a check of step 4 fails."""
+    """The waterline from one box's edge fit (``fit_edges``'s values for it, Python numbers), or
+    the fallback when a check of step 4 fails."""
     delta, sig, blur, step, kink, noise, ok = fit
-    delta, sig, blur, step, noise = float(delta), float(sig), float(blur), float(step), float(noise)
     snr = abs(step) / max(noise, 1e-6)
-    checks = [(bool(ok) and np.isfinite(sig), "fit failed"), (np.sign(step) == pol, "polarity changed"),
+    checks = [(ok and math.isfinite(sig), "fit failed"), ((step > 0) - (step < 0) == pol, "polarity changed"),
               (snr >= st.min_snr, "weak edge"), (0.3 <= blur <= st.max_blur, "blur out of range"),
               (-up + 0.5 <= delta <= st.below_px - 0.5, "edge at the window's end"),
               (sig <= st.max_sigma_px, "uncertain")]
     for passed, why in checks:
         if not passed:
-            return _fallback(box, why)
+            return _fallback(box, why, st)
     h = float(box[3]) - float(box[1])
     lo, hi = st.small_hull_px
-    small = st.small_hull_sigma_px * float(np.clip((hi - h) / max(hi - lo, 1e-9), 0.0, 1.0))
-    total = math.sqrt(sig ** 2 + st.model_sigma_px ** 2 + (slope * _centre_sigma(box, st)) ** 2 + small ** 2)
+    small = st.small_hull_sigma_px * min(max((hi - h) / max(hi - lo, 1e-9), 0.0), 1.0)
+    centre = _centre_sigma(box, st)
+    total = math.sqrt(sig ** 2 + st.model_sigma_px ** 2 + (slope * centre) ** 2 + small ** 2)
     return Waterline(u=u_mid, v=icpt + delta, sigma_px=max(total, 0.01), found=True, method="edge",
-                     blur_px=blur, contrast=abs(step), snr=snr, fit_sigma_px=max(sig, 0.01))
+                     blur_px=blur, contrast=abs(step), snr=snr, fit_sigma_px=max(sig, 0.01), u_sigma_px=centre)
 
 
-def _robust_lines(x: np.ndarray, y: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``_robust_line`` of B point sets at once: rows of x, y (B, N) where ``mask``; returns the
-    slopes and intercepts (B,) (the median of y and slope 0 for a row with fewer than 3 points)."""
-    keep = mask.copy()
+def _median(a: np.ndarray, mask: np.ndarray, n: np.ndarray | None = None) -> np.ndarray:
+    """Median of each row of ``a`` (B, N) over its entries where ``mask``, NaN for a row with none;
+    ``n`` (B,) the rows' counts when known. ``horizon_curve.masked_median``'s numbers for 2-D
+    arrays, in fewer numpy calls (which cost more than the sorting on these few columns)."""
+    if n is None:
+        n = mask.sum(1)
+    s = np.sort(np.where(mask, a, np.inf), axis=1).ravel()
+    i = np.arange(0, s.size, a.shape[1])  # each row's first entry
+    # (a row without entries reads another row's entry: NaN instead)
+    return np.where(n > 0, 0.5 * (s[i + ((n - 1) >> 1)] + s[i + (n >> 1)]), np.nan)
+
+
+def _robust_lines(x: np.ndarray, y: np.ndarray, mask: np.ndarray, y_med: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``_robust_line`` of B point sets at once: rows of x, y (B, N) where ``mask``, ``y_med`` (B,)
+    the median of each row's y there (the caller's); returns the slopes and intercepts (B,) (the
+    median of y and slope 0 for a row with fewer than 3 points)."""
+    keep = mask
     b = np.zeros(len(x))
-    a = masked_median(y, mask)
+    a = y_med
     active = np.ones(len(x), bool)
-    for _ in range(3):
-        active &= keep.sum(1) >= 3
+    xy = np.stack([x, y], 1)  # (B, 2, N): both means in one pass
+    for it in range(3):
+        n = keep.sum(1)
+        active &= n >= 3
         if not active.any():
             break
-        w = keep.astype(float)
-        n = w.sum(1)
-        nz = np.maximum(n, 1)
-        mx, my = (w * x).sum(1) / nz, (w * y).sum(1) / nz
+        mx, my = (np.where(keep[:, None], xy, 0.0).sum(2) / np.maximum(n, 1)[:, None]).T
         xc = np.where(keep, x - mx[:, None], 0.0)
         sxx = (xc * xc).sum(1)
-        bb = np.where(sxx > 0, (xc * (y - my[:, None])).sum(1) / np.where(sxx > 0, sxx, 1.0), 0.0)
-        aa = my - bb * mx
-        a, b = np.where(active, aa, a), np.where(active, bb, b)
-        res = y - (a[:, None] + b[:, None] * x)
-        mad = 1.4826 * masked_median(np.abs(res), keep)
-        keep = np.where(active[:, None], mask & (np.abs(res) <= np.maximum(3 * mad, 0.5)[:, None]), keep)
+        pos = sxx > 0
+        bb = np.where(pos, (xc * (y - my[:, None])).sum(1) / np.where(pos, sxx, 1.0), 0.0)
+        a, b = np.where(active, my - bb * mx, a), np.where(active, bb, b)
+        if it == 2:  # (the points the last fit would keep are not needed)
+            break
+        res = np.abs(y - (a[:, None] + b[:, None] * x))
+        mad = 1.4826 * _median(res, keep, n)
+        # (a row once inactive stays so: what it keeps no longer matters)
+        new = mask & (res <= np.maximum(3 * mad, 0.5)[:, None])
+        if not ((new != keep).any(1) & active).any():
+            break  # the same points again, so the same lines (mostly so after the first fit)
+        keep = new
     return b, a
 
 
