@@ -321,3 +321,47 @@ def test_the_runner_tracks_with_its_camera(thesis_camera):
     r = Runner(CameraFile(thesis_camera), lambda img, scene: [])
     assert r.tracker.height_m == pytest.approx(float(thesis_camera.height_m))
     assert r.tracker.r_eff_m == pytest.approx(float(thesis_camera.r_eff_m))
+
+
+# ------------------------------------------------------------------ the per-track float forms
+
+def test_filter_steps_on_one_tracks_floats_are_the_array_forms():
+    """The tracker runs the filter steps per track on plain floats: the same numbers as the array
+    forms over tracks (bit for bit: the same arithmetic; the depression to an ulp, math against
+    numpy)."""
+    from seaeye_calib.estimate.tracking import depression_rad
+    rng = np.random.default_rng(4)
+    n = 50
+    x, P = rng.normal(size=(n, 2)), np.abs(rng.normal(size=(n, 3)))
+    dt, q, z, r, H, zp = (rng.uniform(0.1, 5.0, n) for _ in range(6))
+    rows = lambda a, k: tuple(a[k].tolist())
+    xa, Pa = _predict(x, P, dt, q)
+    xu, Pu = _update(x, P, z, r)
+    xh, Ph = _update(x, P, z, r, -H, zp)
+    for k in range(n):
+        assert _predict(rows(x, k), rows(P, k), float(dt[k]), float(q[k])) == (rows(xa, k), rows(Pa, k))
+        assert _update(rows(x, k), rows(P, k), float(z[k]), float(r[k])) == (rows(xu, k), rows(Pu, k))
+        assert _update(rows(x, k), rows(P, k), float(z[k]), float(r[k]), float(-H[k]), float(zp[k])) == \
+            (rows(xh, k), rows(Ph, k))
+    s = rng.uniform(100.0, 15000.0, n)   # (short of the horizon, where the slope is a cancellation)
+    d, slope = depression_rad(s, _H, _R)
+    one = np.array([depression_rad(float(v), _H, _R) for v in s])
+    np.testing.assert_allclose(one[:, 0], d, rtol=1e-15)
+    np.testing.assert_allclose(one[:, 1], slope, rtol=1e-13)
+
+
+def test_gate_without_rival_candidates_is_the_solvers_assignment():
+    """Where no track and no detection has two candidates within the gate the tracker pairs them
+    without the solver: the same pairs as nav.assignment.gated_pairs, rivals or not."""
+    from seaeye_calib.estimate.tracking import _gated_pairs
+    from seaeye_calib.nav.assignment import gated_pairs
+    rng = np.random.default_rng(8)
+    fast = 0
+    for trial in range(300):
+        n_tr, n_det = rng.integers(1, 12, 2)
+        d2 = rng.uniform(0.0, 40.0, (n_tr, n_det)) * rng.uniform(0.2, 5.0)
+        d2[rng.random(d2.shape) < 0.05] = np.nan
+        within = d2 <= 16.0
+        fast += bool((within.sum(0) <= 1).all() and (within.sum(1) <= 1).all())
+        assert sorted(_gated_pairs(d2, 16.0)) == sorted(gated_pairs(d2, 16.0)), trial
+    assert 30 < fast < 270   # both branches taken

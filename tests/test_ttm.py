@@ -219,8 +219,10 @@ def test_tracked_ttm_numbers_and_status():
     """The job's TTM per tracked record: TTM numbers are the lowest free ones (not the track ids),
     kept while the track lives; status Q until ``confirm_updates`` updates, then T."""
     import pynmea2
+    from types import SimpleNamespace
+
     from seaeye_calib.estimate.job import _TtmNumbers, _send_ttm
-    from seaeye_calib.estimate.tracking import Tracker
+    from seaeye_calib.estimate.tracking import TrackerSettings
 
     class Sink:
         def __init__(self):
@@ -229,8 +231,8 @@ def test_tracked_ttm_numbers_and_status():
         def send(self, sentences):
             self.sent += sentences
 
-    tr = Tracker()
-    tr.ids = np.array([7, 9, 12])
+    # what the job reads of a ``Tracker``: its live tracks' numbers and its settings
+    tr = SimpleNamespace(ids=np.array([7, 9, 12]), settings=TrackerSettings())
     rec = lambda track, upd: {"target": 1, "range_m": 1000.0, "track": track, "track_updates": upd,
                               "track_range_m": 926.0, "track_rel_bearing_deg": 10.0}
     sink, nums = Sink(), _TtmNumbers()

@@ -31,7 +31,7 @@ import numpy as np
 from seaeye_calib.geometry import camera as camgeom
 from seaeye_calib.geometry.camera import Camera
 from seaeye_calib.geometry.parameters import check_names, get_params, with_params
-from seaeye_calib.jaxconfig import pad_to, padded_length
+from seaeye_calib.jaxconfig import padded_length
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,11 @@ def _s_b(cam, u, v, pitch, roll):
 
 
 @functools.partial(jax.jit, static_argnames=("names",))
-def _range_points(cam: Camera, u, v, sig_u, sig_v, sig_u_kept, sig_v_kept, pitch, roll, att_cov, names, p_cov):
+def _range_points(cam: Camera, x, att, names, p_cov):
+    """x (6, M): u, v, σ_u, σ_v and the kept σ_u, σ_v of each point; att (2, 3): pitch then roll
+    (rad) in column 0, their covariance in columns 1–2 (as ``range_points``'s arguments)."""
+    u, v, sig_u, sig_v, sig_u_kept, sig_v_kept = x
+    pitch, roll, att_cov = att[0, 0], att[1, 0], att[:, 1:]
     n = u.shape[0]
     # the footprint's edges v ± ½ in one evaluation (one set of XLA ops for both)
     edge, _ = _s_b(cam, jnp.concatenate([u, u]), jnp.concatenate([v + 0.5, v - 0.5]), pitch, roll)
@@ -116,25 +120,28 @@ def range_points(cam: Camera, u, v, *, sigma_u_px=0.5, sigma_v_px=0.3, sigma_u_k
     n = len(u)
     m = padded_length(n, 8)
 
-    # numpy arguments throughout: the jitted function takes them as they are, while building JAX
-    # arrays here first (jnp.asarray, jnp.zeros) costs more than the whole computation
-    def pad(a, fill):
-        return pad_to(np.broadcast_to(np.asarray(a, float), (n,)), m, fill)
-
+    # numpy arguments, and few of them: the jitted function takes numpy arrays as they are, while
+    # building JAX arrays here first (jnp.asarray, jnp.zeros) costs more than the whole
+    # computation, and every argument has its own cost in the call (the six per-point arrays and
+    # three of the attitude, packed here into two, took ~0.1 ms of a 0.3 ms call). Padding: v on
+    # the image's bottom row (on the sea)
+    x = np.zeros((6, m))
+    x[1, n:] = cam.imagersize[1] - 1.0
+    x[0, :n], x[1, :n] = u, v
+    x[2, :n], x[3, :n], x[4, :n], x[5, :n] = sigma_u_px, sigma_v_px, sigma_u_kept_px, sigma_v_kept_px
+    att = np.zeros((2, 3))
+    att[:, 0] = pitch_rad, roll_rad
+    if attitude_cov is not None:
+        att[:, 1:] = attitude_cov
     names, p_cov = (), _NO_COV
     if covariance is not None:
         names = tuple(covariance["parameters"])
         _check_names(names, cam.lensmodel)
         p_cov = np.asarray(covariance["matrix"], float)
-    att = _NO_ATT if attitude_cov is None else np.asarray(attitude_cov, float)
-    out = _range_points(cam, pad(u, 0.0), pad(v, cam.imagersize[1] - 1.0), pad(sigma_u_px, 0.0),
-                        pad(sigma_v_px, 0.0), pad(sigma_u_kept_px, 0.0), pad(sigma_v_kept_px, 0.0),
-                        np.float64(pitch_rad), np.float64(roll_rad), att, names, p_cov)
-    return Ranged(*np.asarray(out)[:, :n])
+    return Ranged(*np.asarray(_range_points(cam, x, att, names, p_cov))[:, :n])
 
 
 _NO_COV = np.zeros((0, 0))
-_NO_ATT = np.zeros((2, 2))
 
 
 @functools.lru_cache(maxsize=32)

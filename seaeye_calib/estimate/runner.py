@@ -167,29 +167,37 @@ class Runner:
             return wls
         for d, wl in zip(dets, wls):
             if wl.method == "edge":
-                self._box_offsets.append((float(d.box[3]) - float(d.box[1]), float(d.box[3]) - float(wl.v)))
+                # (box height, offset) as one complex number: the window becomes arrays in one
+                # np.fromiter, 8× faster than np.array of tuples (which cost ~35 µs a frame)
+                y1 = float(d.box[3])
+                self._box_offsets.append(complex(y1 - float(d.box[1]), y1 - float(wl.v)))
         if len(self._box_offsets) < st.box_offset_min:
             return wls
-        hs, offs = np.array(self._box_offsets).T
-        movable = np.array([wl.method == "box-bottom" and wl.reason != "hull-down" and dataclasses.is_dataclass(wl)
-                            for wl in wls], bool)
-        edge = np.array([wl.method == "edge" and dataclasses.is_dataclass(wl) for wl in wls], bool)
-        if not (movable.any() or edge.any()):
+        movable = [wl.method == "box-bottom" and wl.reason != "hull-down" and dataclasses.is_dataclass(wl)
+                   for wl in wls]
+        edge = [wl.method == "edge" and dataclasses.is_dataclass(wl) for wl in wls]
+        if not (any(movable) or any(edge)):
             return wls
+        window = np.fromiter(self._box_offsets, complex, len(self._box_offsets))
+        hs, offs = window.real, window.imag
         # all boxes at once: each one's offsets of boxes of about its height (×/÷ 1.5: a box's
-        # overhang grows with its size), or all of them when those are too few
+        # overhang grows with its size), or all of them when those are too few; the spread only
+        # for the edges (the only ones it can refuse)
         y1 = np.array([float(d.box[3]) for d in dets])
         h = np.maximum(y1 - np.array([float(d.box[1]) for d in dets]), 1e-6)
         like = (hs[None] >= h[:, None] / 1.5) & (hs[None] <= h[:, None] * 1.5)
         like[like.sum(1) < st.box_offset_min] = True
         off = masked_median(np.broadcast_to(offs, like.shape), like)
-        spread = np.maximum.reduce([
-            np.minimum(st.box_offset_outlier * 1.4826 * masked_median(np.abs(offs[None] - off[:, None]), like),
+        ie = np.flatnonzero(edge)
+        spread = np.zeros(len(dets))
+        spread[ie] = np.maximum.reduce([
+            np.minimum(st.box_offset_outlier * 1.4826 * masked_median(np.abs(offs[None] - off[ie, None]), like[ie]),
                        st.box_offset_outlier_max_px),
-            np.full(len(dets), st.box_offset_outlier_min_px), st.box_offset_outlier_share * h])
+            np.full(ie.size, st.box_offset_outlier_min_px), st.box_offset_outlier_share * h[ie]])
         out = []
+        y1, off, spread = y1.tolist(), off.tolist(), spread.tolist()
         for i, wl in enumerate(wls):
-            o = float(off[i])
+            o = off[i]
             if movable[i]:
                 wl = dataclasses.replace(wl, v=y1[i] - o, method="box-offset",
                                          reason=f"{wl.reason}; box bottom − {o:.2f} px (median edge offset)")
@@ -312,43 +320,38 @@ class Runner:
         t2 = time.perf_counter()
         records = []
         if dets:
-            u = np.array([wl.u for wl in wls], float)
-            v = np.array([wl.v for wl in wls], float)
             # the waterline's σ shares a vessel keeps frame after frame (vision/waterline.py):
             # ranged into the kept part of σ, which tracks do not average down (an injected
             # waterline without them: all of its σ is per frame)
-            sv_frame = np.array([getattr(wl, "frame_sigma_px", wl.sigma_px) for wl in wls], float)
-            sv_kept = np.array([getattr(wl, "kept_sigma_px", 0.0) for wl in wls], float)
-            su_kept = np.array([getattr(wl, "u_sigma_px", 0.0) for wl in wls], float)
+            u, v, sv_frame, sv_kept, su_kept = np.array(
+                [(wl.u, wl.v, getattr(wl, "frame_sigma_px", wl.sigma_px), getattr(wl, "kept_sigma_px", 0.0),
+                  getattr(wl, "u_sigma_px", 0.0)) for wl in wls], float).T
             rg = range_points(self.cam, u, v, sigma_u_px=self.settings.sigma_u_px, sigma_v_px=sv_frame,
                               sigma_u_kept_px=su_kept, sigma_v_kept_px=sv_kept,
                               pitch_rad=pitch, roll_rad=roll, attitude_cov=att_cov, covariance=self.cf.covariance)
-            p_deg, r_deg = math.degrees(pitch), math.degrees(roll)
             p_sig = r_sig = None
             if att_cov is not None:
                 p_sig, r_sig = (math.degrees(math.sqrt(max(att_cov[i, i], 0.0))) for i in (0, 1))
-            for i, (d, wl) in enumerate(zip(dets, wls)):
-                rec = {"frame": frame}
-                if time_utc is not None:
-                    rec["time_utc"] = time_utc
-                rec.update({
+            # what every record of the frame shares, built once (the keys in the records' order)
+            head = {"frame": frame} if time_utc is None else {"frame": frame, "time_utc": time_utc}
+            tail = {"pitch_deg": round(math.degrees(pitch), 5), "roll_deg": round(math.degrees(roll), 5),
+                    "pitch_sigma_deg": p_sig, "roll_sigma_deg": r_sig, "attitude": source}
+            ranged = zip(*(a.tolist() for a in (rg.range_m, rg.range_near_m, rg.range_far_m, rg.range_sigma_m,
+                                                 rg.rel_bearing_deg, rg.bearing_sigma_deg)))
+            for i, (d, wl, r) in enumerate(zip(dets, wls, ranged)):
+                records.append({
+                    **head,
                     "target": i + 1,
                     "box": [round(float(b), 2) for b in d.box],
                     "score": round(float(d.score), 4),
                     "class": d.label,
                     "u": round(float(wl.u), 3), "v": round(float(wl.v), 3),
                     "waterline": wl.method, "waterline_sigma_px": round(float(wl.sigma_px), 3),
-                    "range_m": _finite(rg.range_m[i]),
-                    "range_near_m": _finite(rg.range_near_m[i]),
-                    "range_far_m": _finite(rg.range_far_m[i]),
-                    "range_sigma_m": _finite(rg.range_sigma_m[i]),
-                    "rel_bearing_deg": _finite(rg.rel_bearing_deg[i]),
-                    "bearing_sigma_deg": _finite(rg.bearing_sigma_deg[i]),
-                    "pitch_deg": round(p_deg, 5), "roll_deg": round(r_deg, 5),
-                    "pitch_sigma_deg": p_sig, "roll_sigma_deg": r_sig,
-                    "attitude": source,
+                    "range_m": _finite(r[0]), "range_near_m": _finite(r[1]), "range_far_m": _finite(r[2]),
+                    "range_sigma_m": _finite(r[3]), "rel_bearing_deg": _finite(r[4]),
+                    "bearing_sigma_deg": _finite(r[5]),
+                    **tail,
                 })
-                records.append(rec)
             if self.tracker is not None:
                 self._track_records(records, rg, t_track)
         t3 = time.perf_counter()

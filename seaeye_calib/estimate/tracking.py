@@ -79,45 +79,73 @@ class TrackerSettings:
 
 
 def _predict(x, P, dt, q):
-    """Constant-velocity states x (T, 2) = (value, rate) with covariances P (T, 3) = (P₀₀, P₀₁, P₁₁),
-    ``dt`` (T,) seconds later under white acceleration of spectral density q (T,) (units²/s³):
-    x ← F x, P ← F P Fᵀ + q [[dt³/3, dt²/2], [dt²/2, dt]], F = [[1, dt], [0, 1]]. Written out
-    element by element (vectorised over the tracks: a frame's worth of 2×2 products as numpy
-    calls cost more than the rest of the runner's ranging)."""
-    a, b, c = P.T
-    x = np.stack([x[:, 0] + dt * x[:, 1], x[:, 1]], 1)
-    P = np.stack([a + dt * (2.0 * b + dt * c) + q * dt ** 3 / 3.0, b + dt * c + q * dt ** 2 / 2.0, c + q * dt], 1)
-    return x, P
+    """Constant-velocity states x = (value, rate) with covariances P = (P₀₀, P₀₁, P₁₁), ``dt``
+    seconds later under white acceleration of spectral density q (units²/s³): x ← F x,
+    P ← F P Fᵀ + q [[dt³/3, dt²/2], [dt²/2, dt]], F = [[1, dt], [0, 1]]. Written out element by
+    element for one track's floats (x, P tuples: the tracker's, which runs per track because on a
+    frame's handful of tracks each numpy call costs more than its arithmetic) or for arrays over
+    tracks (x (T, 2), P (T, 3), dt and q (T,)) alike. Squares are products, as numpy's x ** 2 is
+    (Python's float power may differ from it in the last bit)."""
+    arrays = isinstance(x, np.ndarray)
+    (v, rate), (a, b, c) = (x.T, P.T) if arrays else (x, P)
+    x = (v + dt * rate, rate)
+    P = (a + dt * (2.0 * b + dt * c) + q * dt ** 3 / 3.0, b + dt * c + q * (dt * dt) / 2.0, c + q * dt)
+    return (np.stack(x, 1), np.stack(P, 1)) if arrays else (x, P)
 
 
-def _update(x, P, z, r, H=None, z_pred=None):
-    """The (extended) Kalman update of states (T, 2), covariances (T, 3) by measurements z (T,) of
-    variances r (T,). Without ``H`` the measurement is the value itself; with it, z is a function
-    g of the value with slope H = g′ (T,) and predicted value ``z_pred`` (g(x₀) at the state; in
-    an iterated update g(ℓⱼ) + H(ℓⱼ)(x₀ − ℓⱼ), linearised at ℓⱼ):
+def _update(x, P, z, r, H=1.0, z_pred=None):
+    """The (extended) Kalman update of states x, covariances P (as ``_predict``'s: one track's
+    floats or arrays over tracks) by measurements z of variances r. With ``H`` = 1 (the default)
+    the measurement is the value itself; else z is a function g of the value with slope H = g′
+    and predicted value ``z_pred`` (g(x₀) at the state; in an iterated update
+    g(ℓⱼ) + H(ℓⱼ)(x₀ − ℓⱼ), linearised at ℓⱼ):
     S = H² P₀₀ + r, gain K = (P₀₀, P₀₁) H / S, x ← x + K (z − z_pred), P ← (I − K [H 0]) P."""
-    a, b, c = P.T
-    if H is None:
-        H, z_pred = np.ones_like(a), x[:, 0]
+    arrays = isinstance(x, np.ndarray)
+    (v, rate), (a, b, c) = (x.T, P.T) if arrays else (x, P)
+    if z_pred is None:
+        z_pred = v
     s = H * H * a + r
     nu = z - z_pred
-    x = np.stack([x[:, 0] + a * H / s * nu, x[:, 1] + b * H / s * nu], 1)
-    P = np.stack([a * r / s, b * r / s, c - H * H * b * b / s], 1)
-    return x, P
+    x = (v + a * H / s * nu, rate + b * H / s * nu)
+    P = (a * r / s, b * r / s, c - H * H * b * b / s)
+    return (np.stack(x, 1), np.stack(P, 1)) if arrays else (x, P)
 
 
 def depression_rad(s_m, height_m: float, r_eff_m: float):
     """Depression below the horizontal (rad) of the sea point at surface distance s (m) and its
-    slope dδ/ds (rad/m), numpy: geometry.earth.depression_of_range's formula (tested against it and
-    its JAX gradient), written again because it runs per frame on a handful of tracks, where a
-    JAX call and its gradient cost more than the arithmetic: δ = atan2(N, D),
-    N = h + R(1 − cos φ), D = R sin φ, φ = s/R; dδ/ds = (D sin φ − N cos φ) / (N² + D²), zero at
-    the horizon."""
-    phi = np.asarray(s_m, float) / r_eff_m
-    phi = np.where(np.isfinite(phi), phi, np.nan)
-    n = height_m + 2.0 * r_eff_m * np.sin(0.5 * phi) ** 2
-    d = r_eff_m * np.sin(phi)
-    return np.arctan2(n, d), (d * np.sin(phi) - n * np.cos(phi)) / (n * n + d * d)
+    slope dδ/ds (rad/m), numpy (a float: math, the tracker's per-track and per-detection calls):
+    geometry.earth.depression_of_range's formula (tested against it and its JAX gradient),
+    written again because it runs per frame on a handful of tracks, where a JAX call and its
+    gradient cost more than the arithmetic: δ = atan2(N, D), N = h + R(1 − cos φ), D = R sin φ,
+    φ = s/R; dδ/ds = (D sin φ − N cos φ) / (N² + D²), zero at the horizon."""
+    if isinstance(s_m, float):
+        m, phi = math, s_m / r_eff_m
+    else:
+        m, phi = np, np.asarray(s_m, float) / r_eff_m
+        phi = np.where(np.isfinite(phi), phi, np.nan)
+    sh = m.sin(0.5 * phi)
+    sp = m.sin(phi)
+    n = height_m + 2.0 * r_eff_m * (sh * sh)
+    d = r_eff_m * sp
+    return m.atan2(n, d), (d * sp - n * m.cos(phi)) / (n * n + d * d)
+
+
+def _gated_pairs(d2, gate):
+    """``nav.assignment.gated_pairs``: the (track, detection) pairs of the optimal gated assignment.
+    When no track and no detection has two candidates within the gate, the pairs within it are
+    that assignment (a pair costs d² ≤ gate against 2·gate for leaving both unpaired): the solver,
+    whose call costs as much as the rest of the gate, is left out (most frames of a clip whose
+    tracks have settled)."""
+    rows, cols = (d2 <= gate).nonzero()
+    if gate > 0 and len(set(rows.tolist())) == rows.size and len(set(cols.tolist())) == cols.size:
+        return zip(rows.tolist(), cols.tolist())
+    return gated_pairs(d2, gate)
+
+
+def _floats(a, n: int) -> list[float]:
+    """An argument of ``Tracker.update`` (None: 0; a number or (n,)) as n floats."""
+    a = np.asarray(0.0 if a is None else a, float)
+    return a.tolist() if a.shape == (n,) else np.broadcast_to(a, (n,)).tolist()
 
 
 @dataclass(frozen=True)
@@ -134,29 +162,40 @@ class TrackEstimate:
     bearing_sigma_deg: float
 
 
+@dataclass(slots=True)
+class _Track:
+    """One track's state: its number, ``t`` (time of the state: its last update, s), ``updates``;
+    ``L``, ``PL``: log-range filter (state, covariance as ``_predict``'s); ``B``, ``PB``: bearing's;
+    ``drift``: the running mean of its normalised log-range innovations; ``kept``: Σ w,
+    Σ w·(kept σ / range) over the log-range measurements and Σ w, Σ w·(kept σ) over the bearing
+    ones, w their inverse variances: the track's estimate is their weighted mean, so the error they
+    all share is the weighted mean of theirs (not the last detection's)."""
+
+    id: int
+    t: float
+    updates: int
+    L: tuple
+    PL: tuple
+    B: tuple
+    PB: tuple
+    drift: float
+    kept: list
+
+
 @dataclass
 class Tracker:
     """The tracks of one camera's frames, in time order. ``update`` once per frame.
 
-    State, one row per track: ``ids``, ``t`` (time of its state: its last update, s), ``updates``;
-    ``L``, ``PL``: log-range filter (state, covariance); ``B``, ``PB``: bearing's; ``kept`` (N, 4):
-    Σ w, Σ w·(kept σ / range) over the log-range measurements and Σ w, Σ w·(kept σ) over the
-    bearing ones, w their inverse variances: the track's estimate is their weighted mean, so the
-    error they all share is the weighted mean of theirs (not the last detection's). Times must not
-    go back: a frame earlier than the last one starts afresh (a new clip, ``reset``)."""
+    State: ``_tracks``, one ``_Track`` each, in plain floats (the filters run per track: on a
+    frame's handful of tracks each numpy call costs more than its arithmetic); as arrays over the
+    tracks: ``ids`` (T,), their numbers, and ``L``, ``PL`` (T, 2), (T, 3), the log-range filters.
+    Times must not go back: a frame earlier than the last one starts afresh (a new clip,
+    ``reset``)."""
 
     settings: TrackerSettings = field(default_factory=TrackerSettings)
     height_m: float | None = None
     r_eff_m: float | None = None
-    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
-    t: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    updates: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
-    L: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    PL: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    B: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    PB: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    drift: np.ndarray = field(default_factory=lambda: np.zeros(0))   # mean normalised log-range innovation
-    kept: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    _tracks: list[_Track] = field(default_factory=list, init=False)
     _next_id: int = 1
     _s_horizon: float = field(init=False, default=math.inf)   # the camera's horizon distance (m)
 
@@ -171,23 +210,31 @@ class Tracker:
 
     @property
     def n_tracks(self) -> int:
-        return self.ids.size
+        return len(self._tracks)
+
+    @property
+    def ids(self) -> np.ndarray:
+        return np.array([tr.id for tr in self._tracks], int)
+
+    @property
+    def L(self) -> np.ndarray:
+        return np.array([tr.L for tr in self._tracks], float).reshape(-1, 2)
+
+    @property
+    def PL(self) -> np.ndarray:
+        return np.array([tr.PL for tr in self._tracks], float).reshape(-1, 3)
 
     def reset(self) -> None:
         """No tracks (the numbering goes on: a number is never given twice)."""
-        self._keep(np.zeros(self.n_tracks, bool))
-
-    def _keep(self, keep):
-        for name in ("ids", "t", "updates", "L", "PL", "B", "PB", "drift", "kept"):
-            setattr(self, name, getattr(self, name)[keep])
+        self._tracks = []
 
     def _start_log_range(self, ell, r_ell):
-        """Log-range filters (state, covariance) started at measurements ``ell`` of variance ``r_ell``
-        (kept short of the horizon), rate 0 with the σ of ``rate_sigma_mps`` (relative to the range)."""
-        ell = np.minimum(ell, self._ell_max)
-        rate_var = (self.settings.rate_sigma_mps / np.exp(ell)) ** 2
-        z = np.zeros(ell.size)
-        return np.stack([ell, z], 1), np.stack([r_ell, z, rate_var], 1)
+        """A log-range filter (state, covariance) started at a measurement ``ell`` of variance
+        ``r_ell`` (kept short of the horizon), rate 0 with the σ of ``rate_sigma_mps`` (relative to
+        the range)."""
+        ell = min(ell, self._ell_max)
+        rate_sigma = self.settings.rate_sigma_mps / math.exp(ell)
+        return (ell, 0.0), (r_ell, 0.0, rate_sigma * rate_sigma)
 
     def update(self, t: float, range_m, sigma_frame_m, bearing_deg, bearing_sigma_frame_deg,
                sigma_kept_m=None, bearing_sigma_kept_deg=None) -> list[TrackEstimate | None]:
@@ -197,111 +244,125 @@ class Tracker:
         ``sigma_frame_m`` / ``bearing_sigma_frame_deg``: the per-frame 1-σ (waterline fit, attitude);
         ``sigma_kept_m`` / ``bearing_sigma_kept_deg``: the part every frame shares (calibration,
         waterline model; added to the track's σ)."""
-        st = self.settings
+        st, t = self.settings, float(t)
         s = np.atleast_1d(np.asarray(range_m, float))
         n = s.size
-        ss, b, sb, sc, bc = (np.broadcast_to(np.asarray(0.0 if a is None else a, float), (n,)) for a in
-                             (sigma_frame_m, bearing_deg, bearing_sigma_frame_deg, sigma_kept_m, bearing_sigma_kept_deg))
-        with np.errstate(invalid="ignore"):
-            ok = np.isfinite(s) & (s > 0) & np.isfinite(ss) & (ss > 0) & np.isfinite(b) & np.isfinite(sb) & (sb > 0)
-        if self.n_tracks and t < self.t.max():
-            self.reset()
-        live = t - self.t <= st.max_coast_s
-        if not live.all():
-            self._keep(live)
+        s = s.tolist()
+        ss, b, sb, sc, bc = (_floats(a, n) for a in (sigma_frame_m, bearing_deg, bearing_sigma_frame_deg,
+                                                     sigma_kept_m, bearing_sigma_kept_deg))
+        tracks = self._tracks
+        if tracks and t < max(tr.t for tr in tracks):
+            tracks = []
+        tracks = self._tracks = [tr for tr in tracks if t - tr.t <= st.max_coast_s]
         ell_max = self._ell_max
         depr = math.isfinite(ell_max)   # (a camera's height and Earth radius given)
-        if depr:
-            # the range measured as the depression of its ray: a waterline pixel's error is the
-            # same angle whether it lands high (far, towards the horizon) or low (near), while a
-            # range's σ taken at the measured range is far larger for the high one — weighted by
-            # those, a track leaned towards the too-near ranges (thesis-sd demo, 5–10 km: tracks
-            # 29 % median error against the frames' own 15 %)
-            with np.errstate(invalid="ignore", over="ignore"):
-                z_d, slope = depression_rad(s, self.height_m, self.r_eff_m)
-                r_d = (ss * slope) ** 2
+        h_m, r_eff = (float(self.height_m), float(self.r_eff_m)) if depr else (None, None)
+        # the detections with a finite range and σ: (index, log-range ℓ and its variance, the range
+        # measurement z — ℓ, or the depression — and its variance, bearing and its variance, the
+        # terms of the kept σ: 1/r_ℓ, kept σ / range / r_ℓ, 1/r_b, kept σ / r_b)
+        dets = []
+        for j in range(n):
+            sj, ssj, sbj = s[j], ss[j], sb[j]
+            if not (math.isfinite(sj) and sj > 0 and math.isfinite(ssj) and ssj > 0 and math.isfinite(b[j])
+                    and math.isfinite(sbj) and sbj > 0):
+                continue
+            ell, q = math.log(sj), ssj / sj
+            r_ell = q * q
+            if depr:
+                # the range measured as the depression of its ray: a waterline pixel's error is the
+                # same angle whether it lands high (far, towards the horizon) or low (near), while a
+                # range's σ taken at the measured range is far larger for the high one — weighted by
+                # those, a track leaned towards the too-near ranges (thesis-sd demo, 5–10 km: tracks
+                # 29 % median error against the frames' own 15 %)
                 # (beyond the horizon δ(s) turns back: such a range would read as a nearer one)
-                ok &= np.isfinite(r_d) & (r_d > 0) & (s < self._s_horizon)
-        idx = np.flatnonzero(ok)
-        ell, r_ell = np.log(s[idx]), (ss[idx] / s[idx]) ** 2
-        bb, r_b = b[idx], sb[idx] ** 2
-        kept_new = np.stack([1.0 / r_ell, sc[idx] / s[idx] / r_ell, 1.0 / r_b, bc[idx] / r_b], 1)
-        # every track predicted to this frame
-        dt = np.maximum(t - self.t, 0.0)
-        L, PL = _predict(self.L, self.PL, dt, (st.accel_mps2 / np.maximum(np.exp(self.L[:, 0]), 1.0)) ** 2)
-        B, PB = _predict(self.B, self.PB, dt, np.full(dt.shape, st.bearing_accel_dps2 ** 2))
-        if depr:
-            # each track's predicted depression and its slope in log-range, H = dδ/dℓ = s·dδ/ds
-            # (kept short of the horizon, where a pixel says nothing of the range)
-            L[:, 0] = np.minimum(L[:, 0], ell_max)
-            g, H = depression_rad(np.exp(L[:, 0]), self.height_m, self.r_eff_m)
-            H = H * np.exp(L[:, 0])
-            z_m, r_m = z_d[idx], r_d[idx]
-        else:
-            g, H, z_m, r_m = L[:, 0], np.ones(self.n_tracks), ell, r_ell
-        tr_of = np.full(idx.size, -1)
-        if self.n_tracks and idx.size:
-            db = wrap180(bb[None, :] - B[:, :1])
-            d2 = (z_m[None, :] - g[:, None]) ** 2 / (H[:, None] ** 2 * PL[:, :1] + r_m) + db ** 2 / (PB[:, :1] + r_b)
-            for i_tr, j_det in gated_pairs(d2, st.gate ** 2):
+                if not sj < self._s_horizon:
+                    continue
+                z, slope = depression_rad(sj, h_m, r_eff)
+                q = ssj * slope
+                r = q * q
+                if not (math.isfinite(r) and r > 0):
+                    continue
+            else:
+                z, r = ell, r_ell
+            r_b = sbj * sbj
+            dets.append((j, ell, r_ell, z, r, b[j], r_b, [1.0 / r_ell, sc[j] / sj / r_ell, 1.0 / r_b, bc[j] / r_b]))
+        # every track predicted to this frame: (log-range filter, bearing filter, predicted measurement
+        # g and its slope H), with the depression H = dδ/dℓ = s·dδ/ds (kept short of the horizon,
+        # where a pixel says nothing of the range)
+        pred = []
+        q_b = st.bearing_accel_dps2 ** 2
+        for tr in tracks:
+            dt = max(t - tr.t, 0.0)
+            q = st.accel_mps2 / max(math.exp(tr.L[0]), 1.0)
+            (ell, rate), PL = _predict(tr.L, tr.PL, dt, q * q)
+            if depr:
+                ell = min(ell, ell_max)
+                s_p = math.exp(ell)
+                g, H = depression_rad(s_p, h_m, r_eff)
+                H = H * s_p
+            else:
+                g, H = ell, 1.0
+            pred.append(((ell, rate), PL, *_predict(tr.B, tr.PB, dt, q_b), g, H))
+        tr_of = [-1] * len(dets)
+        if pred and dets:
+            # the normalised innovations d² of every track and detection (the one tracks × detections
+            # step: numpy)
+            g, H, p_l, b_p, p_b = np.array([(p[4], p[5], p[1][0], p[2][0], p[3][0]) for p in pred]).T[:, :, None]
+            z, r, bb, r_b = np.array([(d[3], d[4], d[5], d[6]) for d in dets]).T
+            db = wrap180(bb - b_p)
+            d2 = (z - g) ** 2 / (H * H * p_l + r) + db ** 2 / (p_b + r_b)
+            for i_tr, j_det in _gated_pairs(d2, st.gate ** 2):
                 tr_of[j_det] = i_tr
         # the paired tracks updated (the bearing measurement unwrapped next to the prediction) …
-        k = np.flatnonzero(tr_of >= 0)
-        i = tr_of[k]
-        # a track whose innovations keep one sign is wrong, not unlucky (an early, confidently wrong
-        # waterline holds a filter whose later measurements are less certain): it restarts from this
-        # measurement, keeping its number
-        nu = (z_m[k] - g[i]) / np.sqrt(H[i] ** 2 * PL[i, 0] + r_m[k])
-        self.drift[i] = 0.5 * self.drift[i] + 0.5 * nu
-        # with the depression an iterated update: linearised at the prediction, then 3 times again
-        # at the updated range (a far-off prediction's slope overshoots), z_pred = g(ℓⱼ) + H(ℓⱼ)·(ℓ_pred − ℓⱼ)
-        Hi, zp = H[i], g[i]
-        for it in range(4 if depr else 1):
-            self.L[i], self.PL[i] = _update(L[i], PL[i], z_m[k], r_m[k], Hi, zp)
-            self.L[i, 0] = np.minimum(self.L[i, 0], ell_max)
-            if it < 3 and depr:
-                lj = self.L[i, 0]
-                gj, Hi = depression_rad(np.exp(lj), self.height_m, self.r_eff_m)
-                Hi = Hi * np.exp(lj)
-                zp = gj + Hi * (L[i, 0] - lj)
-        # the information each measurement gave the log-range: H²/r (1/r_ℓ without the depression)
-        w_l = Hi ** 2 / r_m[k]
-        self.kept[i] += np.stack([w_l, w_l * kept_new[k, 1] / kept_new[k, 0], kept_new[k, 2], kept_new[k, 3]], 1)
-        restart = i[np.abs(self.drift[i]) > st.drift_sigma]
-        kr = k[np.abs(self.drift[i]) > st.drift_sigma]
-        if restart.size:
-            self.L[restart], self.PL[restart] = self._start_log_range(ell[kr], r_ell[kr])
-            self.drift[restart] = 0.0
-            self.kept[restart, :2] = kept_new[kr, :2]
-        self.B[i], self.PB[i] = _update(B[i], PB[i], B[i, 0] + wrap180(bb[k] - B[i, 0]), r_b[k])
-        self.t[i] = t
-        self.updates[i] += 1
+        pairs = [(dets[k], tracks[i], pred[i]) for k, i in enumerate(tr_of) if i >= 0]
+        db = wrap180(np.array([d[5] - p[2][0] for d, _, p in pairs])).tolist() if pairs else []
+        for (d, tr, p), db_k in zip(pairs, db):
+            _, ell, r_ell, z, r, _, r_b, kn = d
+            Lp, PLp, Bp, PBp, zp, H = p
+            # a track whose innovations keep one sign is wrong, not unlucky (an early, confidently
+            # wrong waterline holds a filter whose later measurements are less certain): it restarts
+            # from this measurement, keeping its number
+            nu = (z - zp) / math.sqrt(H * H * PLp[0] + r)
+            tr.drift = 0.5 * tr.drift + 0.5 * nu
+            # with the depression an iterated update: linearised at the prediction, then 3 times
+            # again at the updated range (a far-off prediction's slope overshoots),
+            # z_pred = g(ℓⱼ) + H(ℓⱼ)·(ℓ_pred − ℓⱼ)
+            for it in range(4 if depr else 1):
+                (lj, rate), PL = _update(Lp, PLp, z, r, H, zp)
+                lj = min(lj, ell_max)
+                if it < 3 and depr:
+                    s_j = math.exp(lj)
+                    gj, H = depression_rad(s_j, h_m, r_eff)
+                    H = H * s_j
+                    zp = gj + H * (Lp[0] - lj)
+            tr.L, tr.PL = (lj, rate), PL
+            # the information each measurement gave the log-range: H²/r (1/r_ℓ without the depression)
+            w_l = H * H / r
+            kp = tr.kept
+            tr.kept = [kp[0] + w_l, kp[1] + w_l * kn[1] / kn[0], kp[2] + kn[2], kp[3] + kn[3]]
+            if abs(tr.drift) > st.drift_sigma:
+                tr.L, tr.PL = self._start_log_range(ell, r_ell)
+                tr.drift = 0.0
+                tr.kept[:2] = kn[:2]
+            tr.B, tr.PB = _update(Bp, PBp, Bp[0] + db_k, r_b)
+            tr.t = t
+            tr.updates += 1
         # (a track not paired keeps its last state and time: predicted from there next frame)
         # a new track for each detection left over
-        new = np.flatnonzero(tr_of < 0)
-        m = new.size
-        if m:
-            ids = np.arange(self._next_id, self._next_id + m)
-            self._next_id += m
-            L0, PL0 = self._start_log_range(ell[new], r_ell[new])
-            self.ids = np.concatenate([self.ids, ids])
-            self.t = np.concatenate([self.t, np.full(m, t)])
-            self.updates = np.concatenate([self.updates, np.ones(m, int)])
-            self.L = np.concatenate([self.L, L0])
-            self.PL = np.concatenate([self.PL, PL0])
-            self.B = np.concatenate([self.B, np.stack([bb[new], np.zeros(m)], 1)])
-            self.PB = np.concatenate([self.PB, np.stack([r_b[new], np.zeros(m), np.full(m, st.bearing_rate_sigma_dps ** 2)], 1)])
-            self.drift = np.concatenate([self.drift, np.zeros(m)])
-            self.kept = np.concatenate([self.kept, kept_new[new]])
-            tr_of[new] = self.n_tracks - m + np.arange(m)
+        for k, (_, ell, r_ell, _, _, bb, r_b, kn) in enumerate(dets):
+            if tr_of[k] < 0:
+                tr_of[k] = len(tracks)
+                tracks.append(_Track(self._next_id, t, 1, *self._start_log_range(ell, r_ell), (bb, 0.0),
+                                     (r_b, 0.0, st.bearing_rate_sigma_dps ** 2), 0.0, kn))
+                self._next_id += 1
+        # σ: the filter's and the kept share's in quadrature (one hypot for all)
+        est = [tracks[i] for i in tr_of]
+        hyp = np.hypot(np.sqrt([[tr.PL[0] for tr in est], [tr.PB[0] for tr in est]]),
+                       [[tr.kept[1] / tr.kept[0] for tr in est], [tr.kept[3] / tr.kept[2] for tr in est]]).tolist()
         out: list[TrackEstimate | None] = [None] * n
-        rng = np.exp(self.L[tr_of, 0])
-        kp = self.kept[tr_of]
-        sig_s = rng * np.hypot(np.sqrt(self.PL[tr_of, 0]), kp[:, 1] / kp[:, 0])
-        sig_b = np.hypot(np.sqrt(self.PB[tr_of, 0]), kp[:, 3] / kp[:, 2])
-        for k, j in enumerate(idx):
-            r = int(tr_of[k])
-            out[j] = TrackEstimate(track=int(self.ids[r]), updates=int(self.updates[r]), range_m=float(rng[k]),
-                                   range_sigma_m=float(sig_s[k]), range_rate_mps=float(rng[k] * self.L[r, 1]),
-                                   rel_bearing_deg=float(wrap180(self.B[r, 0])), bearing_sigma_deg=float(sig_b[k]))
+        for k, (d, tr) in enumerate(zip(dets, est)):
+            rng = math.exp(tr.L[0])
+            out[d[0]] = TrackEstimate(track=tr.id, updates=tr.updates, range_m=rng, range_sigma_m=rng * hyp[0][k],
+                                      range_rate_mps=rng * tr.L[1], rel_bearing_deg=wrap180(tr.B[0]),
+                                      bearing_sigma_deg=hyp[1][k])
         return out
