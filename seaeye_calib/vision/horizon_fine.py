@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from seaeye_calib.jaxconfig import pad_to, padded_length
+from seaeye_calib.jaxconfig import pad_to
 
 @dataclass
 class ColumnFits:
@@ -250,6 +250,13 @@ def fit_edges_traced(d, I, valid, delta0, window, blur0, blur_max, n_iter, prior
 _fit_edges_jit = jax.jit(fit_edges_traced)
 
 
+def _two_per_octave(n: int, quantum: int, upto: int) -> int:
+    """``n`` rounded up to a multiple of ``quantum`` up to ``upto``, beyond that to one of two
+    counts per octave (3·2^k or 4·2^k)."""
+    q = quantum if n <= upto else 1 << (n.bit_length() - 2)
+    return max(-(-n // q) * q, quantum)
+
+
 def fit_edges(d, I, valid, delta0, *, window, blur0: float = 1.0, n_iter: int = 6,
               blur_max: float = 8.0, prior_sigma=np.inf):
     """Batched LM fit of the edge model to samples with |d − δ0| ≤ window.
@@ -272,9 +279,10 @@ def fit_edges(d, I, valid, delta0, *, window, blur0: float = 1.0, n_iter: int = 
     # few shapes: every new one costs ~1 s of compilation (a video's first frames, a test's):
     # samples to multiples of 16 up to 128 (the horizon's strips), then two counts per octave
     # (192, 256, 384, …: ≤ 50 % padding; ``padded_size``'s four per octave made the box-by-box
-    # waterline test compile for 86 s against 15 s); columns to powers of 2
-    quantum = 16 if S <= 128 else 1 << (S.bit_length() - 2)
-    shape = (padded_length(n, 8), -(-S // quantum) * quantum)
+    # waterline test compile for 86 s against 15 s); columns to 8, then two counts per octave
+    # (12, 16, 24, …: the cost follows columns × samples, and a frame's 9 boxes padded to 16
+    # took 2.0 ms against 1.7 ms at 12)
+    shape = (_two_per_octave(n, 8, 8), _two_per_octave(S, 16, 128))
     window = np.broadcast_to(np.asarray(window, float), (n,))
     res = _fit_edges_jit(pad_to(d, shape, 0.0), pad_to(np.asarray(I, float), shape, 0.0),
                          pad_to(np.asarray(valid, bool), shape, False),
