@@ -388,9 +388,8 @@ def _tracked_fine(img, guide: PolyCurve, polarity, settings, blur: float, degree
     search = float(np.clip(1.5 * blur + 2.0, 2.5, 5.0))
     win = float(np.clip(2.5 * blur + 3.0, 4.0, 8.0))
     R_s, R_w = int(np.ceil(search)), int(np.ceil(win))
-    R = R_s + R_w + 1  # the search's rows and the window's about its edge
-    if 2 * R + 1 > h or 2 * K + 1 > w:
-        return _fine_stage(img, guide, polarity, 1.0, settings, blur=blur, degree=degree)
+    R = R_s + R_w + 1  # the search's rows and the window's about its edge (≤ 14: the frame has
+    # the 51 rows ``track_horizon``'s first stage needs)
     I, r0, _, vg, v_c, col_ok = strip_blocks(img, guide, u_cols, R, K)
     half = 0.5 * (w - 1)
     cols, curve, ft = (np.asarray(a) for a in horizon_track.measure(
