@@ -458,6 +458,39 @@ def test_a_step_between_whole_parts_cuts_a_narrow_piece():
     assert boxes(out) == [(8, 20, 0, 57)], boxes(out)
 
 
+def test_pieces_on_one_waterline_are_one_hull():
+    """A far cargo ship, 18 columns and 7 rows in the work image (fullhd seed 26 at 3.1 km, frame
+    0): its dark hull (columns 0–8) and, after two empty columns, its bridge (columns 11–17),
+    whose sunlit left face reaches down only to rows 1–2 — a notch of the bottom outline 4 columns
+    wide, so the notch test of ``_bottom_steps`` (the level 3 columns out) does not see it and the
+    split cuts there: two boxes, the bridge's a false detection. Both pieces end on rows 5–6:
+    one waterline, one hull (``rejoin_level``). A far vessel's end on a higher waterline (the
+    whole-part cut's case) is still cut."""
+    from seaeye_calib.vision.detector_classical import _Blob, _split_by_bottom
+    top = [4, 3, 3, 1, 2, 2, 2, 2, 4, -1, -1, 1, 0, 0, 0, 0, 0, 1]
+    bot = [5, 5, 5, 6, 5, 5, 5, 5, 5, -1, -1, 1, 2, 5, 5, 5, 5, 4]
+    lab = np.zeros((12, 18), np.int64)
+    for c, (t, b) in enumerate(zip(top, bot)):
+        if t >= 0:
+            lab[2 + t:3 + b, c] = 1 if c < 9 else 2
+    group = (lab > 0).astype(np.int64)
+    blob = lambda: _Blob(2, 8, 0, 17, [1, 2])
+    boxes = lambda out: sorted((b.d0, b.d1, b.u0, b.u1) for b in out)
+    st = ClassicalSettings()
+    kw = dict(lab=lab, tooth=st.tooth_outer, whole_px=st.split_whole_px)
+    _, out = _split_by_bottom(group, [blob()], st.split_step, rejoin=0.0, **kw)
+    assert boxes(out) == [(2, 7, 11, 17), (3, 8, 0, 8)], boxes(out)
+    _, out = _split_by_bottom(group, [blob()], st.split_step, rejoin=st.rejoin_level, **kw)
+    assert boxes(out) == [(2, 8, 0, 17)], boxes(out)
+    # a far vessel's end, its bottom 6 rows higher than the near ship's: two waterlines, cut
+    lab2 = np.zeros((30, 60), np.int64)
+    lab2[10:21, 0:50] = 1
+    lab2[8:15, 50:58] = 2
+    _, out = _split_by_bottom((lab2 > 0).astype(np.int64), [_Blob(8, 20, 0, 57, [1, 2])], st.split_step, lab=lab2,
+                              whole_px=st.split_whole_px, rejoin=st.rejoin_level)
+    assert boxes(out) == [(8, 14, 50, 57), (10, 20, 0, 49)], boxes(out)
+
+
 def test_a_box_inside_another_ending_above_it_is_a_part():
     from seaeye_calib.vision.detector_classical import _inside_another
     # a ship, a mast on it (inside, ending on its deck), a boat in front (ends below the ship), a part
@@ -534,8 +567,8 @@ _FRESH_SEEDS = (14, 15, 16, 17, *range(18, 29))
 _POOLED: dict = {}   # (preset, frames, seed) → (score_dataset's result, fresh?), over the sets run so far
 # fresh sets that meet the goal (measured 2026-12-22, session 9: thesis-sd 24 met it, 90.3 % / 0.9 %;
 # thesis-sd 26 no longer does, 95.2 % / 5.3 %, one false detection more): the others are xfail
-_FRESH_MET = {("fullhd", 16), ("fullhd", 20), ("fullhd", 21), ("fullhd", 24), ("fullhd", 25), ("thesis-sd", 24),
-              ("thesis-sd", 25), ("thesis-sd", 28)}
+_FRESH_MET = {("fullhd", 16), ("fullhd", 20), ("fullhd", 21), ("fullhd", 24), ("fullhd", 25), ("fullhd", 26),
+              ("thesis-sd", 24), ("thesis-sd", 25), ("thesis-sd", 26), ("thesis-sd", 28)}
 
 
 # the pooled figures printed after each set (docs/detector.md quotes the last ones)

@@ -47,7 +47,9 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    row (a boat in front of a ship: ``tooth_outer``), at any width; a piece that is no part's
    main piece joins the piece on its waterline where its parts lie (a ship's two ends beyond a
    boat), and parts cut by a piece's edge stay whole where most of them lies
-   (``_pieces_of_parts``: a ship's hull above a boat in front of it is the ship's).
+   (``_pieces_of_parts``: a ship's hull above a boat in front of it is the ship's); last,
+   neighbouring pieces whose median bottom rows lie within max(1, ``rejoin_level`` × the group's
+   height) rows are joined again (one waterline: the step was a notch of one hull's outline).
    ``split_step`` is not below ``side_bottom``, so that a cut does not undo a side-by-side link.
 7. **Plausibility** of each group: the bottom below the horizon (or ≤ ``hull_down_px`` above: a
    hull-down ship is cut by it); ``min_aspect`` ≤ width/height ≤ ``max_aspect``; in metres from
@@ -133,6 +135,8 @@ class ClassicalSettings:
     # part crosses the step: two vessels whose parts only touch (0: off)
     tooth_outer: float = 0.5  # a stretch of the bottom outline lower than on both sides, one level there (a
     # boat in front of a ship), is cut out at any width ≥ 4 columns when each side is ≥ this × its width (0: off)
+    rejoin_level: float = 0.15  # neighbouring pieces of a cut group whose waterlines (median bottom rows) lie
+    # within max(1, this × the group's height) rows are one hull again: the step was a notch (0: off)
     # plausibility (full-res px and metres)
     hull_down_px: float = 2.0  # the bottom may lie this far above the horizon
     min_aspect: float = 0.25  # width ≥ min_aspect · height
@@ -383,7 +387,7 @@ class ClassicalDetector:
         group = lut[lab]
         if s.split_step > 0:
             group, blobs = _split_by_bottom(group, blobs, s.split_step, lab=lab, tooth=s.tooth_outer,
-                                            whole_px=s.split_whole_px)
+                                            whole_px=s.split_whole_px, rejoin=s.rejoin_level)
         gidx = np.arange(1, len(blobs) + 1)
         f_g = _features(gidx, group, r, z, sig, sig_c, grad, bgi)
         vv, uu = np.nonzero(group)
@@ -702,7 +706,7 @@ def _level_change(bottom: np.ndarray, cut: int, out: int = 0) -> float:
 
 
 def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_part: float = 0.25,
-                     lab: np.ndarray | None = None, tooth: float = 0.0, whole_px: int = 0):
+                     lab: np.ndarray | None = None, tooth: float = 0.0, whole_px: int = 0, rejoin: float = 0.0):
     """Split merged blobs where their bottom outline jumps: two vessels overlapping in the image
     (a far one behind a near one) have waterlines on different rows, while one hull's bottom edge
     is continuous. A jump of more than max(2, ``step`` × blob height) rows (``_bottom_steps``: from
@@ -719,7 +723,9 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
     jumps lying lower than the outline on both sides (``_teeth``: a boat in front of a ship) is
     cut out at any width, its rows above the ship's bottom row going to the ship's piece on its
     left. ``lab``: the parts' component labels; ``_pieces_of_parts`` then joins a piece on
-    another's waterline to it and keeps a part cut by a piece's edge whole."""
+    another's waterline to it and keeps a part cut by a piece's edge whole. With ``rejoin`` > 0,
+    neighbouring pieces whose waterlines lie within max(1, ``rejoin`` × the group's height) rows
+    are joined again (``_rejoin_level``): the step between them was a notch of one hull's outline."""
     out = []
     teeth: dict[int, list] = {}   # group → [(a tooth's first column, the ship's bottom row beside it)]
     level = {}   # group → (its bottom outline, the step threshold)
@@ -792,6 +798,8 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
             lv = np.array([np.median(bottom[ua - b.u0:ub - b.u0 + 1]) for ua, ub in pieces])
             _, part = np.unique(lab[win][sub], return_inverse=True)
             pid[sub] = _pieces_of_parts(pid[sub], part, lv, thr)
+        if len(pieces) > 1 and rejoin > 0:
+            pid[sub] = _rejoin_level(pid, sub, max(1.0, rejoin * sub.shape[0]))[sub]
         piece_of[win][sub] = (len(piece_group) + 1 + pid)[sub]
         piece_group += [gi] * len(pieces)
     used = np.unique(piece_of[piece_of > 0])   # (a piece may have lost all its pixels)
@@ -803,6 +811,37 @@ def _split_by_bottom(group: np.ndarray, blobs: list[_Blob], step: float, min_par
         b = blobs[piece_group[j - 1] - 1]
         nblobs.append(_Blob(sl[0].start, sl[0].stop - 1, sl[1].start, sl[1].stop - 1, list(b.labels), b.dark))
     return new, nblobs
+
+
+def _rejoin_level(pid: np.ndarray, sub: np.ndarray, tol: float) -> np.ndarray:
+    """A group's window: each pixel's piece ``pid`` (where ``sub``) after neighbouring pieces (by
+    their first column) whose waterlines — the median over a piece's columns of its lowest row
+    there, rows — lie within ``tol`` rows of each other are joined, the closest pair first.
+
+    Two vessels that the split parts lie at different ranges, so their waterlines lie on different
+    rows; two pieces on one row are one hull whose outline stepped up and back down (seen: a far
+    cargo ship's bridge two columns clear of its hull, its sunlit face reaching down only part of
+    the way — a notch 4 columns wide, cut at its edge —, or a ferry's dark bow face beside its white
+    house; the second box on the vessel was a false detection: fullhd seed 26, thesis-sd seeds 19
+    and 26). The tolerance is the side-by-side link's (one waterline, step 6)."""
+    pid = pid.copy()
+    while True:
+        ids = np.unique(pid[sub])
+        if ids.size < 2:
+            return pid
+        first, lv = [], []
+        for j in ids:
+            m = sub & (pid == j)
+            has = m.any(axis=0)
+            low = m.shape[0] - 1 - np.argmax(m[::-1], axis=0)
+            first.append(int(np.argmax(has)))
+            lv.append(float(np.median(low[has])))
+        order = np.argsort(first, kind="stable")
+        d = np.abs(np.diff(np.asarray(lv)[order]))
+        k = int(np.argmin(d))
+        if d[k] > tol:
+            return pid
+        pid[sub & (pid == ids[order[k + 1]])] = ids[order[k]]
 
 
 def _whole_parts_cut(lab: np.ndarray, sub: np.ndarray):
