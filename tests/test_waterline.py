@@ -160,18 +160,23 @@ def test_wide_boxes_views_and_odd_boxes_in_one_batch():
 
 
 def test_batch_median_and_lines_match_their_references():
-    """``_median`` is ``horizon_curve.masked_median`` (the same numbers, NaN for an empty row);
+    """``horizon_curve.masked_median`` (with or without the counts) is np.median of each row's
+    entries where masked, NaN for an empty row, also for broadcast and 3-D inputs;
     ``_robust_lines`` (which stops once a fit keeps the same points) is ``_robust_line`` row by row."""
     from seaeye_calib.vision.horizon_curve import masked_median
-    from seaeye_calib.vision.waterline import _median, _robust_line, _robust_lines
+    from seaeye_calib.vision.waterline import _robust_line, _robust_lines
     rng = np.random.default_rng(5)
     for n in (1, 2, 7, 64):
         a = rng.normal(size=(6, n))
         m = rng.random((6, n)) < 0.6
         m[0] = False
         m[1] = True
-        np.testing.assert_array_equal(_median(a, m), masked_median(a, m))
-        np.testing.assert_array_equal(_median(a, m, m.sum(1)), masked_median(a, m))
+        want = np.array([np.median(r[k]) if k.any() else np.nan for r, k in zip(a, m)])
+        np.testing.assert_array_equal(masked_median(a, m), want)
+        np.testing.assert_array_equal(masked_median(a, m, m.sum(1)), want)
+        np.testing.assert_array_equal(masked_median(a[0], m[1]), np.median(a[0]))
+        np.testing.assert_array_equal(masked_median(np.broadcast_to(a[1], (3, 6, n)), np.stack([m] * 3)),
+                                      np.stack([[np.median(a[1][k]) if k.any() else np.nan for k in m]] * 3))
     x = np.tile(np.arange(-10.0, 10.0), (5, 1))
     y = 50.0 + 0.1 * x + rng.normal(0, 0.2, x.shape)
     y[:, ::6] += rng.choice([-3.0, 4.0], size=y[:, ::6].shape)   # outliers

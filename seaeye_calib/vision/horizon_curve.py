@@ -140,16 +140,19 @@ def fit_poly(u, v, sigma=None, *, degree=2, prior_w=None, n_iter=12, min_scale=0
     return FitResult(PolyCurve(np.asarray(c), u0, hw), inl, r, float(scale), rms)
 
 
-def masked_median(a, mask):
-    """Median along the last axis of the entries where ``mask``; NaN for a row with none."""
+def masked_median(a, mask, n=None):
+    """Median along the last axis of the entries where ``mask``; NaN for a row with none. ``n``:
+    the rows' counts of ``mask`` when the caller has them (a count is a numpy call, and on the
+    few columns of a frame's boxes the calls cost more than the sorting)."""
     b = np.sort(np.where(mask, a, np.inf), axis=-1)
-    n = np.count_nonzero(mask, axis=-1)
-    fb = b.reshape(-1, b.shape[-1])
-    fn = np.reshape(n, -1)
-    rows = np.arange(fb.shape[0])
-    med = 0.5 * (fb[rows, np.maximum((fn - 1) // 2, 0)] + fb[rows, np.maximum(fn // 2, 0)])
-    med[fn == 0] = np.nan
-    return med.reshape(np.shape(n))
+    n = np.broadcast_to(np.count_nonzero(mask, axis=-1) if n is None else n, b.shape[:-1])
+    k = b.shape[-1]
+    if k == 0:
+        return np.full(n.shape, np.nan)
+    flat = b.ravel()
+    first = np.arange(0, flat.size, k).reshape(n.shape)  # each row's first entry
+    med = 0.5 * (flat[first + np.maximum((n - 1) // 2, 0)] + flat[first + np.maximum(n // 2, 0)])
+    return np.where(n > 0, med, np.nan)
 
 
 def _wlsq_batch(X, A, hankel, v, w):

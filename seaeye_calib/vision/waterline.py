@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
+from seaeye_calib.vision.horizon_curve import masked_median
 from seaeye_calib.vision.horizon_fine import fit_edges
 
 _W_BGR = np.array([0.114, 0.587, 0.299])
@@ -328,12 +329,12 @@ def _refine_batch(img, box, r0, n_rows, cols, owner, up, reach, st: WaterlineSet
     v_col = rows[c, kk] + np.clip(off, -0.5, 0.5)  # (C,)
     gk = g[c, kk]
     has_b = has[per_box] & col_ok
-    pol = np.sign(_median(gk[per_box], has_b))  # + : brighter below (a dark hull on the sea); NaN: no edge
+    pol = np.sign(masked_median(gk[per_box], has_b))  # + : brighter below (a dark hull on the sea); NaN: no edge
     good = has & (np.sign(gk) == pol[owner])
     good_b = good[per_box] & col_ok
     v_b = v_col[per_box]
     n_good = good_b.sum(1)
-    med_v = _median(v_b, good_b, n_good)
+    med_v = masked_median(v_b, good_b, n_good)
     x = cols - u_mid[owner]  # (C,) columns about the box centre
     slope, icpt = _robust_lines(x[per_box], v_b, good_b, med_v)
     # a level guide where fewer than 4 columns have an edge (a box's columns are distinct, so 4 span
@@ -348,7 +349,7 @@ def _refine_batch(img, box, r0, n_rows, cols, owner, up, reach, st: WaterlineSet
     k_up = Rm - 1 - np.argmax(above_peak[:, ::-1], axis=1)
     up_b = has_up[per_box] & col_ok
     share_up = up_b.sum(1) / np.maximum(n_good, 1)
-    med_dist = _median((kk - k_up).astype(float)[per_box], up_b)
+    med_dist = masked_median((kk - k_up).astype(float)[per_box], up_b)
     up = np.where(up_b.any(1) & (share_up >= 0.5), np.clip(med_dist - 1.0, 1.0, up), up)
 
     # samples relative to the guide, fitted by the blurred-step model
@@ -409,18 +410,6 @@ def _checked(box, u_mid, icpt, slope, pol, up, fit, st: WaterlineSettings) -> Wa
                      blur_px=blur, contrast=abs(step), snr=snr, fit_sigma_px=max(sig, 0.01), u_sigma_px=centre)
 
 
-def _median(a: np.ndarray, mask: np.ndarray, n: np.ndarray | None = None) -> np.ndarray:
-    """Median of each row of ``a`` (B, N) over its entries where ``mask``, NaN for a row with none;
-    ``n`` (B,) the rows' counts when known. ``horizon_curve.masked_median``'s numbers for 2-D
-    arrays, in fewer numpy calls (which cost more than the sorting on these few columns)."""
-    if n is None:
-        n = mask.sum(1)
-    s = np.sort(np.where(mask, a, np.inf), axis=1).ravel()
-    i = np.arange(0, s.size, a.shape[1])  # each row's first entry
-    # (a row without entries reads another row's entry: NaN instead)
-    return np.where(n > 0, 0.5 * (s[i + ((n - 1) >> 1)] + s[i + (n >> 1)]), np.nan)
-
-
 def _robust_lines(x: np.ndarray, y: np.ndarray, mask: np.ndarray, y_med: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``_robust_line`` of B point sets at once: rows of x, y (B, N) where ``mask``, ``y_med`` (B,)
     the median of each row's y there (the caller's); returns the slopes and intercepts (B,) (the
@@ -444,7 +433,7 @@ def _robust_lines(x: np.ndarray, y: np.ndarray, mask: np.ndarray, y_med: np.ndar
         if it == 2:  # (the points the last fit would keep are not needed)
             break
         res = np.abs(y - (a[:, None] + b[:, None] * x))
-        mad = 1.4826 * _median(res, keep, n)
+        mad = 1.4826 * masked_median(res, keep, n)
         # (a row once inactive stays so: what it keeps no longer matters)
         new = mask & (res <= np.maximum(3 * mad, 0.5)[:, None])
         if not ((new != keep).any(1) & active).any():
