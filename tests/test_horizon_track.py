@@ -113,8 +113,8 @@ def test_locate_matches_numpy(fullhd):
             off, found = _topmost_np(d, I, valid, R, r.polarity, 0.8, 0.5)
             line = fit_poly(uf[found], off[found], degree=1, n_iter=8, min_scale=0.3, half_width=c.half_width, u0=c.u0)
             I_b, r0, _, vg, v_c, col_ok = strip_blocks(lin, prior, u_cols, R, K)
-            assert col_ok is None
-            n_found, n_line, *lc = np.asarray(HT.locate(I_b, r0, vg, v_c, np.ones(vg.shape, bool), inside, x,
+            assert col_ok.all()   # (no block at the frame's side)
+            n_found, n_line, *lc = np.asarray(HT.locate(I_b, r0, vg, v_c, col_ok, inside, x,
                                                         r.polarity, s.prior_band_px, R=R))
             assert n_found == found.sum() and n_line == line.inliers.sum(), (shift, tilt)
             assert np.allclose(lc, line.curve.coeffs, rtol=0, atol=1e-9), (shift, tilt)

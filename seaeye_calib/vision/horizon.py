@@ -248,6 +248,17 @@ class _Fine:
     feats: dict
 
 
+def _fit_window_px(blur: float) -> float:
+    """Half-width (px) of the rows about the strongest edge the edge model is fitted to, for an
+    edge of blur σ ``blur`` px."""
+    return float(np.clip(2.5 * blur + 3.0, 4.0, 8.0))
+
+
+def _search_px(blur: float) -> float:
+    """How far (px) from a measured curve the fine stage looks for its edge, for blur ``blur``."""
+    return float(np.clip(1.5 * blur + 2.0, 2.5, 5.0))
+
+
 def _measure(grey, guides, u_cols, polarity, search, K, s, blur0=1.0):
     """Sub-pixel edge rows at ``u_cols`` near each guide curve: the strongest edge of ``polarity``
     within ±``search`` px, then the edge model fitted in a narrow window around it.
@@ -259,7 +270,7 @@ def _measure(grey, guides, u_cols, polarity, search, K, s, blur0=1.0):
     pol = np.repeat(np.broadcast_to(np.asarray(polarity), (len(guides),)), len(u_cols))
     d, I, valid, _ = sample_strips(grey, guides, u_cols, search, K)
     delta0, _ = initial_offsets(d, I, valid, search, pol, smooth=max(0.8, 0.5 * s))
-    win = float(np.clip(2.5 * blur0 + 3.0, 4.0, 8.0))
+    win = _fit_window_px(blur0)
     d, I, valid, vg = sample_strips(grey, guides, u_cols, win, K, shift=delta0)
     delta, sig, blur, step, kink, noise, ok = fit_edges(d, I, valid, delta0, window=win, blur0=blur0)
     ok &= (pol * step > 0) & (sig < 2.0)
@@ -364,7 +375,7 @@ def _fine_stage(grey, guide: PolyCurve, polarity, s, settings, blur=None, degree
         return None
     uf = u_cols.astype(float)
     if blur is not None and np.isfinite(blur):
-        search = float(np.clip(1.5 * blur + 2.0, 2.5, 5.0))
+        search = _search_px(blur)
         return _features(grey, uf, *_measure(grey, guide, u_cols, polarity, search, K, 1.0, blur0=blur), settings,
                          degree=degree)
     f = _features(grey, uf, *_measure(grey, guide, u_cols, polarity, 2.0 * s + 5.0, K, s), settings)
@@ -382,18 +393,18 @@ def _tracked_fine(img, guide: PolyCurve, polarity, settings, blur: float, degree
     h, w = img.shape
     u_cols, K = _columns(w, settings.n_columns, settings)
     uf = u_cols.astype(float)
-    col_in = (guide(uf) >= 0) & (guide(uf) <= h - 1)
+    vg = guide(uf)
+    col_in = (vg >= 0) & (vg <= h - 1)
     if np.count_nonzero(col_in) < 8:
         return None
-    search = float(np.clip(1.5 * blur + 2.0, 2.5, 5.0))
-    win = float(np.clip(2.5 * blur + 3.0, 4.0, 8.0))
+    search, win = _search_px(blur), _fit_window_px(blur)
     R_s, R_w = int(np.ceil(search)), int(np.ceil(win))
     R = R_s + R_w + 1  # the search's rows and the window's about its edge (≤ 14: the frame has
     # the 51 rows ``track_horizon``'s first stage needs)
     I, r0, _, vg, v_c, col_ok = strip_blocks(img, guide, u_cols, R, K)
     half = 0.5 * (w - 1)
     cols, curve, ft = (np.asarray(a) for a in horizon_track.measure(
-        I, r0, vg, v_c, _strip_columns(col_ok, vg.shape), col_in, (uf - half) / half, polarity, h, search, win,
+        I, r0, vg, v_c, col_ok, col_in, (uf - half) / half, polarity, h, search, win,
         blur, R_s=R_s, R_w=R_w, degree=degree))
     n_ok, n_in, coverage, span, rms, snr, blur_px, step = ft
     if n_ok < 8:
@@ -402,11 +413,6 @@ def _tracked_fine(img, guide: PolyCurve, polarity, settings, blur: float, degree
                  step=float(step), degree=degree, n_points=int(n_in), n_columns=int(np.count_nonzero(col_in)))
     v, sig, inl = cols[:, col_in]
     return _Fine(uf[col_in], v, sig, inl.astype(bool), PolyCurve(curve, half, half), feats)
-
-
-def _strip_columns(col_ok, shape):
-    """``strip_blocks``' col_ok, all True when it is None."""
-    return np.ones(shape, bool) if col_ok is None else col_ok
 
 
 def _passes(ft, settings) -> bool:
@@ -766,7 +772,7 @@ def track_horizon(image: np.ndarray, prior: HorizonResult, *, settings: HorizonS
         return None
     I, r0, _, vg, v_c, col_ok = strip_blocks(fine_img, c, u_cols, R, K)
     n_found, n_line, *line = np.asarray(horizon_track.locate(
-        I, r0, vg, v_c, _strip_columns(col_ok, vg.shape), inside, (uf - c.u0) / c.half_width, pol, band, R=R))
+        I, r0, vg, v_c, col_ok, inside, (uf - c.u0) / c.half_width, pol, band, R=R))
     if n_found < 12 or n_line < 0.6 * np.count_nonzero(inside):
         return None
     coeffs = np.array(c.coeffs, float)

@@ -65,7 +65,7 @@ def strip_blocks(grey, guide, u_cols, R: int, K: int, shift=None):
     Returns I (m, 2R+1, 2K+1) grey levels (linear light for a ``_Linear`` frame), r0 (m,) each
     block's first row, base (m,) its central row round(v_g(u) + shift), vg (m, 2K+1) the guide's
     rows at the block's pixel columns, v_c (m,) at u itself, and col_ok (m, 2K+1) which pixel
-    columns lie within ±K of u (None when no block was moved sideways); m = G·N, guide after
+    columns lie within ±K of u (all but where a block was moved sideways); m = G·N, guide after
     guide.
     """
     h, w = grey.shape
@@ -82,9 +82,7 @@ def strip_blocks(grey, guide, u_cols, R: int, K: int, shift=None):
     base = np.round(v_c + sh)
     r0 = np.clip(base - R, 0, h - nr).astype(np.intp)
     I = take_blocks(grey, r0, np.tile(c0, G), nr, nc)  # (G·N, 2R+1, 2K+1)
-    col_ok = None
-    if np.any(c0 != u_cols - K):
-        col_ok = np.tile(np.abs(cols - u_cols[:, None]) <= K, (G, 1))
+    col_ok = np.tile(np.abs(cols - u_cols[:, None]) <= K, (G, 1))
     return I, r0, base, vg, v_c, col_ok
 
 
@@ -113,9 +111,8 @@ def sample_strips(grey: np.ndarray, guide, u_cols, half_rows: float, half_strip:
     I, r0, base, vg, v_c, col_ok = strip_blocks(grey, guides, u_cols, R, K, sh)
     rows = r0[:, None] + np.arange(nr)[None]  # (G·N, 2R+1)
     d = rows[:, :, None] - vg[:, None, :]
-    valid = (np.abs(d - sh[:, None, None]) <= half_rows) & (np.abs(rows - base[:, None]) <= R)[:, :, None]
-    if col_ok is not None:
-        valid &= col_ok[:, None, :]
+    valid = ((np.abs(d - sh[:, None, None]) <= half_rows) & (np.abs(rows - base[:, None]) <= R)[:, :, None]
+             & col_ok[:, None, :])
     return d.reshape(m, -1), I.reshape(m, -1), valid.reshape(m, -1), v_c
 
 

@@ -137,13 +137,6 @@ def robust_poly(x, v, sigma, mask, degree: int, n_iter: int, min_scale: float):
     return c, r, inl, scale, rms
 
 
-def _polyval(c, x):
-    y = jnp.full(x.shape, c[0])
-    for k in range(1, c.shape[0]):
-        y = y * x + c[k]
-    return y
-
-
 # -- the two computations ------------------------------------------------------------------------
 @functools.partial(jax.jit, static_argnames=("R",))
 def locate(I, r0, vg, v_c, col_ok, inside, x, polarity, band, *, R: int):
@@ -212,7 +205,7 @@ def measure(I, r0, vg, v_c, col_ok, col_in, x, polarity, h, search, window, blur
     ok &= (pol * step > 0) & (sig < 2.0) & col_in
     v = v_c + delta
     c, _, inl, _, rms = robust_poly(x, v, sig, ok, degree, 12, 0.05)
-    vc = _polyval(c, x)
+    vc = jnp.polyval(c, x)
     n_in = jnp.count_nonzero(inl)
     has = n_in > 0
     n_cross = jnp.maximum(jnp.count_nonzero(col_in & (vc >= 0) & (vc <= h - 1)), 1)
