@@ -33,18 +33,18 @@ def _run(tracker, t, s, b, sig_s, sig_b, rng, drop=None):
 
 def test_filter_steps_are_the_kalman_equations():
     x, P = np.array([1.0, 0.5]), np.array([[0.2, 0.05], [0.05, 0.1]])
-    xp, Pp = _predict(x[None], np.array([[0.2, 0.05, 0.1]]), np.array([2.0]), np.array([0.01]))
+    xp, Pp = _predict(tuple(x), (0.2, 0.05, 0.1), 2.0, 0.01)
     F = np.array([[1, 2.0], [0, 1]])
     Q = 0.01 * np.array([[8 / 3, 2], [2, 2]])
     P_ref = F @ P @ F.T + Q
-    np.testing.assert_allclose(xp[0], F @ x, rtol=1e-14)
-    np.testing.assert_allclose(Pp[0], [P_ref[0, 0], P_ref[0, 1], P_ref[1, 1]], rtol=1e-14)
-    xu, Pu = _update(xp, Pp, np.array([3.0]), np.array([0.3]))
+    np.testing.assert_allclose(xp, F @ x, rtol=1e-14)
+    np.testing.assert_allclose(Pp, [P_ref[0, 0], P_ref[0, 1], P_ref[1, 1]], rtol=1e-14)
+    xu, Pu = _update(xp, Pp, 3.0, 0.3)
     H = np.array([[1.0, 0.0]])
     K = P_ref @ H.T / (H @ P_ref @ H.T + 0.3)
     P_upd = (np.eye(2) - K @ H) @ P_ref
-    np.testing.assert_allclose(xu[0], F @ x + (K * (3.0 - (F @ x)[0]))[:, 0], rtol=1e-14)
-    np.testing.assert_allclose(Pu[0], [P_upd[0, 0], P_upd[0, 1], P_upd[1, 1]], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(xu, F @ x + (K * (3.0 - (F @ x)[0]))[:, 0], rtol=1e-14)
+    np.testing.assert_allclose(Pu, [P_upd[0, 0], P_upd[0, 1], P_upd[1, 1]], rtol=1e-12, atol=1e-15)
 
 
 def test_tracks_keep_their_numbers_and_average_the_noise():
@@ -229,15 +229,15 @@ def test_depression_and_its_slope_are_the_earth_models():
 
 def test_extended_update_is_the_kalman_equations_with_a_slope():
     from seaeye_calib.estimate.tracking import _update
-    x, P3 = np.array([[1.0, 0.5]]), np.array([[0.2, 0.05, 0.1]])
+    x, P3 = (1.0, 0.5), (0.2, 0.05, 0.1)
     Pm = np.array([[0.2, 0.05], [0.05, 0.1]])
     H, r, z, zp = -0.3, 0.02, 0.7, 0.4
-    xu, Pu = _update(x, P3, np.array([z]), np.array([r]), np.array([H]), np.array([zp]))
+    xu, Pu = _update(x, P3, z, r, H, zp)
     Hm = np.array([[H, 0.0]])
     K = Pm @ Hm.T / (Hm @ Pm @ Hm.T + r)
-    np.testing.assert_allclose(xu[0], x[0] + K[:, 0] * (z - zp), rtol=1e-14)
+    np.testing.assert_allclose(xu, np.array(x) + K[:, 0] * (z - zp), rtol=1e-14)
     P_ref = (np.eye(2) - K @ Hm) @ Pm
-    np.testing.assert_allclose(Pu[0], [P_ref[0, 0], P_ref[0, 1], P_ref[1, 1]], rtol=1e-12)
+    np.testing.assert_allclose(Pu, [P_ref[0, 0], P_ref[0, 1], P_ref[1, 1]], rtol=1e-12)
 
 
 def test_far_tracks_are_not_pulled_near_by_the_range_sigma_asymmetry():
@@ -285,7 +285,7 @@ def test_iterated_update_reaches_the_posterior_mode():
     from seaeye_calib.estimate.tracking import _predict, depression_rad
     tr = Tracker(height_m=_H, r_eff_m=_R)
     tr.update(0.0, [12000.0], [3600.0], [2.0], [0.05])
-    Lp, Pp = _predict(tr.L, tr.PL, np.array([2.0]), np.array([(tr.settings.accel_mps2 / 12000.0) ** 2]))
+    Lp, Pp = _predict(tuple(tr.L[0]), tuple(tr.PL[0]), 2.0, (tr.settings.accel_mps2 / 12000.0) ** 2)
     s2, sig2 = 6000.0, 1500.0
     z, slope = depression_rad(s2, _H, _R)
     r = (sig2 * slope) ** 2
@@ -293,12 +293,12 @@ def test_iterated_update_reaches_the_posterior_mode():
     assert est.track == 1 and est.updates == 2
 
     def cost(ell):
-        return (ell - Lp[0, 0]) ** 2 / Pp[0, 0] + (z - depression_rad(np.exp(ell), _H, _R)[0]) ** 2 / r
+        return (ell - Lp[0]) ** 2 / Pp[0] + (z - depression_rad(np.exp(ell), _H, _R)[0]) ** 2 / r
     mode = float(np.exp(minimize_scalar(cost, bounds=(np.log(3000.0), np.log(16000.0)), method="bounded",
                                         options={"xatol": 1e-10}).x))
-    g0, h0 = depression_rad(np.exp(Lp[0, 0]), _H, _R)
-    h0 = h0 * np.exp(Lp[0, 0])
-    once = float(np.exp(Lp[0, 0] + Pp[0, 0] * h0 / (h0 * h0 * Pp[0, 0] + r) * (z - g0)))
+    g0, h0 = depression_rad(np.exp(Lp[0]), _H, _R)
+    h0 = h0 * np.exp(Lp[0])
+    once = float(np.exp(Lp[0] + Pp[0] * h0 / (h0 * h0 * Pp[0] + r) * (z - g0)))
     assert abs(est.range_m / mode - 1.0) < 0.01, (est.range_m, mode)
     assert abs(once / mode - 1.0) > 0.05, (once, mode)   # why it iterates
 
@@ -325,25 +325,11 @@ def test_the_runner_tracks_with_its_camera(thesis_camera):
 
 # ------------------------------------------------------------------ the per-track float forms
 
-def test_filter_steps_on_one_tracks_floats_are_the_array_forms():
-    """The tracker runs the filter steps per track on plain floats: the same numbers as the array
-    forms over tracks (bit for bit: the same arithmetic; the depression to an ulp, math against
-    numpy)."""
+def test_depression_of_one_range_is_the_array_form():
+    """The tracker calls ``depression_rad`` per track on a float (math): the numbers of its numpy
+    form (which the tests of the formula against geometry.earth use) to an ulp."""
     from seaeye_calib.estimate.tracking import depression_rad
-    rng = np.random.default_rng(4)
-    n = 50
-    x, P = rng.normal(size=(n, 2)), np.abs(rng.normal(size=(n, 3)))
-    dt, q, z, r, H, zp = (rng.uniform(0.1, 5.0, n) for _ in range(6))
-    rows = lambda a, k: tuple(a[k].tolist())
-    xa, Pa = _predict(x, P, dt, q)
-    xu, Pu = _update(x, P, z, r)
-    xh, Ph = _update(x, P, z, r, -H, zp)
-    for k in range(n):
-        assert _predict(rows(x, k), rows(P, k), float(dt[k]), float(q[k])) == (rows(xa, k), rows(Pa, k))
-        assert _update(rows(x, k), rows(P, k), float(z[k]), float(r[k])) == (rows(xu, k), rows(Pu, k))
-        assert _update(rows(x, k), rows(P, k), float(z[k]), float(r[k]), float(-H[k]), float(zp[k])) == \
-            (rows(xh, k), rows(Ph, k))
-    s = rng.uniform(100.0, 15000.0, n)   # (short of the horizon, where the slope is a cancellation)
+    s = np.random.default_rng(4).uniform(100.0, 15000.0, 50)   # (short of the horizon, where the slope is a cancellation)
     d, slope = depression_rad(s, _H, _R)
     one = np.array([depression_rad(float(v), _H, _R) for v in s])
     np.testing.assert_allclose(one[:, 0], d, rtol=1e-15)

@@ -79,36 +79,28 @@ class TrackerSettings:
 
 
 def _predict(x, P, dt, q):
-    """Constant-velocity states x = (value, rate) with covariances P = (P₀₀, P₀₁, P₁₁), ``dt``
-    seconds later under white acceleration of spectral density q (units²/s³): x ← F x,
-    P ← F P Fᵀ + q [[dt³/3, dt²/2], [dt²/2, dt]], F = [[1, dt], [0, 1]]. Written out element by
-    element for one track's floats (x, P tuples: the tracker's, which runs per track because on a
-    frame's handful of tracks each numpy call costs more than its arithmetic) or for arrays over
-    tracks (x (T, 2), P (T, 3), dt and q (T,)) alike. Squares are products, as numpy's x ** 2 is
-    (Python's float power may differ from it in the last bit)."""
-    arrays = isinstance(x, np.ndarray)
-    (v, rate), (a, b, c) = (x.T, P.T) if arrays else (x, P)
-    x = (v + dt * rate, rate)
-    P = (a + dt * (2.0 * b + dt * c) + q * dt ** 3 / 3.0, b + dt * c + q * (dt * dt) / 2.0, c + q * dt)
-    return (np.stack(x, 1), np.stack(P, 1)) if arrays else (x, P)
+    """One track's constant-velocity state x = (value, rate) with covariance P = (P₀₀, P₀₁, P₁₁)
+    (float tuples), ``dt`` seconds later under white acceleration of spectral density q
+    (units²/s³): x ← F x, P ← F P Fᵀ + q [[dt³/3, dt²/2], [dt²/2, dt]], F = [[1, dt], [0, 1]].
+    Plain floats: the tracker runs per track, and on a frame's handful of tracks each numpy call
+    costs more than its arithmetic."""
+    (v, rate), (a, b, c) = x, P
+    return (v + dt * rate, rate), (a + dt * (2.0 * b + dt * c) + q * dt ** 3 / 3.0,
+                                   b + dt * c + q * (dt * dt) / 2.0, c + q * dt)
 
 
 def _update(x, P, z, r, H=1.0, z_pred=None):
-    """The (extended) Kalman update of states x, covariances P (as ``_predict``'s: one track's
-    floats or arrays over tracks) by measurements z of variances r. With ``H`` = 1 (the default)
-    the measurement is the value itself; else z is a function g of the value with slope H = g′
-    and predicted value ``z_pred`` (g(x₀) at the state; in an iterated update
-    g(ℓⱼ) + H(ℓⱼ)(x₀ − ℓⱼ), linearised at ℓⱼ):
+    """The (extended) Kalman update of one track's state x, covariance P (as ``_predict``'s) by a
+    measurement z of variance r. With ``H`` = 1 (the default) the measurement is the value itself;
+    else z is a function g of the value with slope H = g′ and predicted value ``z_pred`` (g(x₀) at
+    the state; in an iterated update g(ℓⱼ) + H(ℓⱼ)(x₀ − ℓⱼ), linearised at ℓⱼ):
     S = H² P₀₀ + r, gain K = (P₀₀, P₀₁) H / S, x ← x + K (z − z_pred), P ← (I − K [H 0]) P."""
-    arrays = isinstance(x, np.ndarray)
-    (v, rate), (a, b, c) = (x.T, P.T) if arrays else (x, P)
+    (v, rate), (a, b, c) = x, P
     if z_pred is None:
         z_pred = v
     s = H * H * a + r
     nu = z - z_pred
-    x = (v + a * H / s * nu, rate + b * H / s * nu)
-    P = (a * r / s, b * r / s, c - H * H * b * b / s)
-    return (np.stack(x, 1), np.stack(P, 1)) if arrays else (x, P)
+    return (v + a * H / s * nu, rate + b * H / s * nu), (a * r / s, b * r / s, c - H * H * b * b / s)
 
 
 def depression_rad(s_m, height_m: float, r_eff_m: float):
