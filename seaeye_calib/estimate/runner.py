@@ -151,6 +151,8 @@ class Runner:
         self._last = None  # (pitch, roll, cov) of the last frame with a good horizon
         self._prior = None  # last found HorizonResult (narrows the next search)
         self.counts = {"horizon": 0, "last-horizon": 0, "nominal": 0}
+        # the last found edges' box heights and box-bottom-to-edge offsets (px)
+        self._box_heights = collections.deque(maxlen=max(self.settings.box_offset_window, 1))
         self._box_offsets = collections.deque(maxlen=max(self.settings.box_offset_window, 1))
         self.tracker = (Tracker(tracker_settings or TrackerSettings(), height_m=float(self.cam.height_m),
                                 r_eff_m=float(self.cam.r_eff_m)) if self.settings.tracking else None)
@@ -167,10 +169,9 @@ class Runner:
             return wls
         for d, wl in zip(dets, wls):
             if wl.method == "edge":
-                # (box height, offset) as one complex number: the window becomes arrays in one
-                # np.fromiter, 8× faster than np.array of tuples (which cost ~35 µs a frame)
                 y1 = float(d.box[3])
-                self._box_offsets.append(complex(y1 - float(d.box[1]), y1 - float(wl.v)))
+                self._box_heights.append(y1 - float(d.box[1]))
+                self._box_offsets.append(y1 - float(wl.v))
         if len(self._box_offsets) < st.box_offset_min:
             return wls
         movable = [wl.method == "box-bottom" and wl.reason != "hull-down" and dataclasses.is_dataclass(wl)
@@ -178,8 +179,9 @@ class Runner:
         edge = [wl.method == "edge" and dataclasses.is_dataclass(wl) for wl in wls]
         if not (any(movable) or any(edge)):
             return wls
-        window = np.fromiter(self._box_offsets, complex, len(self._box_offsets))
-        hs, offs = window.real, window.imag
+        # (np.fromiter: np.array of the deques' tuples cost ~35 µs a frame)
+        n = len(self._box_offsets)
+        hs, offs = np.fromiter(self._box_heights, float, n), np.fromiter(self._box_offsets, float, n)
         # all boxes at once: each one's offsets of boxes of about its height (×/÷ 1.5: a box's
         # overhang grows with its size), or all of them when those are too few; the spread only
         # for the edges (the only ones it can refuse)
