@@ -291,6 +291,17 @@ def test_detect_drops_what_inside_another_marks(monkeypatch):
     assert sum(c["reason"] == "inside another" for c in det.last_debug["candidates"]) == 3
 
 
+def test_a_light_on_a_dark_hull_is_no_crash():
+    """A 2×2 px bright spot on a dark hull (a lit window, a life-ring) is a bright component of its
+    own that the dark hull's closing covers; the combined label image then lacks its label (the
+    highest one), which made the candidates' statistics index past their end (IndexError)."""
+    boats = [(300.0, 190.6, 60.0, 12.0, 90.0, None)]
+    img, scene, (hull,) = _drawn_frame(seed=0, boats=boats)
+    img[184:186, 330:332] = 255
+    dets = ClassicalDetector().detect(img, scene)
+    assert max(box_iou(d.box, hull) for d in dets) >= 0.5, [d.box for d in dets]
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_drawn_scene_without_boats(seed):
     img, scene, _ = _drawn_frame(seed=seed)

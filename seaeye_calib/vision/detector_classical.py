@@ -587,7 +587,10 @@ def _features(index: np.ndarray, lab: np.ndarray, r, z, sig, sig_c, grad, bg) ->
 
 
 def _features_(index, lab, r, z, sig, sig_c, grad, bg) -> dict:
-    sel = np.zeros(int(lab.max()) + 1, bool)
+    # a label may have no pixel left in ``lab``: the dark and the bright components are labelled
+    # apart and closed apart, and where they overlap the dark one wins (its statistics are then
+    # empty: n = 0, NaN means, not strong)
+    sel = np.zeros(max(int(lab.max()), int(np.max(index, initial=0))) + 1, bool)
     sel[index] = True
     m = sel[lab] & (lab > 0)
     vv, uu = np.nonzero(m)
