@@ -302,6 +302,32 @@ def test_a_light_on_a_dark_hull_is_no_crash():
     assert max(box_iou(d.box, hull) for d in dets) >= 0.5, [d.box for d in dets]
 
 
+@pytest.mark.parametrize("seed", [0, 3])
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_a_hull_cut_by_the_frame_side_is_found_whole(seed, side):
+    """A dark hull 60 px long at ~345 m, half of it beyond the frame's side, with a superstructure:
+    found as one box on its visible part. With the replicated wide window alone (edge_sharpness 0)
+    the hull is its own background at the side and only fragments come out."""
+    u0 = -30.0 if side == "left" else 704.0 - 30.0
+    img, scene, (hull,) = _drawn_frame(seed=seed, boats=[(u0, 180.6, 60.0, 10.0, 70.0, (20.0, 8.0))])
+    hull = (max(hull[0], -0.5), hull[1], min(hull[2], 703.5), hull[3])
+    best = lambda **kw: max((box_iou(d.box, hull) for d in ClassicalDetector(**kw).detect(img, scene)), default=0.0)
+    assert best() >= 0.8
+    assert best(edge_sharpness=0.0) < 0.5
+
+
+def test_sea_darkening_towards_the_side_is_no_vessel():
+    """The sea 25 % darker at the frame's left side, fading over ~60 px (its sky reflection): the
+    mirrored wide window calls it dark, and the inner-end sharpness gate (edge_sharpness) keeps it
+    out: the darkening fades along the row, it has no sharp end."""
+    img, scene, _ = _drawn_frame(seed=0)
+    gain = 1.0 - 0.25 * np.exp(-np.arange(img.shape[1]) / 60.0)
+    sea = (np.arange(img.shape[0]) > 152)[:, None, None]
+    img = np.where(sea, img * gain[None, :, None], img).clip(0, 255).astype(np.uint8)
+    assert ClassicalDetector().detect(img, scene) == []
+    assert len(ClassicalDetector(edge_sharpness=1e-6).detect(img, scene)) >= 1
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_drawn_scene_without_boats(seed):
     img, scene, _ = _drawn_frame(seed=seed)

@@ -13,9 +13,12 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    is one statistical population even when the ship rolls or the lens bends the horizon.
 3. **Background (two passes).** Per row, medians of blocks of W/``blocks`` columns and a running
    median over ``bg_blocks`` blocks × 3 rows. Pass 1 also uses a wide running median
-   (``wide_blocks``) so that a big near hull, wider than the local window, is found; pass 2 repeats
-   the block statistics without the pixels of pass 1's dark objects (blocks mostly covered are
-   interpolated along the row), so a hull does not darken its own background.
+   (``wide_blocks``) so that a big near hull, wider than the local window, is found — at the
+   frame's sides also with the window mirrored there, for objects touching the side whose inner
+   end is a sharp vertical edge (``edge_sharpness``: a hull cut by the frame's side, which fills
+   the replicated end of the window); pass 2 repeats the block statistics without the pixels of
+   pass 1's dark objects (blocks mostly covered are interpolated along the row), so a hull does not
+   darken its own background.
 4. **Noise.** σ = mean |residual| × √(π/2) over blocks of ``noise_rows`` rows (without the objects),
    running-median smoothed over ``noise_blocks`` blocks × 5 rows, floored at ``noise_floor`` grey
    levels; z = residual / σ. A coherent noise σ_c (spread of the block-level residuals) is kept too.
@@ -127,6 +130,8 @@ class ClassicalSettings:
     rel_peak_global: float = 0.1  # … and with this share of its whole component's peak
     k_coherent: float = 4.0  # |mean residual| ≥ this × the coherent (block-level) noise
     min_sharpness: float = 0.3  # median |∇I| / |r| on the outline, per px
+    edge_sharpness: float = 0.45  # pass 1 at the frame's sides: the wide window mirrored, for objects whose
+    # inner end is this sharp (|∂I/∂u| / |r|; 0: off)
     # grouping
     merge_gap_px: float = 2.0  # side-by-side parts merge across at most this gap …
     side_bottom: float = 0.15  # … when their bottoms differ by at most this share of the taller part
@@ -229,6 +234,45 @@ class ClassicalDetector:
         return hv, above, below, True
 
     # ---------------------------------------------------------------------------------- detect
+    def _side_hulls(self, Mw, Bw, kw, Sw_row, wide, Sw, Rs, inside, trim) -> np.ndarray:
+        """Pass 1's dark objects at the frame's sides that the replicated wide window misses: a big
+        near hull cut by the frame's side fills the replicated end of the window and becomes its own
+        background there. Mirrored at the side, the window sees the sea beyond the hull's inner end.
+        The sea itself often darkens towards the sides (its sky reflection), which the mirrored
+        window calls dark too, and so does real surf (dark water between foam lines), so only
+        objects touching the side whose inner end is a sharp vertical edge count
+        (``_inner_end_sharpness`` ≥ ``edge_sharpness``): a hull's end, not a gradient or a band
+        fading along the row. ``Mw``, ``Bw``: pass 1's wide block medians and background (rows ×
+        blocks), ``Sw_row`` its spread per row (rows × 1, before the pixel noise floors it), ``kw``
+        its window; ``wide`` makes a block background a residual of
+        the band ``Rs``, ``Sw`` the noise per pixel. Returns a mask of the band."""
+        s = self.settings
+        out = np.zeros(Rs.shape, bool)
+        Bws = _running_median(_running_median(Mw, kw, 1, mode="symmetric"), 3, 0)
+        # the two windows differ only within half a window of the sides; where the mirrored one is
+        # not brighter by the region threshold it finds nothing the replicated one does not (the
+        # spread before its floor: a lower threshold, more columns)
+        lit = np.flatnonzero(np.any(Bws - Bw > s.k_low_wide * Sw_row, axis=0))
+        if lit.size == 0:
+            return out
+        n, gw = Mw.shape[1], Rs.shape[1]
+        rws = wide(Bws)
+        zws = np.where(inside, rws / Sw, 0.0)
+        for blocks, at_left in ((lit[lit < n // 2], True), (lit[lit >= n - n // 2], False)):
+            if blocks.size == 0:
+                continue
+            # only the columns next to the side where the windows differ (one block more: the
+            # background is interpolated between block centres), so the components stay cheap
+            c = int(min(gw, math.ceil((blocks.max() + 2 if at_left else n - blocks.min() + 1) * gw / n)))
+            sl = slice(0, c) if at_left else slice(gw - c, gw)
+            _, lab, st, seeded = _components(zws[:, sl] < -s.k_low_wide, zws[:, sl] < -s.k_high_wide, -rws[:, sl], *trim)
+            touch = st[:, 0] == 0 if at_left else st[:, 0] + st[:, 2] >= c
+            cand = np.asarray([k for k in seeded if touch[k]], np.int64)
+            if cand.size:
+                sharp = _inner_end_sharpness(cand, lab, rws[:, sl], Rs[:, sl], at_left)
+                out[:, sl] |= np.isin(lab, cand[sharp >= s.edge_sharpness])
+        return out
+
     def detect(self, image: np.ndarray, scene: FrameScene | None = None, *, debug: bool = False) -> list[Detection]:
         """Vessel detections in ``image`` ((H, W) grey or (H, W, 3) BGR, uint8/uint16)."""
         s = self.settings
@@ -306,18 +350,20 @@ class ClassicalDetector:
         Bl, S, r, sig, z = local(M)
         Mb = M
         Mw = 0.5 * (M[:, 0::2] + M[:, 1::2]) if nb % 2 == 0 else M
-        Bw = _running_median(_running_median(Mw, min(_odd(s.wide_blocks // (2 if nb % 2 == 0 else 1)), _odd(Mw.shape[1])), 1), 3, 0)
-        Sw = 1.4826 * np.median(np.abs(Mw - Bw), axis=1, keepdims=True)
-        if nb % 2 == 0:
-            Bw = np.repeat(Bw, 2, axis=1)
-        Sw = np.maximum(_running_median(Sw, 5, 0), S)
-        rw = Rs - up(Bw)
-        zw = rw / up(Sw)
+        kw = min(_odd(s.wide_blocks // (2 if nb % 2 == 0 else 1)), _odd(Mw.shape[1]))
+        Bw = _running_median(_running_median(Mw, kw, 1), 3, 0)
+        Sw_row = _running_median(1.4826 * np.median(np.abs(Mw - Bw), axis=1, keepdims=True), 5, 0)
+        Sw = up(np.maximum(Sw_row, S))
+        wide = lambda B: Rs - up(np.repeat(B, 2, axis=1) if nb % 2 == 0 else B)
+        rw = wide(Bw)
+        zw = rw / Sw
         zw[~inside] = 0.0
         trim = (s.rel_peak, s.peak_radius, s.rel_peak_global)  # component trimming (step 5)
         _, lab1, _, seeded1 = _components((z < -s.k_low) | (zw < -s.k_low_wide), (z < -s.k_high) | (zw < -s.k_high_wide),
                                           -np.minimum(r, rw), *trim)
         dark = np.isin(lab1, seeded1)
+        if s.edge_sharpness > 0:
+            dark |= self._side_hulls(Mw, Bw, kw, Sw_row, wide, Sw, Rs, inside, trim)
         if dark.any():
             # pass 2: block statistics without the pixels of the dark objects; blocks mostly covered by
             # them are interpolated along the row from their neighbours
@@ -533,14 +579,15 @@ def _block_median_masked(a: np.ndarray, excl: np.ndarray, bw: int, plain: np.nda
     return out
 
 
-def _running_median(a: np.ndarray, k: int, axis: int) -> np.ndarray:
-    """Running median of odd length ``k`` along ``axis`` (edges replicated)."""
+def _running_median(a: np.ndarray, k: int, axis: int, mode: str = "edge") -> np.ndarray:
+    """Running median of odd length ``k`` along ``axis``, the ends padded by ``np.pad``'s ``mode``
+    (edges replicated by default; "symmetric": mirrored)."""
     if k <= 1 or a.shape[axis] == 1:
         return a
     p = k // 2
     pad = [(0, 0), (0, 0)]
     pad[axis] = (p, p)
-    ap = np.pad(a, pad, mode="edge")
+    ap = np.pad(a, pad, mode=mode)
     if k in (3, 5):  # small windows: an elementwise sorting network is much cheaper than partitioning
         n = a.shape[axis]
         v = [np.take(ap, np.arange(i, i + n), axis=axis) for i in range(k)]
@@ -613,6 +660,24 @@ def _features_(index, lab, r, z, sig, sig_c, grad, bg) -> dict:
     ratio = grad[bnd] / np.maximum(np.abs(r[bnd]), 1e-3)
     out["sharp"] = np.asarray(ndimage.median(ratio, lab[bnd], index))
     return out
+
+
+def _inner_end_sharpness(index: np.ndarray, lab: np.ndarray, r: np.ndarray, a: np.ndarray, at_left: bool) -> np.ndarray:
+    """Per label of ``index``: the median over its rows of |∂a/∂u| / |r| (Sobel, grey levels per
+    px, over the residual) at the row's innermost pixel — its largest column for an object at the
+    frame's left side (``at_left``), its smallest at the right. About 1/blur for a hull's end, a
+    vertical step; small where a dark band or a brightness gradient fades along the row."""
+    gx = np.abs(cv2.Sobel(a, cv2.CV_32F, 1, 0, ksize=3)) * 0.125
+    m = np.isin(lab, index)
+    rows, cols = np.nonzero(m)
+    lb = lab[rows, cols]
+    key = lb.astype(np.int64) * (lab.shape[0] + 1) + rows
+    order = np.lexsort((cols if at_left else -cols, key))
+    last = np.r_[key[order][1:] != key[order][:-1], True]
+    sel = order[last]
+    ratio = gx[rows[sel], cols[sel]] / np.maximum(np.abs(r[rows[sel], cols[sel]]), 1e-3)
+    with np.errstate(invalid="ignore"):
+        return np.asarray(ndimage.median(ratio, lb[sel], index), float)
 
 
 def _components(low: np.ndarray, seeds: np.ndarray, contrast: np.ndarray, alpha: float, radius: int = 0,
