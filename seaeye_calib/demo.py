@@ -161,12 +161,12 @@ def _pct(x) -> str:
 def table(res: PresetResult) -> str:
     """The per-band comparison and the fitted-vs-true camera, as text."""
     lines = [f"== {res.preset}: median |range error| by true range (same detections) ==",
-             f"{'band':<9} {'n':>4} {'seaeye':>8} {'thesis':>8} {'±0.3px':>8} {'±1px':>8}  {'beats thesis':>12} {'≤1.2×0.3px':>10}"
+             f"{'band':<9} {'n':>4} {'no rng':>6} {'seaeye':>8} {'thesis':>8} {'±0.3px':>8} {'±1px':>8}  {'beats thesis':>12} {'≤1.2×0.3px':>10}"
              f"  {'tracked':>8}"]
     tracked = res.tracked.bands if res.tracked is not None else [None] * len(res.ours.bands)
     for i, (b, bt, btr) in enumerate(zip(res.ours.bands, res.thesis.bands, tracked)):
         if b.count == 0:
-            lines.append(f"{BAND_NAMES[i]:<9} {0:>4}")
+            lines.append(f"{BAND_NAMES[i]:<9} {0:>4} {b.no_range:>6}")
             continue
         f03, f1 = b.floor(0.3), b.floor(1.0)
         f03v = getattr(f03, "abs_rel_error", None) if f03 is not None else None
@@ -177,12 +177,14 @@ def table(res: PresetResult) -> str:
         floor_ok = "—"
         if lo < 5000 and f03v is not None and ours is not None:
             floor_ok = "yes" if ours <= 1.2 * f03v else "NO"
-        lines.append(f"{BAND_NAMES[i]:<9} {b.count:>4} {_pct(ours):>8} {_pct(th):>8} {_pct(f03v):>8} {_pct(f1v):>8}  "
+        lines.append(f"{BAND_NAMES[i]:<9} {b.count:>4} {b.no_range:>6} {_pct(ours):>8} {_pct(th):>8} {_pct(f03v):>8} {_pct(f1v):>8}  "
                      f"{beats if lo >= 2000 else '(n/a)':>12} {floor_ok:>10}"
                      f"  {_pct(btr.median_abs_rel_error if btr is not None else None):>8}")
     o = res.ours
     lines.append(f"bearing MAE: seaeye {o.bearing_mae_deg:.3f}° (goal ≤ 0.1°: {'met' if o.bearing_mae_deg <= 0.1 else 'NOT met'}), "
                  f"thesis {res.thesis.bearing_mae_deg:.3f}°; recall {_pct(o.recall)}, precision {_pct(o.precision)}")
+    lines.append("no rng: matched detections with no range (waterline at or above the horizon), not in n nor in "
+                 "the medians")
     if res.tracked is not None:
         lines.append("tracked: the same detections' frame-to-frame tracks (track_range_m, track_rel_bearing_deg: "
                      f"a Kalman filter over the frames so far); bearing MAE {res.tracked.bearing_mae_deg:.3f}°")

@@ -393,6 +393,10 @@ def test_cli_writes_strict_json_and_plots(files, capsys):
     assert d["bands"][0]["count"] == 2 and d["bands"][0]["median_abs_rel_error"] == pytest.approx(0.0166666666667)
     assert d["label"] == "unit test" and d["inputs"]["truth"] == str(files / "truth.json")
     assert d["bands"][0]["floors"] and d["bands"][5]["no_range"] == 1
+    # the table shows the no-range count beside n: the 10+ km row has none with a range, one without
+    row = next(line for line in cap.out.splitlines() if line.strip().startswith("10+ km"))
+    assert row.split()[2:4] == ["0", "1"], row
+    assert "1 matched detections have no range" in cap.out
     assert (out / "associations.csv").read_text().count("\n") == 1 + 4 + 1 + 4  # header, matched, false positive, missed
     import cv2
     for name in PLOT_FILES:
@@ -456,3 +460,19 @@ def test_tracked_values_replace_the_frames_own(tmp_path):
     assert own.bands[0].median_abs_rel_error == pytest.approx((0.1 + 0.1) / 2)
     assert tracked.bands[0].median_abs_rel_error == pytest.approx((0.02 + 0.1) / 2)
     assert own.bearing_mae_deg == pytest.approx(0.5) and tracked.bearing_mae_deg == pytest.approx(0.25)
+
+
+def test_demo_table_shows_the_no_range_count(pinhole):
+    """The demo's per-band table: a far target found but with no range is counted in `no rng` and
+    is not in n; a band with no range at all still shows its count."""
+    from seaeye_calib.demo import PresetResult, table
+    ts = [target(100.0, 600.0, 500.0), target(300.0, 440.0, 15000.0), target(500.0, 450.0, 6000.0)]
+    ds = [det(100.0, 600.0, 505.0), det(300.0, 440.0, None), det(500.0, 450.0, 6600.0)]
+    m = evaluate(ds, truth(ts), camera=pinhole)
+    cam = {"intrinsics": [FX, FY, CX, CY], "mount": {"height_m": HEIGHT, "pitch_deg": PITCH_DEG, "roll_deg": 0.0,
+                                                     "yaw_deg": 0.0}}
+    text = table(PresetResult("unit", m, m, cam, cam, 1.0))
+    rows = {line.split()[0]: line.split() for line in text.splitlines()[2:8]}
+    assert rows["0–1"][2:4] == ["1", "0"] and rows["5–10"][2:4] == ["1", "0"]
+    assert rows["10+"][2:4] == ["0", "1"]
+    assert "no rng" in text.splitlines()[1]

@@ -72,8 +72,9 @@ def _pct(x) -> str:
 
 
 def summary_table(m) -> str:
-    """The per-band table printed by the command."""
-    lines = [f"{'band':>10} {'n':>5} {'median':>7} {'mean':>7} {'p90':>7} {'bias':>7} {'brg MAE':>8} "
+    """The per-band table printed by the command. ``no rng`` counts the matched detections with no
+    range (waterline at or above the horizon): they are not in ``n`` nor in the error columns."""
+    lines = [f"{'band':>10} {'n':>5} {'no rng':>6} {'median':>7} {'mean':>7} {'p90':>7} {'bias':>7} {'brg MAE':>8} "
              f"{'recall':>7} {'1px fl.':>7} {'|e|/σ':>6} {'brg|e|/σ':>8}"]
     for b in m.bands + [m.overall]:
         name = ("all" if b is m.overall else
@@ -84,7 +85,7 @@ def summary_table(m) -> str:
         brg = "     –  " if b.bearing_mae_deg is None else f"{b.bearing_mae_deg:7.3f}°"
         z = "    – " if b.median_abs_z is None else f"{b.median_abs_z:6.2f}"
         bz = "      – " if b.bearing_median_abs_z is None else f"{b.bearing_median_abs_z:8.2f}"
-        lines.append(f"{name:>10} {b.count:5d} {_pct(b.median_abs_rel_error):>7} {_pct(b.mean_abs_rel_error):>7} "
+        lines.append(f"{name:>10} {b.count:5d} {b.no_range:6d} {_pct(b.median_abs_rel_error):>7} {_pct(b.mean_abs_rel_error):>7} "
                      f"{_pct(b.p90_abs_rel_error):>7} {_pct(b.median_rel_error):>7} {brg:>8} {_pct(b.recall):>7} "
                      f"{fl_s:>7} {z:>6} {bz:>8}")
     return "\n".join(lines)
@@ -129,5 +130,8 @@ def run(args) -> int:
     print(f"{c['detections']} detections in {c['frames_evaluated']} frames: {c['matched']} matched, "
           f"{c['unmatched_detections']} unmatched, {c['unmatched_truth']} truth points not found, "
           f"{c['ignored_not_visible']} on not-visible targets; {rp}; bearing MAE {brg}")
+    if m.overall.no_range:
+        print(f"{m.overall.no_range} matched detections have no range (waterline at or above the horizon): "
+              "counted as found, not in n nor in the range errors (column 'no rng')")
     print(f"wrote {len(paths)} files to {args.output}: {', '.join(p.name for p in paths)}")
     return 0
