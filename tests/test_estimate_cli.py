@@ -123,6 +123,45 @@ def test_folder_with_corrupt_frame_goes_on(sd, tmp_path, capsys):
     assert all(r["attitude"] == "nominal" and "time_utc" not in r for r in recs)
 
 
+def test_a_frame_the_detector_fails_on_is_reported_and_the_run_goes_on(sd, tmp_path):
+    """A detector that raises on one frame's content (a bug): that frame is reported with the error
+    and the first failure's traceback, the frames before and after it keep their records."""
+    import io
+
+    from seaeye_calib.camera_file import camera_from_dict
+    from seaeye_calib.estimate.job import make_detector, run_estimate
+
+    out, truth = sd
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    for name, k in (("a.jpg", 0), ("b.jpg", 1), ("c.jpg", 0)):
+        shutil.copy(out / truth["frames"][k]["file"], folder / name)
+    inner = make_detector("classical")
+
+    class Flaky:
+        name = "flaky"
+
+        def __init__(self):
+            self.calls = 0
+
+        def detect(self, image, scene):
+            self.calls += 1
+            if self.calls == 2:
+                raise IndexError("index 7 is out of bounds for axis 0 with size 7")
+            return inner.detect(image, scene)
+
+    log = io.StringIO()
+    det = tmp_path / "d.jsonl"
+    s = run_estimate([str(folder)], camera_from_dict(truth["camera"]), output=str(det), detector=Flaky(),
+                     progress=False, log=log)
+    text = log.getvalue()
+    assert "b.jpg: skipped: processing failed: IndexError: index 7" in text
+    assert "Traceback" in text and "in detect" in text
+    assert s.frames == 2 and s.unreadable == 1
+    frames = {json.loads(line)["frame"] for line in det.read_text().splitlines()}
+    assert frames == {"a.jpg", "c.jpg"}
+
+
 def test_bad_arguments(sd, tmp_path, capsys):
     out, truth = sd
     cam = tmp_path / "cam.json"

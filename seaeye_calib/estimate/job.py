@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -126,7 +127,7 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
     if nmea_udp:
         from seaeye_calib.nav.ttm import TtmSender
         sender = TtmSender(nmea_udp)
-    problems, n_det, interrupted = [], 0, False
+    problems, failures, n_det, interrupted = [], [], 0, False
     t_start = time.perf_counter()
     to_stdout = output == "-"
 
@@ -163,8 +164,16 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                 if clip != last_clip and last_clip is not None:
                     runner.new_sequence()   # another video or folder: nothing carries over
                 last_clip = clip
-                res = runner.process(fr.image, frame=name, time_utc=t_utc,
-                                     time_s=t_unix if t_unix is not None else vrel.get(id(fr.ref)))
+                try:
+                    res = runner.process(fr.image, frame=name, time_utc=t_utc,
+                                         time_s=t_unix if t_unix is not None else vrel.get(id(fr.ref)))
+                except Exception as e:  # noqa: BLE001 — one frame's failure must not stop a day's run
+                    # a bug met on one frame's content (the detector, a degenerate box…): that frame
+                    # is reported and skipped, the first failure's traceback kept for the report
+                    problems.append((name, f"processing failed: {type(e).__name__}: {e}"))
+                    if not failures:
+                        failures.append(traceback.format_exc())
+                    continue
                 for rec in res.records:
                     out.write(jsonl_line(rec))
                 if to_stdout:
@@ -195,6 +204,9 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
             sender.close()
     for name, problem in problems:
         print(f"  {name}: skipped: {problem}", file=log or sys.stderr)
+    if failures:
+        print("seaeye estimate: the first frame that failed, for a bug report (with that frame):\n"
+              + failures[0].rstrip(), file=log or sys.stderr)
     tm = runner.timings
     return EstimateSummary(frames=tm.frames, unreadable=len(problems), detections=n_det,
                            attitude_counts=dict(runner.counts), per_frame_ms=tm.per_frame_ms(),
