@@ -82,6 +82,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--start-utc", default="2020-06-01T10:00:00Z", metavar="ISO", help="UTC time the log starts")
     g.add_argument("--image-format", choices=["jpg", "png"], default=None, help="frame format (default: the preset's)")
     g.add_argument("--no-sensor-noise", action="store_true", help="noise-free frames (optics blur and JPEG still apply)")
+    g.add_argument("--detectability", action="store_true",
+                   help="write each target's contrast_snr into truth.json: how far it stands out from the sea "
+                        "(an ideal observer's d'; Rose: seen reliably at >= 5); ~50%% more render time")
     g.add_argument("--workers", type=_nonneg_int, default=1, metavar="N",
                    help="processes rendering frames (default 1; 0: two for 12 frames or more — faster on an idle "
                         "machine, slower on a busy one); the output does not depend on it")
@@ -97,7 +100,8 @@ def run(args: argparse.Namespace) -> int:
                 fog=args.fog, visibility_km=args.visibility_km, no_horizon_frames=args.no_horizon_frames,
                 refraction_k=args.refraction_k, wind_mps=args.wind, roll_amplitude_deg=args.roll_amplitude,
                 pitch_amplitude_deg=args.pitch_amplitude, frame_interval_s=args.frame_interval,
-                start_utc=args.start_utc, image_format=args.image_format, sensor_noise=not args.no_sensor_noise)
+                start_utc=args.start_utc, image_format=args.image_format, sensor_noise=not args.no_sensor_noise,
+                detectability=args.detectability)
     try:
         out = simulate_dataset(args.out, args.preset, frames=args.frames, targets=args.targets, seed=args.seed,
                                preview=args.preview, progress=False if args.quiet else None, overwrite=args.force,

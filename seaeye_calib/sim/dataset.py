@@ -193,6 +193,12 @@ def _f(x):
     return x if math.isfinite(x) else None
 
 
+def _snr(snr, k):
+    """The vessel's detectability d′ for truth.json (null when not drawn; capped, as JSON has no ∞)."""
+    x = None if snr is None else snr[k]
+    return None if x is None else round(min(float(x), 1e6), 3)
+
+
 def _frame_truth(scn: Scenario, name: str, rf, q) -> dict:
     fr = rf.state
     w, h = scn.camera.imagersize
@@ -216,6 +222,7 @@ def _frame_truth(scn: Scenario, name: str, rf, q) -> dict:
             "sog_kn": float(v.sog_mps / KN), "kind": ves.kind, "length_m": ves.length_m, "beam_m": ves.beam_m,
             "air_draft_m": round(float(ves.air_draft_m), 3), "transmittance": float(v.transmittance),
             "waterline_slope": None if v.wl_slope is None or not math.isfinite(v.wl_slope) else float(v.wl_slope),
+            "contrast_snr": _snr(rf.contrast_snr, k),
         })
     return {"file": name, "time_utc": fr.time_utc, "time_unix": fr.t_unix, "pitch_deg": fr.pitch_deg,
             "roll_deg": fr.roll_deg, "heading_deg": fr.heading_deg, "lat": fr.lat, "lon": fr.lon,
@@ -303,6 +310,9 @@ def _truth(scn: Scenario, frames_truth: list[dict]) -> dict:
             "box": "[u0, v0, u1, v1] extent of the drawn (unoccluded by the Earth) silhouette, pixel coordinates "
                    "(centres at integers), clipped to [-0.5, W-0.5] x [-0.5, H-0.5]; null when nothing is drawn",
             "visible": "W in the image, nearer than the horizon, not behind a nearer vessel, and the vessel drawn",
+            "contrast_snr": "how far the drawn vessel stands out from the sea behind it: the SNR d' of an ideal "
+                            "matched filter knowing its signature (sim.frames.detectability); Rose's criterion "
+                            "for a reliably seen object is d' >= 5; null unless simulated with detectability (--detectability)",
             "attitude": "pitch_deg, roll_deg: the ship's attitude about its own axes on top of the camera mount",
         },
     }

@@ -49,6 +49,7 @@ class SimOptions:
     sun_relative_azimuth_deg: float | None = None  # sun azimuth from the own ship's mean heading
     cloud_cover: float | None = None
     sensor_noise: bool = True
+    detectability: bool = False  # truth.json's per-target contrast_snr (d′; costs ~50 % more render time)
     image_format: str | None = None  # None: the preset's (jpg for thesis-sd, png for fullhd)
     log_preroll_s: float = 400.0
     log_postroll_s: float = 30.0

@@ -42,6 +42,9 @@ class VesselDraw:
     box: list[float] | None  # [u0, v0, u1, v1] of the visible silhouette, clipped to the image
     alpha: np.ndarray | None  # coverage in its region (after the horizon clip)
     origin: tuple[int, int]  # (u0, v0) of ``alpha``
+    # the vessel's own change of the linear image in that region (H, W, 3), as nearer vessels drawn
+    # over it leave it: what the frame would lose without this vessel
+    delta: np.ndarray | None = None
 
 
 class Renderer:
@@ -88,8 +91,9 @@ class Renderer:
         img[both] = mixed
         return img, a_sea
 
-    def draw_vessels(self, img, a_sea, fr, views, horizon_v_per_u) -> list[VesselDraw]:
-        """Composite the vessels far → near over ``img``; return their boxes and coverage."""
+    def draw_vessels(self, img, a_sea, fr, views, horizon_v_per_u, *, keep_delta: bool = False) -> list[VesselDraw]:
+        """Composite the vessels far → near over ``img``; return their boxes and coverage (and, with
+        ``keep_delta``, each one's own change of the image, ``VesselDraw.delta``)."""
         out: list[VesselDraw | None] = [None] * len(views)
         order = sorted(range(len(views)), key=lambda k: -views[k].centre_range_m)
         sun = self.sky.sun_dir_level(fr.heading_deg)
@@ -127,10 +131,32 @@ class Renderer:
                 alpha = alpha * keep
                 colr = colr * keep[..., None]
             reg = img[v0:v1, u0:u1]
-            img[v0:v1, u0:u1] = reg * (1 - alpha[..., None]) + colr
+            new = reg * (1 - alpha[..., None]) + colr
+            # what lies behind (farther vessels' changes too) keeps (1 − α) of itself
+            for d in out if keep_delta else ():
+                if d is not None and d.delta is not None:
+                    (du, dv), (dh, dw) = d.origin, d.delta.shape[:2]
+                    a0, a1, b0, b1 = max(u0, du), min(u1, du + dw), max(v0, dv), min(v1, dv + dh)
+                    if a0 < a1 and b0 < b1:
+                        d.delta[b0 - dv:b1 - dv, a0 - du:a1 - du] *= 1 - alpha[b0 - v0:b1 - v0, a0 - u0:a1 - u0, None]
+            delta = (new - reg).astype(np.float32) if keep_delta else None
+            img[v0:v1, u0:u1] = new
             box = _box(allq, vw.hull_down, horizon_v_per_u, self.w, self.h)
-            out[k] = VesselDraw(box, alpha, (u0, v0))
+            out[k] = VesselDraw(box, alpha, (u0, v0), delta)
         return out
+
+    def camera_clean(self, img, origin: tuple[int, int] = (0, 0), *, vignetting: float, gamma: float) -> np.ndarray:
+        """``camera`` without noise or rounding, of a crop of the linear frame whose top-left pixel is
+        ``origin`` (u, v) in the frame: float32 BGR 0…255. A crop's blur is exact where it lies
+        4σ inside the crop's edges (reflected beyond)."""
+        if self.blur > 0:
+            img = cv2.GaussianBlur(img, (0, 0), self.blur, borderType=cv2.BORDER_REFLECT)
+        if vignetting > 0:
+            h, w = img.shape[:2]
+            yy, xx = np.mgrid[origin[1]:origin[1] + h, origin[0]:origin[0] + w].astype(np.float32)
+            r2 = ((xx - self.intr[2]) / (self.w / 2)) ** 2 + ((yy - self.intr[3]) / (self.h / 2)) ** 2
+            img = img * (1.0 - 0.5 * vignetting * r2)[..., None].astype(np.float32)
+        return np.ascontiguousarray((255.0 * np.clip(img, 0.0, 1.0) ** np.float32(1.0 / gamma))[..., ::-1])
 
     def _noise(self, rng: np.random.Generator) -> np.ndarray:
         """Unit Gaussian noise (H, W, 3) for one frame: a window of a per-dataset noise bank at an
