@@ -1099,7 +1099,7 @@ def box_iou(a, b) -> float:
 
 
 def match_truth(boxes, targets, *, iou_min: float = 0.3, max_range_m: float = 5000.0,
-                min_box_px: float = 0.0, min_transmittance: float = 0.0) -> dict:
+                min_box_px: float = 0.0, min_transmittance: float = 0.0, min_contrast_snr: float = 0.0) -> dict:
     """Score one frame's detection boxes against its truth targets (truth.json ``targets``).
 
     A detection and a target *match* when IoU ≥ ``iou_min``, or when the target's waterline point
@@ -1109,7 +1109,8 @@ def match_truth(boxes, targets, *, iou_min: float = 0.3, max_range_m: float = 50
     the IoU a lot). Pairs are assigned one-to-one, best IoU first, over every target
     that has a box (also far or occluded ones). The *evaluated* targets are those with
     ``visible`` true, a box, ``range_m`` < ``max_range_m``, box height and width ≥ ``min_box_px``
-    and ``transmittance`` ≥ ``min_transmittance``. A detection matched to a target outside the
+    and ``transmittance`` ≥ ``min_transmittance`` and ``contrast_snr`` (the simulator's detectability
+    d′; a target without one counts as seen) ≥ ``min_contrast_snr``. A detection matched to a target outside the
     evaluated set is neutral; an unmatched detection is a false positive (so a second detection of
     one vessel counts as an FP).
 
@@ -1143,6 +1144,8 @@ def match_truth(boxes, targets, *, iou_min: float = 0.3, max_range_m: float = 50
         if not t.get("visible") or b is None or not (t.get("range_m") or np.inf) < max_range_m:
             return False
         if min(b[2] - b[0], b[3] - b[1]) < min_box_px:
+            return False
+        if min_contrast_snr > 0 and (t.get("contrast_snr") if t.get("contrast_snr") is not None else np.inf) < min_contrast_snr:
             return False
         return (t.get("transmittance") if t.get("transmittance") is not None else 1.0) >= min_transmittance
 
