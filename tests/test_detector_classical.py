@@ -585,6 +585,10 @@ def test_match_truth_rules():
     assert (m["n_eval"], m["tp"], m["fp"], m["neutral"]) == (2, 2, 1, 1)
     m2 = match_truth([(101, 49, 139, 61)], tg, min_box_px=2.0)
     assert (m2["n_eval"], m2["tp"]) == (1, 1)
+    # the simulator's d′: below the bar a target is not evaluated, a box on it neutral; no d′ counts as seen
+    tg[0]["contrast_snr"], tg[1]["contrast_snr"] = 3.0, None
+    m3 = match_truth([(101, 49, 139, 61), (299, 49, 303, 52)], tg, min_contrast_snr=5.0)
+    assert (m3["n_eval"], m3["tp"], m3["fp"], m3["neutral"]) == (1, 1, 0, 1)
     assert box_iou((0, 0, 2, 2), (1, 1, 3, 3)) == pytest.approx(1 / 7)
 
 
