@@ -261,3 +261,25 @@ def test_hundred_sd_frames_in_under_a_minute():
     t = time.perf_counter()
     simulate_dataset(scratch("hundred"), "thesis-sd", frames=100, targets=12, seed=0)
     assert time.perf_counter() - t < 60.0
+
+
+def test_unhidden_share_composes_the_nearer_coverages():
+    """``_occlusion``'s unhidden share in closed form: a far vessel's 10 × 4 silhouette, its right
+    five columns behind a near opaque one and one column behind a half-transparent edge of a second
+    near one: (16 + 4·0.5) / 40 kept; the near ones keep all; the far one's waterline pixel is hidden
+    exactly when it lies under the opaque one."""
+    from types import SimpleNamespace as NS
+
+    from seaeye_calib.sim.frames import _occlusion
+    from seaeye_calib.sim.render import VesselDraw
+    far = VesselDraw([0, 0, 10, 4], np.ones((4, 10)), (100, 50))
+    near = VesselDraw([0, 0, 8, 6], np.ones((6, 8)), (105, 48))
+    edge = VesselDraw([0, 0, 1, 4], np.full((4, 1), 0.5), (104, 50))
+    for wu, hidden in ((102.0, False), (107.0, True)):
+        views = [NS(w_px=np.array([wu, 53.0]), centre_range_m=3000.0), NS(w_px=np.array([109.0, 53.0]), centre_range_m=800.0),
+                 NS(w_px=np.array([104.0, 53.0]), centre_range_m=900.0)]
+        occ, share = _occlusion(views, [far, near, edge])
+        assert occ == [hidden, False, False]
+        assert share == pytest.approx([(16 + 4 * 0.5) / 40, 1.0, 1.0])
+    occ, share = _occlusion([NS(w_px=None, centre_range_m=1.0)], [VesselDraw(None, None, (0, 0))])
+    assert occ == [False] and share == [None]

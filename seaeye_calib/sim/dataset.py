@@ -199,6 +199,12 @@ def _snr(snr, k):
     return None if x is None else round(min(float(x), 1e6), 3)
 
 
+def _share(share, k):
+    """The vessel's unhidden share for truth.json (null when not drawn)."""
+    x = None if share is None else share[k]
+    return None if x is None else round(float(x), 4)
+
+
 def _frame_truth(scn: Scenario, name: str, rf, q) -> dict:
     fr = rf.state
     w, h = scn.camera.imagersize
@@ -223,6 +229,7 @@ def _frame_truth(scn: Scenario, name: str, rf, q) -> dict:
             "air_draft_m": round(float(ves.air_draft_m), 3), "transmittance": float(v.transmittance),
             "waterline_slope": None if v.wl_slope is None or not math.isfinite(v.wl_slope) else float(v.wl_slope),
             "contrast_snr": _snr(rf.contrast_snr, k),
+            "unhidden_share": _share(rf.unhidden_share, k),
         })
     return {"file": name, "time_utc": fr.time_utc, "time_unix": fr.t_unix, "pitch_deg": fr.pitch_deg,
             "roll_deg": fr.roll_deg, "heading_deg": fr.heading_deg, "lat": fr.lat, "lon": fr.lon,
@@ -313,6 +320,8 @@ def _truth(scn: Scenario, frames_truth: list[dict]) -> dict:
             "contrast_snr": "how far the drawn vessel stands out from the sea behind it: the SNR d' of an ideal "
                             "matched filter knowing its signature (sim.frames.detectability); Rose's criterion "
                             "for a reliably seen object is d' >= 5; null unless simulated with detectability (--detectability)",
+            "unhidden_share": "share of the drawn silhouette (coverage-weighted) that no nearer vessel hides: "
+                              "1 in the open, 0.1 for a ship nine tenths behind a nearer one; null when nothing is drawn",
             "attitude": "pitch_deg, roll_deg: the ship's attitude about its own axes on top of the camera mount",
         },
     }

@@ -41,6 +41,7 @@ class RenderedFrame:
     occluded: list[bool]
     image_linear: np.ndarray | None = None  # (H, W, 3) float32 linear RGB before the camera, on request
     contrast_snr: list[float | None] | None = None  # per vessel: ``detectability`` (None: nothing drawn)
+    unhidden_share: list[float | None] | None = None  # per vessel: share of its silhouette no nearer vessel hides
 
 
 def pixel_rays(cam) -> np.ndarray:
@@ -100,7 +101,7 @@ class FrameRenderer:
         bg = img.copy() if dprime else None
         draws = (r.draw_vessels(img, a_sea, fr, views, hv, keep_delta=dprime) if vessels
                  else [VesselDraw(None, None, (0, 0))] * len(views))
-        occluded = _occlusion(views, draws)
+        occluded, unhidden = _occlusion(views, draws)
         lin = img.copy() if keep_linear else None
         sensor = dict(read_noise=p.read_noise, shot_noise=p.shot_noise, vignetting=p.vignetting, gamma=p.gamma)
         out = r.camera(img, rng_for(scn.options.seed, S_FRAME_NOISE, i), noise=scn.options.sensor_noise, **sensor)
@@ -114,7 +115,7 @@ class FrameRenderer:
             snr = detectability(sigs, bg_clean, _grey(bg_out), hv)
         inside = np.isfinite(hv) & (hv >= -0.5) & (hv <= self.h - 0.5)
         visible = bool(np.any(inside)) and contrast > CONTRAST_THRESHOLD
-        return RenderedFrame(i, fr, out, hv, visible, contrast, views, draws, occluded, lin, snr)
+        return RenderedFrame(i, fr, out, hv, visible, contrast, views, draws, occluded, lin, snr, unhidden)
 
     def _contrast(self, img, hv) -> float:
         """Median Weber contrast (luminance) between rows v_h + 2 and v_h − 2 across the image."""
@@ -220,24 +221,34 @@ def slim(rf: RenderedFrame, *, keep_image: bool) -> RenderedFrame:
     return replace(rf, image_bgr=rf.image_bgr if keep_image else None, views=views, draws=draws, image_linear=None)
 
 
-def _occlusion(views: list[VesselView], draws: list[VesselDraw]) -> list[bool]:
-    """True where a vessel's waterline pixel lies under a nearer vessel's silhouette (coverage ≥ ½)."""
-    out = []
-    for k, v in enumerate(views):
+def _occlusion(views: list[VesselView], draws: list[VesselDraw]) -> tuple[list[bool], list[float | None]]:
+    """Per vessel: whether its waterline pixel lies under a nearer vessel's silhouette (coverage ≥ ½),
+    and the share of its drawn silhouette (coverage-weighted) that no nearer vessel covers (None:
+    nothing drawn). Coverages compose as in the renderer's back-to-front painting: behind vessels
+    with coverages a₁, a₂ … a pixel keeps (1 − a₁)(1 − a₂)… of its own."""
+    hidden_at_w, share = [], []
+    for k, (v, dk) in enumerate(zip(views, draws)):
         q = v.w_px
         hidden = False
-        if q is not None and np.all(np.isfinite(q)):
-            uu, vv = int(round(q[0])), int(round(q[1]))
-            for j, (vj, dj) in enumerate(zip(views, draws)):
-                if j == k or dj.alpha is None or vj.centre_range_m >= v.centre_range_m:
-                    continue
-                u0, v0 = dj.origin
-                hh, ww = dj.alpha.shape
-                if u0 <= uu < u0 + ww and v0 <= vv < v0 + hh and dj.alpha[vv - v0, uu - u0] >= 0.5:
-                    hidden = True
-                    break
-        out.append(hidden)
-    return out
+        keep = None if dk.alpha is None else np.ones_like(dk.alpha, dtype=float)
+        for j, (vj, dj) in enumerate(zip(views, draws)):
+            if j == k or dj.alpha is None or vj.centre_range_m >= v.centre_range_m:
+                continue
+            u0, v0 = dj.origin
+            hh, ww = dj.alpha.shape
+            if not hidden and q is not None and np.all(np.isfinite(q)):
+                uu, vv = int(round(q[0])), int(round(q[1]))
+                hidden = bool(u0 <= uu < u0 + ww and v0 <= vv < v0 + hh and dj.alpha[vv - v0, uu - u0] >= 0.5)
+            if keep is not None:
+                (ku, kv), (kh, kw) = dk.origin, dk.alpha.shape
+                a0, a1 = max(u0, ku), min(u0 + ww, ku + kw)
+                b0, b1 = max(v0, kv), min(v0 + hh, kv + kh)
+                if a0 < a1 and b0 < b1:
+                    keep[b0 - kv:b1 - kv, a0 - ku:a1 - ku] *= 1.0 - dj.alpha[b0 - v0:b1 - v0, a0 - u0:a1 - u0]
+        hidden_at_w.append(hidden)
+        tot = None if dk.alpha is None else float(dk.alpha.sum())
+        share.append(None if not tot else float((dk.alpha * keep).sum()) / tot)
+    return hidden_at_w, share
 
 
 def truth_pixels(scn: Scenario, ranges_m: np.ndarray, bearings_deg: np.ndarray) -> np.ndarray:
