@@ -328,6 +328,45 @@ def test_sea_darkening_towards_the_side_is_no_vessel():
     assert len(ClassicalDetector(edge_sharpness=1e-6).detect(img, scene)) >= 1
 
 
+def _plain_hd_frame(seed, boats, w=1920, h=1080, horizon=300.0):
+    """A 1080p frame: sky, a sea darkening with depression, a wave texture growing towards the
+    camera, blur 0.7 px and noise σ 1.5; boats (u0, v_bottom, width, height, Δ grey level) added
+    area-sampled; the scene of a flat sea (horizon straight at ``horizon``, 10 rows below it 3.8 km)."""
+    import cv2
+    rng = np.random.default_rng(seed)
+    uu, vv = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+    d = vv - horizon
+    img = np.where(d < -0.5, 195 - 30 * np.clip(-d / 200, 0, 1), 150 - 50 * (1 - np.exp(-np.clip(d, 0, None) / 150)))
+    img = img + np.clip(d, 0, None) / 20 * np.sin(0.3 * uu + 2.1 * vv + rng.uniform(0, 6))
+    for (u0, vb, bw, bh, dl) in boats:
+        xa = np.clip(np.minimum(uu + 0.5, u0 + bw) - np.maximum(uu - 0.5, u0), 0, 1)
+        ya = np.clip(np.minimum(vv + 0.5, vb) - np.maximum(vv - 0.5, vb - bh), 0, 1)
+        img = img + xa * ya * dl
+    img = cv2.GaussianBlur(img, (0, 0), 0.7) + rng.normal(0, 1.5, img.shape)
+    g = np.clip(np.round(img), 0, 255).astype(np.uint8)
+    return np.dstack([g, g, g]), _flat_sea_scene(w, h, horizon, 0.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_small_far_boat_in_a_downscaled_band_is_found_by_the_fine_strip(seed):
+    """1080p: the band is searched at ×2, where a 3 × 2 px boat 15 grey levels dark at 3.9 km is a
+    1.5 × 1 px blob under the seed threshold; the far strip at full resolution (``fine_strip_m``)
+    finds it, its box within 1.5 px (the blur spreads it). A 4 px boat beside it both passes find, and it is boxed
+    once; a frame without boats stays empty."""
+    boats = [(600.3, 310.4, 3.0, 2.0, -15.0), (1250.6, 309.2, 4.0, 2.0, -15.0)]
+    img, scene = _plain_hd_frame(seed, boats)
+    coarse = ClassicalDetector(fine_strip_m=0.0).detect(img, scene)
+    both = ClassicalDetector().detect(img, scene)
+    near = lambda dets, u: [d.box for d in dets if abs(0.5 * (d.box[0] + d.box[2]) - u) < 6]
+    assert near(coarse, 601.8) == [] and len(near(coarse, 1252.6)) == 1
+    (small,) = near(both, 601.8)
+    assert np.allclose(small, (600.3, 308.4, 603.3, 310.4), atol=1.5), small   # (the blur spreads it)
+    assert near(both, 1252.6) == near(coarse, 1252.6)
+    assert len(both) == 2
+    img, scene = _plain_hd_frame(seed, [])
+    assert ClassicalDetector().detect(img, scene) == []
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_drawn_scene_without_boats(seed):
     img, scene, _ = _drawn_frame(seed=seed)

@@ -6,7 +6,10 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
 1. **Band.** Only rows from ``above_frac``·H over the horizon (superstructures seen against the
    sky) down to the row where the sea is ``min_range_m`` away (``FrameScene.range_m``; else
    ``below_frac``·H) are searched. The band is cut out, turned grey and downscaled by an integer
-   factor to at most ``max_work_width`` columns (INTER_AREA).
+   factor to at most ``max_work_width`` columns (INTER_AREA). When that factor f is > 1, the band's
+   far part (from ``fine_above_frac``·H over the horizon to where the sea is ``fine_strip_m``
+   away) is searched again at ⌈f/2⌉ and its boxes that touch no box of the first pass are added
+   (``_with_fine_strip``): small far boats vanish at the coarse scale.
 2. **Horizon-rectified rows.** Each work column is resampled at rows d = −A … B relative to the
    horizon (``FrameScene.horizon_v``, cv2.remap). The sea's brightness depends on the depression,
    i.e. on d, and only slowly on the column (sun azimuth, vignetting), so in these coordinates a row
@@ -100,6 +103,10 @@ class ClassicalSettings:
 
     # band and scale
     max_work_width: int = 1024  # integer downscale until the band is at most this wide
+    fine_strip_m: float = 2000.0  # when downscaled: the band's far part, sea farther than this, also searched
+    # at half the downscale (a 3 × 2 px boat at 4 km is a 1.5 × 1 px blob at ×2; 0: off)
+    fine_above_frac: float = 0.07  # … from this share of the frame height over the horizon
+    fine_smooth_px: float = 1.2  # … with this smoothing (in the fine pass's pixels)
     above_frac: float = 0.07  # band rows above the horizon, share of the frame height
     below_frac: float = 0.30  # band rows below the horizon when the range is not known
     max_below_frac: float = 0.6  # cap on the band below the horizon (share of the frame height)
@@ -281,8 +288,47 @@ class ClassicalDetector:
         if img.ndim not in (2, 3):
             raise ValueError(f"expected an (H, W) or (H, W, 3) image, got shape {img.shape}")
         h, w = img.shape[:2]
-        hv, above, below, has_h = self._band(h, w, scene)
         f = max(1, math.ceil(w / s.max_work_width))
+        out = self._detect(img, scene, f, debug)
+        if f > 1 and s.fine_strip_m > 0 and scene.range_m is not None and self._band(h, w, scene)[3]:
+            out = self._with_fine_strip(img, scene, f, out)
+        out.sort(key=lambda d: -d.score)
+        return out[: s.max_detections]
+
+    def _with_fine_strip(self, img: np.ndarray, scene: FrameScene, f: int, coarse: list[Detection]) -> list[Detection]:
+        """``coarse`` (the whole band at downscale ``f``) and the detections of the band's far part
+        (from ``fine_above_frac`` × H over the horizon down to where the sea is ``fine_strip_m``
+        away) at downscale ⌈f/2⌉ that touch no coarse box: the small far boats the coarse pass has
+        no candidate for (a 3 × 2 px boat at 4 km is a 1.5 × 1 px blob at ×2, under the seed
+        threshold after the band's smoothing). The work-pixel lengths that stand for scene sizes
+        (merge gap, peak radius) scale with the downscale; the smoothing is ``fine_smooth_px``.
+        Where the passes overlap the coarse boxes stand: there the fine pass sees the tops of near
+        vessels cut by the strip's bottom, and re-boxing what the coarse pass found was measured to
+        lose more than it gains (docs/detector.md)."""
+        from dataclasses import replace
+        s = self.settings
+        h, w = img.shape[:2]
+        ff = math.ceil(f / 2)
+        k = f / ff
+        fine = ClassicalDetector(replace(s, max_work_width=math.ceil(w / ff), min_range_m=s.fine_strip_m,
+                                         above_frac=s.fine_above_frac, fine_strip_m=0.0, smooth_px=s.fine_smooth_px,
+                                         merge_gap_px=s.merge_gap_px * k, peak_radius=int(round(s.peak_radius * k))))
+        # no smaller box than a coarse work pixel: the 1-px blobs the fine pass adds are noise
+        fd = [d for d in fine._detect(img, scene, ff, False)
+              if min(d.box[2] - d.box[0], d.box[3] - d.box[1]) >= f - 1e-6]
+        if not fd or not coarse:
+            return coarse + fd
+        C = np.array([d.box for d in coarse], float)
+        F = np.array([d.box for d in fd], float)
+        touch = ((np.minimum(F[:, None, 2], C[None, :, 2]) > np.maximum(F[:, None, 0], C[None, :, 0]))
+                 & (np.minimum(F[:, None, 3], C[None, :, 3]) > np.maximum(F[:, None, 1], C[None, :, 1]))).any(axis=1)
+        return coarse + [d for d, t in zip(fd, touch) if not t]
+
+    def _detect(self, img: np.ndarray, scene: FrameScene, f: int, debug: bool) -> list[Detection]:
+        """One pass over the band at downscale ``f`` (steps 1–8 of the module docstring)."""
+        s = self.settings
+        h, w = img.shape[:2]
+        hv, above, below, has_h = self._band(h, w, scene)
         if has_h:
             top = int(max(0, math.floor(np.min(hv) - above)))
             bot = int(min(h, math.ceil(np.max(hv) + below) + 1))
@@ -503,10 +549,8 @@ class ClassicalDetector:
                 dict(box=(x0[i], y0[i], x1[i], y1[i]), reason=reason[i], score=float(score[i]),
                      depth=float(y_bot_px[i] - hv_c[i]),
                      **{k: float(v[i]) for k, v in f_g.items()}) for i in range(len(blobs))]
-        out = [Detection(box=(float(x0[i]), float(max(y0[i], -0.5)), float(x1[i]), float(min(y1[i], h - 0.5))),
-                         score=float(score[i]), label="boat") for i in np.flatnonzero(ok)]
-        out.sort(key=lambda d: -d.score)
-        return out[: s.max_detections]
+        return [Detection(box=(float(x0[i]), float(max(y0[i], -0.5)), float(x1[i]), float(min(y1[i], h - 0.5))),
+                          score=float(score[i]), label="boat") for i in np.flatnonzero(ok)]
 
 
 def _inside_another(x0, y0, x1, y1, f: float = 1.0, mast_share: float = 0.0, mast_tall: float = 1.5) -> np.ndarray:
