@@ -105,7 +105,8 @@ class ClassicalSettings:
     max_work_width: int = 1024  # integer downscale until the band is at most this wide
     fine_strip_m: float = 2000.0  # when downscaled: the band's far part, sea farther than this, also searched
     # at half the downscale (a 3 × 2 px boat at 4 km is a 1.5 × 1 px blob at ×2; 0: off)
-    fine_above_frac: float = 0.07  # … from this share of the frame height over the horizon
+    fine_above_frac: float = 0.015  # … from this share of the frame height over the horizon (the boats it is
+    # for lie below the horizon; measured: 0.07, 0.03, 0.015 and 0.008 find the same on 17 fullhd sets)
     fine_smooth_px: float = 1.2  # … with this smoothing (in the fine pass's pixels)
     above_frac: float = 0.07  # band rows above the horizon, share of the frame height
     below_frac: float = 0.30  # band rows below the horizon when the range is not known
