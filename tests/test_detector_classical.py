@@ -647,8 +647,9 @@ _FRESH_SEEDS = (14, 15, 16, 17, *range(18, 29))
 _POOLED: dict = {}   # (preset, frames, seed) → (score_dataset's result, fresh?), over the sets run so far
 # fresh sets that meet the goal (measured 2026-12-22, session 9: thesis-sd 24 met it, 90.3 % / 0.9 %;
 # thesis-sd 26 no longer does, 95.2 % / 5.3 %, one false detection more; session 11's mirrored
-# window at the frame's sides: thesis-sd 16 97.4 % / 3.1 %, 23 93.1 % / 4.7 %): the others are xfail
-_FRESH_MET = {("fullhd", 16), ("fullhd", 20), ("fullhd", 21), ("fullhd", 24), ("fullhd", 25), ("fullhd", 26),
+# window at the frame's sides: thesis-sd 16 97.4 % / 3.1 %, 23 93.1 % / 4.7 %; session 13's fine far
+# strip: fullhd 19 81.7 → 92.1 % / 2.6 %): the others are xfail
+_FRESH_MET = {("fullhd", 16), ("fullhd", 19), ("fullhd", 20), ("fullhd", 21), ("fullhd", 24), ("fullhd", 25), ("fullhd", 26),
               ("thesis-sd", 16), ("thesis-sd", 23), ("thesis-sd", 24), ("thesis-sd", 25), ("thesis-sd", 26),
               ("thesis-sd", 28)}
 
