@@ -178,3 +178,54 @@ def test_bad_arguments(sd, tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["estimate", str(out), "-o", "x.jsonl"])  # --camera missing
     assert e.value.code == 2
+
+
+def test_detector_options_reach_the_detector(sd, tmp_path):
+    """--detector-option sets a detector's settings: max_detections=1 leaves one box per frame
+    where the default finds several; ONNX keywords reach the OnnxDetector."""
+    from seaeye_calib.estimate.job import make_detector
+    out, truth = sd
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(truth["camera"]))
+    per_frame = {}
+    for name, extra in (("default", []), ("one", ["--detector-option", "max_detections=1",
+                                                  "--detector-option", "fine_strip_m=0"])):
+        det = tmp_path / f"{name}.jsonl"
+        assert main(["estimate", "--camera", str(cam), str(out), "-o", str(det), "--no-progress", *extra]) == 0
+        rows = [json.loads(line) for line in det.read_text().splitlines()]
+        per_frame[name] = [sum(r["frame"] == f["file"] for r in rows) for f in truth["frames"]]
+    assert max(per_frame["default"]) > 1
+    assert per_frame["one"] == [min(n, 1) for n in per_frame["default"]]
+    d = make_detector("classical", options=["fine_strip_m=0", "max_work_width=512", "k_high=6.5"])
+    assert (d.settings.fine_strip_m, d.settings.max_work_width, d.settings.k_high) == (0.0, 512, 6.5)
+    assert type(d.settings.max_work_width) is int
+    w, h = truth["camera"]["imagersize"]
+    model = tmp_path / "m.onnx"
+    _model_for_box(model, _target(truth)["box"], w, h)
+    o = make_detector(f"onnx:{model}", options=["conf_threshold=0.6", "nms_iou=0.3"])
+    assert (o.conf_threshold, o.nms_iou) == (0.6, 0.3)
+
+
+@pytest.mark.parametrize("spec,option,message", [
+    ("classical", "fine_strip", "expected NAME=VALUE"),
+    ("classical", "strip_m=0", "no such setting; it has: above_frac"),
+    ("classical", "max_work_width=1.5", "max_work_width='1.5': not an integer"),
+    ("classical", "k_high=high", "k_high='high': not a number"),
+    ("classical", "k_high=nan", "not a number"),
+    ("classical", "max_work_width=0", "fails with them on a blank frame"),
+    ("onnx", "conf_threshold=2", "conf_threshold must be in [0, 1)"),
+    ("onnx", "fine_strip_m=0", "no such setting; it has: conf_threshold"),
+])
+def test_bad_detector_options_are_refused_before_any_frame(sd, tmp_path, capsys, spec, option, message):
+    out, truth = sd
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(truth["camera"]))
+    if spec == "onnx":
+        w, h = truth["camera"]["imagersize"]
+        _model_for_box(tmp_path / "m.onnx", _target(truth)["box"], w, h)
+        spec = f"onnx:{tmp_path / 'm.onnx'}"
+    det = tmp_path / "d.jsonl"
+    assert main(["estimate", "--camera", str(cam), str(out), "-o", str(det), "--detector", spec,
+                 "--detector-option", option, "--no-progress"]) == 1
+    assert message in capsys.readouterr().err
+    assert not det.exists()

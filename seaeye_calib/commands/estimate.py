@@ -21,7 +21,8 @@ track_range_rate_mps, track_rel_bearing_deg, track_bearing_sigma_deg — a Kalma
 frames so far (a far waterline's noise averages out; the calibration's share of σ stays).
 
 --detector classical (default; no weights needed) or onnx:PATH (a YOLOv5/v8/v11 ONNX model run by
-OpenCV DNN; COCO class "boat"). --annotate DIR writes each frame with boxes, waterline points and
+OpenCV DNN; COCO class "boat"); --detector-option NAME=VALUE sets one of its settings (repeatable).
+--annotate DIR writes each frame with boxes, waterline points and
 "2.4 km, 12.3°" labels. --nmea-udp HOST:PORT sends one NMEA 0183 $RATTM sentence per target per
 frame (range in NM, bearing relative to the bow) for chart plotters such as OpenCPN: with tracking,
 the track's number, filtered range and bearing, and status Q until its third update, then T.
@@ -47,6 +48,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", required=True, metavar="D.jsonl", help="detections (JSON lines); - for stdout")
     p.add_argument("--detector", default="classical", metavar="classical|onnx:PATH",
                    help="vessel detector (default: classical)")
+    p.add_argument("--detector-option", action="append", default=[], metavar="NAME=VALUE",
+                   help="a detector setting, repeatable. classical: a ClassicalSettings field, e.g. "
+                        "fine_strip_m=0 (no second, finer pass over the far sea: faster at 1080p, small "
+                        "far boats missed) or min_range_m=300; onnx: conf_threshold, nms_iou, input_size, "
+                        "layout, max_detections (docs/detector.md lists them)")
     p.add_argument("--classes", default="boat", metavar="NAMES",
                    help="with onnx: comma-separated class names to keep (default: boat; 'all' keeps every class)")
     p.add_argument("--annotate", metavar="DIR", help="write annotated frames (PNG) into DIR")
@@ -71,7 +77,7 @@ def run(args) -> int:
               "range σ covers only the waterline and attitude", file=sys.stderr)
     classes = None if args.classes.strip().lower() == "all" else tuple(
         c.strip() for c in args.classes.split(",") if c.strip())
-    detector = make_detector(args.detector, classes=classes)
+    detector = make_detector(args.detector, classes=classes, options=args.detector_option)
     settings = RunnerSettings(horizon_correction=not args.no_horizon_correction, tracking=not args.no_tracking)
     s = run_estimate(args.inputs, cf, output=args.output, detector=detector, settings=settings,
                      annotate_dir=args.annotate, nmea_udp=args.nmea_udp, start_time=args.start_time,

@@ -41,15 +41,62 @@ class EstimateSummary:
         return dict(self.__dict__)
 
 
-def make_detector(spec: str, *, classes: tuple[str, ...] | None = ("boat",)):
+# the OnnxDetector keywords a --detector-option may set (classes has its own --classes)
+ONNX_OPTIONS = {"conf_threshold": float, "nms_iou": float, "input_size": int, "layout": str, "max_detections": int}
+
+
+def make_detector(spec: str, *, classes: tuple[str, ...] | None = ("boat",), options=()):
     """Detector for a ``--detector`` value: ``classical`` or ``onnx:PATH`` (a bad model fails here,
-    before any frame is read). ``classes``: class names an ONNX model's detections are kept for."""
-    from seaeye_calib.vision.detector_onnx import parse_detector_spec
-    det = parse_detector_spec(spec or "classical", classes=classes)
-    if det is None:
-        from seaeye_calib.vision.detector_classical import ClassicalDetector
-        det = ClassicalDetector()
-    return det
+    before any frame is read). ``classes``: class names an ONNX model's detections are kept for.
+    ``options``: "NAME=VALUE" strings (``--detector-option``), for classical a ``ClassicalSettings``
+    field, for onnx one of ``ONNX_OPTIONS``; an unknown name or a bad value is a DetectorSpecError."""
+    from seaeye_calib.vision.detector_onnx import DetectorSpecError, OnnxDetector, split_detector_spec
+    kind, path = split_detector_spec(spec or "classical")
+    if kind == "classical":
+        import dataclasses
+
+        from seaeye_calib.vision.detector_classical import ClassicalDetector, ClassicalSettings
+        types = {f.name: {"float": float, "int": int}.get(str(f.type), float) for f in dataclasses.fields(ClassicalSettings)}
+        det = ClassicalDetector(**detector_options(options, types, kind))
+        if options:
+            # settings no frame survives (a zero work width, a negative window) fail here, not per frame
+            import numpy as np
+            try:
+                det.detect(np.full((64, 96), 100, np.uint8))
+            except Exception as e:  # noqa: BLE001 — any failure is the settings' and is reported as such
+                raise DetectorSpecError(f"detector options {', '.join(options)}: the classical detector fails "
+                                        f"with them on a blank frame ({type(e).__name__}: {e})") from None
+        return det
+    kw = detector_options(options, ONNX_OPTIONS, kind)
+    try:
+        return OnnxDetector(path, classes=classes, **kw)
+    except SeaeyeError:
+        raise
+    except ValueError as e:  # the keyword checks (conf_threshold in [0, 1), a known layout …)
+        raise DetectorSpecError(f"detector options {', '.join(options)}: {e}") from None
+
+
+def detector_options(pairs, types: dict, kind: str) -> dict:
+    """{name: value} from "NAME=VALUE" strings, each value converted by ``types[name]``."""
+    from seaeye_calib.vision.detector_onnx import DetectorSpecError
+    out = {}
+    for text in pairs or ():
+        name, sep, value = str(text).partition("=")
+        name, value = name.strip(), value.strip()
+        if not sep or not name or not value:
+            raise DetectorSpecError(f"detector option {text!r}: expected NAME=VALUE, e.g. fine_strip_m=0")
+        if name not in types:
+            raise DetectorSpecError(f"detector option {name!r}: the {kind} detector has no such setting; "
+                                    f"it has: {', '.join(sorted(types))}")
+        conv = types[name]
+        try:
+            x = float(value) if conv in (int, float) else value
+            if conv in (int, float) and not math.isfinite(x) or conv is int and not float(x).is_integer():
+                raise ValueError
+            out[name] = conv(x)
+        except ValueError:
+            raise DetectorSpecError(f"detector option {name}={value!r}: not {'an integer' if conv is int else 'a number'}") from None
+    return out
 
 
 def _video_times(refs, start_time: str | None, fps: float | None):
