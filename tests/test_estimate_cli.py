@@ -188,31 +188,38 @@ def test_detector_options_reach_the_detector(sd, tmp_path):
     cam = tmp_path / "cam.json"
     cam.write_text(json.dumps(truth["camera"]))
     per_frame = {}
-    for name, extra in (("default", []), ("one", ["--detector-option", "max_detections=1",
-                                                  "--detector-option", "fine_strip_m=0"])):
+    for name, extra in (("default", []), ("one", ["--detector-option", "max_detections=1"])):
         det = tmp_path / f"{name}.jsonl"
         assert main(["estimate", "--camera", str(cam), str(out), "-o", str(det), "--no-progress", *extra]) == 0
         rows = [json.loads(line) for line in det.read_text().splitlines()]
         per_frame[name] = [sum(r["frame"] == f["file"] for r in rows) for f in truth["frames"]]
     assert max(per_frame["default"]) > 1
     assert per_frame["one"] == [min(n, 1) for n in per_frame["default"]]
-    d = make_detector("classical", options=["fine_strip_m=0", "max_work_width=512", "k_high=6.5"])
-    assert (d.settings.fine_strip_m, d.settings.max_work_width, d.settings.k_high) == (0.0, 512, 6.5)
-    assert type(d.settings.max_work_width) is int
+    d = make_detector("classical", options=["fine_strip_m=0", "max_work_width=5e2", "k_high=6.5", "max_length_m=inf"])
+    assert (d.settings.fine_strip_m, d.settings.max_work_width, d.settings.k_high) == (0.0, 500, 6.5)
+    assert type(d.settings.max_work_width) is int and d.settings.max_length_m == float("inf")
     w, h = truth["camera"]["imagersize"]
     model = tmp_path / "m.onnx"
     _model_for_box(model, _target(truth)["box"], w, h)
-    o = make_detector(f"onnx:{model}", options=["conf_threshold=0.6", "nms_iou=0.3"])
-    assert (o.conf_threshold, o.nms_iou) == (0.6, 0.3)
+    o = make_detector(f"onnx:{model}", options=["conf_threshold=0.6", "nms_iou=0.3", "layout=YOLOv8",
+                                                "max_detections=7"])
+    assert (o.conf_threshold, o.nms_iou, o.layout, o.max_detections) == (0.6, 0.3, "yolov8", 7)
+    from seaeye_calib.estimate.job import ONNX_OPTIONS
+    assert ONNX_OPTIONS["input_size"]("640x384") == (640, 384) and ONNX_OPTIONS["input_size"]("320") == 320
 
 
 @pytest.mark.parametrize("spec,option,message", [
     ("classical", "fine_strip", "expected NAME=VALUE"),
     ("classical", "strip_m=0", "no such setting; it has: above_frac"),
-    ("classical", "max_work_width=1.5", "max_work_width='1.5': not an integer"),
+    ("classical", "max_work_width=1.5", "max_work_width='1.5': not a whole number"),
+    ("classical", "max_work_width=inf", "not a whole number"),
     ("classical", "k_high=high", "k_high='high': not a number"),
     ("classical", "k_high=nan", "not a number"),
-    ("classical", "max_work_width=0", "fails with them on a blank frame"),
+    ("classical", "max_work_width=0", "max_work_width must be a whole number ≥ 1"),
+    ("classical", "bg_blocks=30", "bg_blocks must be odd"),
+    ("classical", "fine_above_frac=-1", "fine_above_frac must be a number ≥ 0"),
+    ("classical", ["k_high=6", "k_high=7"], "'k_high' given twice"),
+    ("onnx", "input_size=big", "input_size='big': not a valid value"),
     ("onnx", "conf_threshold=2", "conf_threshold must be in [0, 1)"),
     ("onnx", "fine_strip_m=0", "no such setting; it has: conf_threshold"),
 ])
@@ -225,7 +232,8 @@ def test_bad_detector_options_are_refused_before_any_frame(sd, tmp_path, capsys,
         _model_for_box(tmp_path / "m.onnx", _target(truth)["box"], w, h)
         spec = f"onnx:{tmp_path / 'm.onnx'}"
     det = tmp_path / "d.jsonl"
-    assert main(["estimate", "--camera", str(cam), str(out), "-o", str(det), "--detector", spec,
-                 "--detector-option", option, "--no-progress"]) == 1
+    opts = [x for o in ([option] if isinstance(option, str) else option) for x in ("--detector-option", o)]
+    assert main(["estimate", "--camera", str(cam), str(out), "-o", str(det), "--detector", spec, *opts,
+                 "--no-progress"]) == 1
     assert message in capsys.readouterr().err
     assert not det.exists()

@@ -41,43 +41,46 @@ class EstimateSummary:
         return dict(self.__dict__)
 
 
+def _size(text: str):
+    """An ONNX input size: "640" (square) or "640x384" (width × height)."""
+    w, sep, h = text.lower().partition("x")
+    return int(w) if not sep else (int(w), int(h))
+
+
 # the OnnxDetector keywords a --detector-option may set (classes has its own --classes)
-ONNX_OPTIONS = {"conf_threshold": float, "nms_iou": float, "input_size": int, "layout": str, "max_detections": int}
+ONNX_OPTIONS = {"conf_threshold": float, "nms_iou": float, "input_size": _size, "layout": str.lower,
+                "max_detections": int}
 
 
 def make_detector(spec: str, *, classes: tuple[str, ...] | None = ("boat",), options=()):
     """Detector for a ``--detector`` value: ``classical`` or ``onnx:PATH`` (a bad model fails here,
     before any frame is read). ``classes``: class names an ONNX model's detections are kept for.
     ``options``: "NAME=VALUE" strings (``--detector-option``), for classical a ``ClassicalSettings``
-    field, for onnx one of ``ONNX_OPTIONS``; an unknown name or a bad value is a DetectorSpecError."""
+    field, for onnx one of ``ONNX_OPTIONS``; an unknown name, a name given twice, a bad value or
+    settings the detector refuses are a DetectorSpecError."""
     from seaeye_calib.vision.detector_onnx import DetectorSpecError, OnnxDetector, split_detector_spec
     kind, path = split_detector_spec(spec or "classical")
     if kind == "classical":
         import dataclasses
 
         from seaeye_calib.vision.detector_classical import ClassicalDetector, ClassicalSettings
-        types = {f.name: {"float": float, "int": int}.get(str(f.type), float) for f in dataclasses.fields(ClassicalSettings)}
-        det = ClassicalDetector(**detector_options(options, types, kind))
-        if options:
-            # settings no frame survives (a zero work width, a negative window) fail here, not per frame
-            import numpy as np
-            try:
-                det.detect(np.full((64, 96), 100, np.uint8))
-            except Exception as e:  # noqa: BLE001 — any failure is the settings' and is reported as such
-                raise DetectorSpecError(f"detector options {', '.join(options)}: the classical detector fails "
-                                        f"with them on a blank frame ({type(e).__name__}: {e})") from None
-        return det
-    kw = detector_options(options, ONNX_OPTIONS, kind)
+        types = {f.name: int if f.type in (int, "int") else float for f in dataclasses.fields(ClassicalSettings)}
+        kw = detector_options(options, types, kind)
+        build = lambda: ClassicalDetector(**kw)  # noqa: E731
+    else:
+        kw = detector_options(options, ONNX_OPTIONS, kind)
+        build = lambda: OnnxDetector(path, classes=classes, **kw)  # noqa: E731
     try:
-        return OnnxDetector(path, classes=classes, **kw)
+        return build()
     except SeaeyeError:
         raise
-    except ValueError as e:  # the keyword checks (conf_threshold in [0, 1), a known layout …)
+    except ValueError as e:  # the settings' own checks (ClassicalSettings, OnnxDetector's keywords)
         raise DetectorSpecError(f"detector options {', '.join(options)}: {e}") from None
 
 
 def detector_options(pairs, types: dict, kind: str) -> dict:
-    """{name: value} from "NAME=VALUE" strings, each value converted by ``types[name]``."""
+    """{name: value} from "NAME=VALUE" strings, each value converted by ``types[name]`` (int: a
+    whole number, "1e3" too; float: any number but NaN, inf included)."""
     from seaeye_calib.vision.detector_onnx import DetectorSpecError
     out = {}
     for text in pairs or ():
@@ -88,14 +91,20 @@ def detector_options(pairs, types: dict, kind: str) -> dict:
         if name not in types:
             raise DetectorSpecError(f"detector option {name!r}: the {kind} detector has no such setting; "
                                     f"it has: {', '.join(sorted(types))}")
+        if name in out:
+            raise DetectorSpecError(f"detector option {name!r} given twice ({out[name]!r} and {value!r})")
         conv = types[name]
         try:
-            x = float(value) if conv in (int, float) else value
-            if conv in (int, float) and not math.isfinite(x) or conv is int and not float(x).is_integer():
-                raise ValueError
-            out[name] = conv(x)
+            if conv in (int, float):
+                x = float(value)
+                if math.isnan(x) or conv is int and not (math.isfinite(x) and x.is_integer()):
+                    raise ValueError
+                out[name] = conv(x)
+            else:
+                out[name] = conv(value)
         except ValueError:
-            raise DetectorSpecError(f"detector option {name}={value!r}: not {'an integer' if conv is int else 'a number'}") from None
+            what = {int: "a whole number", float: "a number"}.get(conv, "a valid value (e.g. input_size=640 or 640x384)")
+            raise DetectorSpecError(f"detector option {name}={value!r}: not {what}") from None
     return out
 
 

@@ -8,7 +8,7 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    ``below_frac``·H) are searched. The band is cut out, turned grey and downscaled by an integer
    factor to at most ``max_work_width`` columns (INTER_AREA). When that factor f is > 1, the band's
    far part (from ``fine_above_frac``·H over the horizon to where the sea is ``fine_strip_m``
-   away) is searched again at ⌈f/2⌉ and its boxes that touch no box of the first pass are added
+   away) is searched again at ⌈f/2⌉ and its boxes that overlap no box of the first pass are added
    (``_with_fine_strip``): small far boats vanish at the coarse scale.
 2. **Horizon-rectified rows.** Each work column is resampled at rows d = −A … B relative to the
    horizon (``FrameScene.horizon_v``, cv2.remap). The sea's brightness depends on the depression,
@@ -169,6 +169,22 @@ class ClassicalSettings:
     mast_share: float = 0.25  # a box ≤ this share of another's width, within its columns, …
     mast_tall: float = 1.5  # … ≥ this × as tall as wide and ending inside it above its bottom: a mast
 
+    def __post_init__(self):
+        # settings a frame cannot survive are refused here, not met on every frame of a run
+        import dataclasses
+        for fl in dataclasses.fields(self):
+            x = getattr(self, fl.name)
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or math.isnan(x) or x < 0:
+                raise ValueError(f"{fl.name} must be a number ≥ 0, got {x!r}")
+        for name in ("max_work_width", "blocks", "bg_blocks", "wide_blocks", "noise_blocks", "noise_rows",
+                     "max_detections"):
+            x = getattr(self, name)
+            if x != int(x) or x < 1 or math.isinf(x):
+                raise ValueError(f"{name} must be a whole number ≥ 1, got {x!r}")
+        for name in ("bg_blocks", "noise_blocks", "noise_rows"):  # centred running windows
+            if getattr(self, name) % 2 == 0:
+                raise ValueError(f"{name} must be odd (a window centred on its block), got {getattr(self, name)!r}")
+
 
 @dataclass
 class _Blob:
@@ -299,9 +315,9 @@ class ClassicalDetector:
     def _with_fine_strip(self, img: np.ndarray, scene: FrameScene, f: int, coarse: list[Detection]) -> list[Detection]:
         """``coarse`` (the whole band at downscale ``f``) and the detections of the band's far part
         (from ``fine_above_frac`` × H over the horizon down to where the sea is ``fine_strip_m``
-        away) at downscale ⌈f/2⌉ that touch no coarse box: the small far boats the coarse pass has
-        no candidate for (a 3 × 2 px boat at 4 km is a 1.5 × 1 px blob at ×2, under the seed
-        threshold after the band's smoothing). The work-pixel lengths that stand for scene sizes
+        away) at downscale ⌈f/2⌉ that overlap no coarse box (in area): the small far boats the
+        coarse pass has no candidate for (a 3 × 2 px boat at 4 km is a 1.5 × 1 px blob at ×2, under
+        the seed threshold after the band's smoothing). The work-pixel lengths that stand for scene sizes
         (merge gap, peak radius) scale with the downscale; the smoothing is ``fine_smooth_px``.
         Where the passes overlap the coarse boxes stand: there the fine pass sees the tops of near
         vessels cut by the strip's bottom, and re-boxing what the coarse pass found was measured to
@@ -321,6 +337,10 @@ class ClassicalDetector:
             return coarse + fd
         C = np.array([d.box for d in coarse], float)
         F = np.array([d.box for d in fd], float)
+        # overlapping in area, not merely sharing an edge: a fine box beside a coarse one is more often
+        # a small far boat next to a nearer vessel than a second box of it (boxes sharing an edge, or
+        # within one coarse pixel, counted as touching: 1776 and 1775 hits against 1777 of 2005, the
+        # same 90 false detections, on 17 fullhd sets)
         touch = ((np.minimum(F[:, None, 2], C[None, :, 2]) > np.maximum(F[:, None, 0], C[None, :, 0]))
                  & (np.minimum(F[:, None, 3], C[None, :, 3]) > np.maximum(F[:, None, 1], C[None, :, 1]))).any(axis=1)
         return coarse + [d for d, t in zip(fd, touch) if not t]
