@@ -96,8 +96,13 @@ def run() -> list[dict]:
             sets[preset] = _frames(ds)
         for preset, label, goal in (("thesis-sd", "704×576", 25.0), ("fullhd", "1920×1080", None)):
             fps, fps_cpu = _fps(det, sets[preset])
+            peer = {}
+            if preset == "fullhd":
+                # what the fine far strip costs (docs/detector.md, step 1): the same frames without it
+                fps0, _ = _fps(ClassicalDetector(fine_strip_m=0.0), sets[preset])
+                peer = dict(peer="without the fine far strip", peer_value=fps0, ratio=fps / fps0)
             rows.append(dict(figure=f"classical detector fps {label}, 1 core", value=fps, unit="fps",
-                             goal=f"≥ {goal:g} fps" if goal else None, ok=(fps >= goal) if goal else None))
+                             goal=f"≥ {goal:g} fps" if goal else None, ok=(fps >= goal) if goal else None, **peer))
             rows.append(dict(figure=f"classical detector fps {label}, by CPU time (less load-dependent)",
                              value=fps_cpu, unit="fps", goal=None, ok=None))
         for preset in ("thesis-sd", "fullhd"):

@@ -83,6 +83,8 @@ SYNOPSIS
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -171,7 +173,6 @@ class ClassicalSettings:
 
     def __post_init__(self):
         # settings a frame cannot survive are refused here, not met on every frame of a run
-        import dataclasses
         for fl in dataclasses.fields(self):
             x = getattr(self, fl.name)
             if isinstance(x, bool) or not isinstance(x, (int, float)) or math.isnan(x) or x < 0:
@@ -194,6 +195,24 @@ class _Blob:
     u1: int
     labels: list = field(default_factory=list)
     dark: bool = True
+
+
+def _horizon_rows(scene: FrameScene | None, w: int) -> np.ndarray | None:
+    """The scene's horizon rows (W,) when it gives a usable one (right length, a finite row), else None."""
+    hv = None if scene is None or scene.horizon_v is None else np.asarray(scene.horizon_v, float)
+    return None if hv is None or hv.shape != (w,) or not np.any(np.isfinite(hv)) else hv
+
+
+@functools.lru_cache(maxsize=16)
+def _fine_settings(s: ClassicalSettings, w: int, f: int) -> ClassicalSettings:
+    """The fine far strip's settings for a frame ``w`` px wide whose band is downscaled by ``f``: the
+    strip's rows, downscale ⌈f/2⌉, the work-pixel lengths that stand for scene sizes (merge gap,
+    peak radius) scaled to it, its own smoothing, no strip of its own. Per run, not per frame."""
+    ff = math.ceil(f / 2)
+    k = f / ff
+    return dataclasses.replace(s, max_work_width=math.ceil(w / ff), min_range_m=s.fine_strip_m,
+                               above_frac=s.fine_above_frac, fine_strip_m=0.0, smooth_px=s.fine_smooth_px,
+                               merge_gap_px=s.merge_gap_px * k, peak_radius=int(round(s.peak_radius * k)))
 
 
 def _fill_nan(hv: np.ndarray) -> np.ndarray:
@@ -229,8 +248,7 @@ class ClassicalDetector:
     def __init__(self, settings: ClassicalSettings | None = None, **overrides):
         s = settings or ClassicalSettings()
         if overrides:
-            from dataclasses import replace
-            s = replace(s, **overrides)
+            s = dataclasses.replace(s, **overrides)
         self.settings = s
         self.last_debug: dict | None = None  # filled when detect(..., debug=True)
 
@@ -238,9 +256,7 @@ class ClassicalDetector:
     def _band(self, h: int, w: int, scene: FrameScene):
         """Full-res horizon rows (W,), rows above / below the horizon, whether a horizon is known."""
         s = self.settings
-        hv = None if scene is None or scene.horizon_v is None else np.asarray(scene.horizon_v, float)
-        if hv is not None and (hv.shape != (w,) or not np.any(np.isfinite(hv))):
-            hv = None
+        hv = _horizon_rows(scene, w)
         if hv is None:
             return np.full(w, -0.5), 0.0, float(h), False
         hv = _fill_nan(hv)
@@ -307,7 +323,7 @@ class ClassicalDetector:
         h, w = img.shape[:2]
         f = max(1, math.ceil(w / s.max_work_width))
         out = self._detect(img, scene, f, debug)
-        if f > 1 and s.fine_strip_m > 0 and scene.range_m is not None and self._band(h, w, scene)[3]:
+        if f > 1 and s.fine_strip_m > 0 and scene.range_m is not None and _horizon_rows(scene, w) is not None:
             out = self._with_fine_strip(img, scene, f, out)
         out.sort(key=lambda d: -d.score)
         return out[: s.max_detections]
@@ -317,19 +333,11 @@ class ClassicalDetector:
         (from ``fine_above_frac`` × H over the horizon down to where the sea is ``fine_strip_m``
         away) at downscale ⌈f/2⌉ that overlap no coarse box (in area): the small far boats the
         coarse pass has no candidate for (a 3 × 2 px boat at 4 km is a 1.5 × 1 px blob at ×2, under
-        the seed threshold after the band's smoothing). The work-pixel lengths that stand for scene sizes
-        (merge gap, peak radius) scale with the downscale; the smoothing is ``fine_smooth_px``.
-        Where the passes overlap the coarse boxes stand: there the fine pass sees the tops of near
+        the seed threshold after the band's smoothing; its settings: ``_fine_settings``). Where the passes overlap the coarse boxes stand: there the fine pass sees the tops of near
         vessels cut by the strip's bottom, and re-boxing what the coarse pass found was measured to
         lose more than it gains (docs/detector.md)."""
-        from dataclasses import replace
-        s = self.settings
-        h, w = img.shape[:2]
         ff = math.ceil(f / 2)
-        k = f / ff
-        fine = ClassicalDetector(replace(s, max_work_width=math.ceil(w / ff), min_range_m=s.fine_strip_m,
-                                         above_frac=s.fine_above_frac, fine_strip_m=0.0, smooth_px=s.fine_smooth_px,
-                                         merge_gap_px=s.merge_gap_px * k, peak_radius=int(round(s.peak_radius * k))))
+        fine = ClassicalDetector(_fine_settings(self.settings, img.shape[1], f))
         # no smaller box than a coarse work pixel: the 1-px blobs the fine pass adds are noise
         fd = [d for d in fine._detect(img, scene, ff, False)
               if min(d.box[2] - d.box[0], d.box[3] - d.box[1]) >= f - 1e-6]
@@ -341,9 +349,9 @@ class ClassicalDetector:
         # a small far boat next to a nearer vessel than a second box of it (boxes sharing an edge, or
         # within one coarse pixel, counted as touching: 1776 and 1775 hits against 1777 of 2005, the
         # same 90 false detections, on 17 fullhd sets)
-        touch = ((np.minimum(F[:, None, 2], C[None, :, 2]) > np.maximum(F[:, None, 0], C[None, :, 0]))
-                 & (np.minimum(F[:, None, 3], C[None, :, 3]) > np.maximum(F[:, None, 1], C[None, :, 1]))).any(axis=1)
-        return coarse + [d for d, t in zip(fd, touch) if not t]
+        overlaps = ((np.minimum(F[:, None, 2], C[None, :, 2]) > np.maximum(F[:, None, 0], C[None, :, 0]))
+                    & (np.minimum(F[:, None, 3], C[None, :, 3]) > np.maximum(F[:, None, 1], C[None, :, 1]))).any(axis=1)
+        return coarse + [d for d, o in zip(fd, overlaps) if not o]
 
     def _detect(self, img: np.ndarray, scene: FrameScene, f: int, debug: bool) -> list[Detection]:
         """One pass over the band at downscale ``f`` (steps 1–8 of the module docstring)."""
