@@ -193,16 +193,11 @@ def _f(x):
     return x if math.isfinite(x) else None
 
 
-def _snr(snr, k):
-    """The vessel's detectability d′ for truth.json (null when not drawn; capped, as JSON has no ∞)."""
-    x = None if snr is None else snr[k]
-    return None if x is None else round(min(float(x), 1e6), 3)
-
-
-def _share(share, k):
-    """The vessel's unhidden share for truth.json (null when not drawn)."""
-    x = None if share is None else share[k]
-    return None if x is None else round(float(x), 4)
+def _per_vessel(values, k: int, digits: int):
+    """Vessel ``k``'s entry of a per-vessel list for truth.json: null when the list or the entry is
+    None (not computed, not drawn), else rounded and capped at 10⁶ (JSON has no ∞)."""
+    x = None if values is None else values[k]
+    return None if x is None else round(min(float(x), 1e6), digits)
 
 
 def _frame_truth(scn: Scenario, name: str, rf, q) -> dict:
@@ -228,8 +223,8 @@ def _frame_truth(scn: Scenario, name: str, rf, q) -> dict:
             "sog_kn": float(v.sog_mps / KN), "kind": ves.kind, "length_m": ves.length_m, "beam_m": ves.beam_m,
             "air_draft_m": round(float(ves.air_draft_m), 3), "transmittance": float(v.transmittance),
             "waterline_slope": None if v.wl_slope is None or not math.isfinite(v.wl_slope) else float(v.wl_slope),
-            "contrast_snr": _snr(rf.contrast_snr, k),
-            "unhidden_share": _share(rf.unhidden_share, k),
+            "contrast_snr": _per_vessel(rf.contrast_snr, k, 3),
+            "unhidden_share": _per_vessel(rf.unhidden_share, k, 4),
         })
     return {"file": name, "time_utc": fr.time_utc, "time_unix": fr.t_unix, "pitch_deg": fr.pitch_deg,
             "roll_deg": fr.roll_deg, "heading_deg": fr.heading_deg, "lat": fr.lat, "lon": fr.lon,

@@ -131,8 +131,8 @@ class FrameRenderer:
 
 
 def _grey(bgr: np.ndarray) -> np.ndarray:
-    """Grey levels (float32) of a BGR image, with OpenCV's BGR2GRAY weights (ITU-R BT.601)."""
-    return (bgr.astype(np.float32) @ np.array([0.114, 0.587, 0.299], np.float32)).astype(np.float32)
+    """Grey levels (float32) of a BGR image, as the detectors see them (OpenCV's BGR2GRAY, BT.601)."""
+    return cv2.cvtColor(np.ascontiguousarray(bgr, dtype=np.float32), cv2.COLOR_BGR2GRAY)
 
 
 def _signature(r: Renderer, img: np.ndarray, d: VesselDraw, p) -> tuple[np.ndarray, int, int]:
@@ -229,6 +229,7 @@ def _occlusion(views: list[VesselView], draws: list[VesselDraw]) -> tuple[list[b
     hidden_at_w, share = [], []
     for k, (v, dk) in enumerate(zip(views, draws)):
         q = v.w_px
+        w_pix = (int(round(q[0])), int(round(q[1]))) if q is not None and np.all(np.isfinite(q)) else None
         hidden = False
         keep = None if dk.alpha is None else np.ones_like(dk.alpha, dtype=float)
         for j, (vj, dj) in enumerate(zip(views, draws)):
@@ -236,8 +237,8 @@ def _occlusion(views: list[VesselView], draws: list[VesselDraw]) -> tuple[list[b
                 continue
             u0, v0 = dj.origin
             hh, ww = dj.alpha.shape
-            if not hidden and q is not None and np.all(np.isfinite(q)):
-                uu, vv = int(round(q[0])), int(round(q[1]))
+            if not hidden and w_pix is not None:
+                uu, vv = w_pix
                 hidden = bool(u0 <= uu < u0 + ww and v0 <= vv < v0 + hh and dj.alpha[vv - v0, uu - u0] >= 0.5)
             if keep is not None:
                 (ku, kv), (kh, kw) = dk.origin, dk.alpha.shape
