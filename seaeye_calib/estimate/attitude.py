@@ -52,16 +52,24 @@ def _solve(cam: Camera, q_px, w, theta0, phi0):
         r, J = res(t), jax.jacfwd(res)(t)
         return jnp.where(w > 0, r, 0.0), jnp.where((w > 0)[:, None], J, 0.0)
 
+    def normal(t):
+        """(JᵀWJ)⁻¹ as (a, b, c) of [[a, b], [b, c]] / det, JᵀWr and r: 2 × 2 in closed form (XLA's
+        matrix products and LU solve are a library call each, many times this arithmetic)."""
+        r, J = lin(t)
+        a = jnp.sum(w * J[:, 0] * J[:, 0]) + 1e-12
+        b = jnp.sum(w * J[:, 0] * J[:, 1])
+        c = jnp.sum(w * J[:, 1] * J[:, 1]) + 1e-12
+        g = jnp.stack([jnp.sum(w * J[:, 0] * r), jnp.sum(w * J[:, 1] * r)])
+        return jnp.array([[c, -b], [-b, a]]) / (a * c - b * b), g, r
+
     t = jnp.stack([theta0, phi0])
     for _ in range(4):
-        r, J = lin(t)
-        A = J.T @ (w[:, None] * J) + 1e-12 * jnp.eye(2)
-        t = t - jnp.linalg.solve(A, J.T @ (w * r))
-    r, J = lin(t)
-    A = J.T @ (w[:, None] * J) + 1e-12 * jnp.eye(2)
+        inv, g, _ = normal(t)
+        t = t - (inv * g).sum(1)
+    inv, _, r = normal(t)
     n = jnp.sum(w > 0)
     s2 = jnp.sum(w * r * r) / jnp.maximum(n - 2, 1)
-    cov = jnp.linalg.inv(A) * jnp.maximum(s2, 1.0)
+    cov = inv * jnp.maximum(s2, 1.0)
     rms = jnp.sqrt(jnp.sum(w * r * r) / jnp.maximum(jnp.sum(w), 1e-30))
     # one (4, 2) array (one transfer back): [pitch, roll], cov (2 rows), [rms, rms]
     return jnp.concatenate([t[None], cov, jnp.stack([rms, rms])[None]])

@@ -153,22 +153,30 @@ def _edge_model(d, p):
     return f, J
 
 
+_barrier = jax.lax.optimization_barrier
+
+
 def _spd_solve(A, b):
     """x = A⁻¹ b for a batch of small symmetric positive definite A (n, k, k), b (n, k): Cholesky
     unrolled over the entries and vectorised over the batch (XLA's batched solve is one LAPACK
-    call per matrix, slower here than the whole edge model). NaN where A is not positive definite."""
+    call per matrix, slower here than the whole edge model). NaN where A is not positive definite.
+
+    Each row of L and each entry of y and x is materialised (``_barrier``): fused whole, XLA
+    recomputed the shared entries for every output, which at 64 columns cost 4× the solve itself
+    (the tracked horizon's fine stage 2.5 → 1.2 ms a 1080p frame)."""
     k = A.shape[-1]
     L = [[None] * k for _ in range(k)]
     for i in range(k):
         for j in range(i + 1):
             r = A[:, i, j] - sum((L[i][m] * L[j][m] for m in range(j)), jnp.zeros(()))
             L[i][j] = jnp.sqrt(r) if i == j else r / L[j][j]
+        L[i][:i + 1] = list(_barrier(jnp.stack(L[i][:i + 1])))
     y = []
     for i in range(k):
-        y.append((b[:, i] - sum((L[i][m] * y[m] for m in range(i)), jnp.zeros(()))) / L[i][i])
+        y.append(_barrier((b[:, i] - sum((L[i][m] * y[m] for m in range(i)), jnp.zeros(()))) / L[i][i]))
     x = [None] * k
     for i in reversed(range(k)):
-        x[i] = (y[i] - sum((L[m][i] * x[m] for m in range(i + 1, k)), jnp.zeros(()))) / L[i][i]
+        x[i] = _barrier((y[i] - sum((L[m][i] * x[m] for m in range(i + 1, k)), jnp.zeros(()))) / L[i][i])
     return jnp.stack(x, -1)
 
 

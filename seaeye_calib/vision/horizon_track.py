@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from seaeye_calib.vision.horizon_curve import TUKEY_C
-from seaeye_calib.vision.horizon_fine import fit_edges_traced
+from seaeye_calib.vision.horizon_fine import _spd_solve, fit_edges_traced
 
 
 # -- pieces (traced) ---------------------------------------------------------------------------
@@ -105,8 +105,11 @@ def robust_poly(x, v, sigma, mask, degree: int, n_iter: int, min_scale: float):
     eye = 1e-12 * jnp.eye(degree + 1)
 
     def wlsq(w):
+        # normal equations as broadcast sums and the unrolled Cholesky solve: XLA's matrix
+        # product and LU solve are a library call each, several times the arithmetic at 5 × 5
         Aw = A * w[:, None]
-        return jnp.linalg.solve(Aw.T @ A + eye, Aw.T @ v)
+        M = (Aw[:, :, None] * A[:, None, :]).sum(0) + eye
+        return _spd_solve(M[None], (Aw * v[:, None]).sum(0)[None])[0]
 
     def rscale(r, w):
         m = masked_median(jnp.abs(r), w > 0)
