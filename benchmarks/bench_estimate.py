@@ -5,7 +5,10 @@ ranging (+ the frame-to-frame tracks). Goal: everything but the detector < 10 ms
 frames rendered in memory (the truth camera is the runner's camera), processed in turn for a whole
 number of horizon-tracking cycles (``RunnerSettings.horizon_track_frames`` tracked frames and one
 full detection: the mean includes the full detections at their share); the first frames warm up
-JIT. The horizon's peer is the same runner with a full detection on every frame.
+JIT. This is done in ``SEAEYE_BENCH_ROUNDS`` (default 4) rounds of one cycle each and the fastest
+round is printed, with the slowest-to-fastest ratio: the host is shared, and the minimum over
+repeats is the usual estimate of a cost that other tenants only add to (Python's ``timeit``). The
+horizon's peer is the same runner with a full detection on every frame.
 
 Memory: a synthetic video (a few simulated 352×288 frames cycled, written with OpenCV's MJPG
 writer in the benchmark) of ``SEAEYE_BENCH_VIDEO_FRAMES`` (default 10 000) frames streamed through
@@ -46,25 +49,35 @@ def _stage_rows():
     frames, sc = _frames("fullhd", 8, 3)
     cf = CameraFile(sc.camera)
 
-    def timed(settings, n_frames):
+    def timed(settings, n_frames, rounds):
+        """Per-frame stage times (ms), wall time (s) and targets per frame of the fastest of
+        ``rounds`` runs of ``n_frames`` frames each (one runner throughout): the host is shared,
+        and another tenant's burst only ever adds time (the spread, max/min of the rounds' sums
+        of the stages, is returned too)."""
         runner = Runner(cf, ClassicalDetector(), settings)
         for img in frames[:3]:  # JIT and caches
             runner.process(img)
-        runner.timings.__init__()
-        n_det = 0
-        t0 = time.perf_counter()
-        for k in range(n_frames):  # the frames in turn, again and again
-            # (back at the first frame the time goes back too: the tracker starts afresh, a new clip)
-            n_det += len(runner.process(frames[k % len(frames)], time_s=2.0 * (k % len(frames))).records)
-        wall = (time.perf_counter() - t0) / runner.timings.frames
-        return runner.timings.per_frame_ms(), wall, n_det / runner.timings.frames
+        out, k = [], 0
+        for _ in range(rounds):
+            runner.timings.__init__()
+            n_det = 0
+            t0 = time.perf_counter()
+            for _ in range(n_frames):  # the frames in turn, again and again
+                # (back at the first frame the time goes back too: the tracker starts afresh, a new clip)
+                n_det += len(runner.process(frames[k % len(frames)], time_s=2.0 * (k % len(frames))).records)
+                k += 1
+            wall = (time.perf_counter() - t0) / runner.timings.frames
+            out.append((runner.timings.per_frame_ms(), wall, n_det / runner.timings.frames))
+        sums = [sum(ms.values()) for ms, _, _ in out]
+        return (*out[int(np.argmin(sums))], max(sums) / min(sums))
 
     st = RunnerSettings()
-    # a whole number of tracking cycles (tracked frames + the full detection after them), so that
-    # the per-frame mean includes the periodic full detections at their real share
+    # each round a whole tracking cycle (tracked frames + the full detection after them), so that
+    # its per-frame mean includes the periodic full detection at its real share
     cycle = max(st.horizon_track_frames, 0) + 1
-    ms, wall, per = timed(st, cycle * max(1, -(-32 // cycle)))
-    ms_full, _, _ = timed(RunnerSettings(horizon_track_frames=0), 16)  # every frame a full detection
+    rounds = int(os.environ.get("SEAEYE_BENCH_ROUNDS", "4"))
+    ms, wall, per, spread = timed(st, cycle * max(1, -(-16 // cycle)), rounds)
+    ms_full, _, _, _ = timed(RunnerSettings(horizon_track_frames=0), 8, rounds)  # every frame a full detection
     rest = ms["horizon"] + ms["waterline"] + ms["ranging"]
     rows = [{"figure": f"1080p per frame: {k}", "value": v, "unit": "ms", "goal": None, "ok": None}
             for k, v in ms.items()]
@@ -74,6 +87,8 @@ def _stage_rows():
                  "goal": "< 10 ms", "ok": rest < 10.0})
     rows.append({"figure": f"1080p frame, whole runner ({per:.1f} targets/frame)",
                  "value": 1000 * wall, "unit": "ms", "goal": None, "ok": None})
+    rows.append({"figure": f"slowest / fastest of the {rounds} rounds (host noise)", "value": spread,
+                 "unit": "×", "goal": None, "ok": None})
     return rows
 
 
