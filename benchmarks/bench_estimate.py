@@ -5,8 +5,9 @@ ranging (+ the frame-to-frame tracks). Goal: everything but the detector < 10 ms
 frames rendered in memory (the truth camera is the runner's camera), processed in turn for a whole
 number of horizon-tracking cycles (``RunnerSettings.horizon_track_frames`` tracked frames and one
 full detection: the mean includes the full detections at their share); the first frames warm up
-JIT. This is done in ``SEAEYE_BENCH_ROUNDS`` (default 4) rounds of one cycle each and the fastest
-round is printed, with the slowest-to-fastest ratio: the host is shared, and the minimum over
+JIT. This is done in ``SEAEYE_BENCH_ROUNDS`` (default 4) rounds of the same frames (whole cycles,
+at least 16 frames; one more round first to warm up) and the round with the smallest total of the
+stages is printed, with the slowest-to-fastest ratio: the host is shared, and the minimum over
 repeats is the usual estimate of a cost that other tenants only add to (Python's ``timeit``). The
 horizon's peer is the same runner with a full detection on every frame.
 
@@ -50,30 +51,30 @@ def _stage_rows():
     cf = CameraFile(sc.camera)
 
     def timed(settings, n_frames, rounds):
-        """Per-frame stage times (ms), wall time (s) and targets per frame of the fastest of
-        ``rounds`` runs of ``n_frames`` frames each (one runner throughout): the host is shared,
-        and another tenant's burst only ever adds time (the spread, max/min of the rounds' sums
-        of the stages, is returned too)."""
+        """Per-frame stage times (ms), wall time per frame (s) and targets per frame of the round
+        with the smallest total of the stages, of ``rounds`` runs of the same ``n_frames`` frames
+        (one runner throughout, after one such run to warm up: each new frame's shapes compile
+        there), and the slowest round's total over the fastest's. The host is shared, and
+        another tenant's burst only ever adds time."""
         runner = Runner(cf, ClassicalDetector(), settings)
-        for img in frames[:3]:  # JIT and caches
-            runner.process(img)
-        out, k = [], 0
-        for _ in range(rounds):
+        out = []
+        for _ in range(rounds + 1):
             runner.timings.__init__()
             n_det = 0
             t0 = time.perf_counter()
-            for _ in range(n_frames):  # the frames in turn, again and again
+            for k in range(n_frames):  # the frames in turn, again and again
                 # (back at the first frame the time goes back too: the tracker starts afresh, a new clip)
                 n_det += len(runner.process(frames[k % len(frames)], time_s=2.0 * (k % len(frames))).records)
-                k += 1
             wall = (time.perf_counter() - t0) / runner.timings.frames
             out.append((runner.timings.per_frame_ms(), wall, n_det / runner.timings.frames))
+        out = out[1:]
         sums = [sum(ms.values()) for ms, _, _ in out]
         return (*out[int(np.argmin(sums))], max(sums) / min(sums))
 
     st = RunnerSettings()
-    # each round a whole tracking cycle (tracked frames + the full detection after them), so that
-    # its per-frame mean includes the periodic full detection at its real share
+    # each round whole tracking cycles (tracked frames + the full detection after them), so that
+    # its per-frame mean includes the periodic full detection at its real share; every round the
+    # same frames, the full detections on the same ones (the runner's cycle count carries on)
     cycle = max(st.horizon_track_frames, 0) + 1
     rounds = int(os.environ.get("SEAEYE_BENCH_ROUNDS", "4"))
     ms, wall, per, spread = timed(st, cycle * max(1, -(-16 // cycle)), rounds)

@@ -46,6 +46,19 @@ def test_attitude_from_exact_horizon(cam_name, request):
         assert 0 < cov[0, 0] and 0 < cov[1, 1]
 
 
+def test_attitude_refuses_points_at_one_pixel(thesis_camera):
+    """Horizon points all at one pixel cannot separate pitch from roll (JᵀWJ has rank one): NaN,
+    which the runner refuses, not a finite answer with a negative covariance."""
+    cam = thesis_camera
+    q = _horizon_points(cam, 0.002, -0.01)
+    one = np.repeat(q[len(q) // 2][None], 5, axis=0)
+    p, r, cov, _ = attitude_from_horizon(cam, one, np.full(5, 0.3))
+    assert math.isnan(p) and math.isnan(r), (p, r, cov)
+    # a good spread of the same frame is fine
+    p, r, cov, _ = attitude_from_horizon(cam, q, np.full(len(q), 0.3))
+    assert abs(p - 0.002) < 1e-9 and abs(r + 0.01) < 1e-9 and cov[0, 0] > 0 and cov[1, 1] > 0
+
+
 def test_attitude_sigma_is_honest(thesis_camera):
     """Over noisy horizons, the stated σ of pitch and roll matches the scatter (within 25%)."""
     cam = thesis_camera

@@ -53,14 +53,18 @@ def _solve(cam: Camera, q_px, w, theta0, phi0):
         return jnp.where(w > 0, r, 0.0), jnp.where((w > 0)[:, None], J, 0.0)
 
     def normal(t):
-        """(JᵀWJ)⁻¹ as (a, b, c) of [[a, b], [b, c]] / det, JᵀWr and r: 2 × 2 in closed form (XLA's
-        matrix products and LU solve are a library call each, many times this arithmetic)."""
+        """(JᵀWJ)⁻¹, JᵀWr and r, the 2 × 2 inverse in closed form (XLA's matrix products and LU
+        solve are a library call each, many times this arithmetic). NaN where JᵀWJ is singular
+        to rounding (e.g. every point at one pixel: pitch and roll trade), as LU's zero pivot
+        gave: the caller refuses a NaN attitude."""
         r, J = lin(t)
         a = jnp.sum(w * J[:, 0] * J[:, 0]) + 1e-12
         b = jnp.sum(w * J[:, 0] * J[:, 1])
         c = jnp.sum(w * J[:, 1] * J[:, 1]) + 1e-12
         g = jnp.stack([jnp.sum(w * J[:, 0] * r), jnp.sum(w * J[:, 1] * r)])
-        return jnp.array([[c, -b], [-b, a]]) / (a * c - b * b), g, r
+        det = a * c - b * b
+        det = jnp.where(det > 1e-10 * a * c, det, jnp.nan)
+        return jnp.array([[c, -b], [-b, a]]) / det, g, r
 
     t = jnp.stack([theta0, phi0])
     for _ in range(4):

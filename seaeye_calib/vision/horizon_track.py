@@ -106,7 +106,8 @@ def robust_poly(x, v, sigma, mask, degree: int, n_iter: int, min_scale: float):
 
     def wlsq(w):
         # normal equations as broadcast sums and the unrolled Cholesky solve: XLA's matrix
-        # product and LU solve are a library call each, several times the arithmetic at 5 × 5
+        # product and LU solve are a library call each, several times the arithmetic at these
+        # (degree + 1)² sizes
         Aw = A * w[:, None]
         M = (Aw[:, :, None] * A[:, None, :]).sum(0) + eye
         return _spd_solve(M[None], (Aw * v[:, None]).sum(0)[None])[0]
@@ -128,7 +129,7 @@ def robust_poly(x, v, sigma, mask, degree: int, n_iter: int, min_scale: float):
         c_new = wlsq(w)
         r_new = v - A @ c_new
         new_scale = rscale(r_new / jnp.sqrt(1 + (sigma / jnp.maximum(scale, 1e-9)) ** 2), w)
-        take = ~done & ~stop
+        take = ~done & ~stop & jnp.all(jnp.isfinite(c_new))  # (Cholesky: NaN where singular)
         conv = jnp.abs(new_scale - scale) < 1e-3 * scale
         return (jnp.where(take, c_new, c), jnp.where(take, r_new, r), jnp.where(take, new_scale, scale),
                 done | stop | conv)
