@@ -4,7 +4,8 @@ and sub-pixel waterline accuracy on simulated datasets (written to a temporary f
 Speed: ``ClassicalDetector.detect`` per frame with OpenCV and BLAS pinned to one thread (wall
 clock, and frames per second of process CPU time, which depends less on other jobs), the
 frame's ``FrameScene`` built beforehand (the runner builds it for the horizon anyway; its
-``px_per_m`` / ``range_m`` calls made by the detector are included). Recall: visible targets below
+``px_per_m`` / ``range_m`` calls made by the detector are included); the fastest of
+``SEAEYE_BENCH_ROUNDS`` (4) passes over the frames, with the slowest-to-fastest ratio. Recall: visible targets below
 5 km with a box ≥ 2 px tall and wide (``match_truth``: IoU ≥ 0.3, or the truth waterline inside a
 box at most 3× the target's); false detections per detection. Waterline: median |v − v_true| at our
 u (truth ``waterline_slope`` applied) over the matched hulls whose edge was found; the peer is the
@@ -33,15 +34,24 @@ def _frames(ds: Path):
             for f in truth["frames"]]
 
 
-def _fps(det, frames, min_s=2.0, min_n=10):
+def _fps(det, frames, rounds=None):
+    """Frames per second of wall time and of CPU time, of the fastest of ``rounds`` (default
+    ``SEAEYE_BENCH_ROUNDS``, 4) passes over the frames (at least 10 frames and 0.5 s each), and
+    the slowest pass's time over the fastest's: the host is shared, and another tenant's burst
+    only ever adds time (the minimum over repeats, as Python's ``timeit``)."""
+    rounds = rounds or int(os.environ.get("SEAEYE_BENCH_ROUNDS", "4"))
     for img, sc, _ in frames[:2]:
         det.detect(img, sc)  # warm-up (JAX compilations of the scene callables)
-    n, t0, c0 = 0, time.perf_counter(), time.process_time()
-    while n < min_n or time.perf_counter() - t0 < min_s:
-        img, sc, _ = frames[n % len(frames)]
-        det.detect(img, sc)
-        n += 1
-    return n / (time.perf_counter() - t0), n / max(time.process_time() - c0, 1e-9)
+    passes = []
+    for _ in range(rounds):
+        n, t0, c0 = 0, time.perf_counter(), time.process_time()
+        while n < max(10, len(frames)) or time.perf_counter() - t0 < 0.5:
+            img, sc, _ = frames[n % len(frames)]
+            det.detect(img, sc)
+            n += 1
+        passes.append(((time.perf_counter() - t0) / n, max(time.process_time() - c0, 1e-9) / n))
+    best = min(passes)
+    return 1.0 / best[0], 1.0 / best[1], max(p[0] for p in passes) / best[0]
 
 
 def _score(det, frames):
@@ -95,16 +105,18 @@ def run() -> list[dict]:
             ds = simulate_dataset(Path(tmp) / preset, preset, frames=frames, seed=seed)
             sets[preset] = _frames(ds)
         for preset, label, goal in (("thesis-sd", "704×576", 25.0), ("fullhd", "1920×1080", None)):
-            fps, fps_cpu = _fps(det, sets[preset])
+            fps, fps_cpu, spread = _fps(det, sets[preset])
             peer = {}
             if preset == "fullhd":
                 # what the fine far strip costs (docs/detector.md, step 1): the same frames without it
-                fps0, _ = _fps(ClassicalDetector(fine_strip_m=0.0), sets[preset])
+                fps0, _, _ = _fps(ClassicalDetector(fine_strip_m=0.0), sets[preset])
                 peer = dict(peer="without the fine far strip", peer_value=fps0, ratio=fps / fps0)
-            rows.append(dict(figure=f"classical detector fps {label}, 1 core", value=fps, unit="fps",
+            rows.append(dict(figure=f"classical detector fps {label}, 1 core, fastest pass", value=fps, unit="fps",
                              goal=f"≥ {goal:g} fps" if goal else None, ok=(fps >= goal) if goal else None, **peer))
             rows.append(dict(figure=f"classical detector fps {label}, by CPU time (less load-dependent)",
                              value=fps_cpu, unit="fps", goal=None, ok=None))
+            rows.append(dict(figure=f"classical detector {label}: slowest / fastest pass (host noise)",
+                             value=spread, unit="×", goal=None, ok=None))
         for preset in ("thesis-sd", "fullhd"):
             r = _score(det, sets[preset])
             n = len(sets[preset])
