@@ -58,20 +58,17 @@ def make_detector(spec: str, *, classes: tuple[str, ...] | None = ("boat",), opt
     ``options``: "NAME=VALUE" strings (``--detector-option``), for classical a ``ClassicalSettings``
     field, for onnx one of ``ONNX_OPTIONS``; an unknown name, a name given twice, a bad value or
     settings the detector refuses are a DetectorSpecError."""
-    from seaeye_calib.vision.detector_onnx import DetectorSpecError, OnnxDetector, split_detector_spec
-    kind, path = split_detector_spec(spec or "classical")
-    if kind == "classical":
-        import dataclasses
+    import dataclasses
 
-        from seaeye_calib.vision.detector_classical import ClassicalDetector, ClassicalSettings
-        types = {f.name: int if f.type in (int, "int") else float for f in dataclasses.fields(ClassicalSettings)}
-        kw = detector_options(options, types, kind)
-        build = lambda: ClassicalDetector(**kw)  # noqa: E731
-    else:
-        kw = detector_options(options, ONNX_OPTIONS, kind)
-        build = lambda: OnnxDetector(path, classes=classes, **kw)  # noqa: E731
+    from seaeye_calib.vision.detector_classical import ClassicalDetector, ClassicalSettings
+    from seaeye_calib.vision.detector_onnx import DetectorSpecError, parse_detector_spec, split_detector_spec
+    spec = spec or "classical"
+    kind, _ = split_detector_spec(spec)
+    types = ({f.name: int if f.type in (int, "int") else float for f in dataclasses.fields(ClassicalSettings)}
+             if kind == "classical" else ONNX_OPTIONS)
+    kw = detector_options(options, types, kind)
     try:
-        return build()
+        return parse_detector_spec(spec, classes=classes, **kw) or ClassicalDetector(**kw)
     except SeaeyeError:
         raise
     except ValueError as e:  # the settings' own checks (ClassicalSettings, OnnxDetector's keywords)
