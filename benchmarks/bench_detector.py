@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks import bench_rounds
+
 
 def _frames(ds: Path):
     import cv2
@@ -39,7 +41,7 @@ def _fps(det, frames, rounds=None):
     ``SEAEYE_BENCH_ROUNDS``, 4) passes over the frames (at least 10 frames and 0.5 s each), and
     the slowest pass's time over the fastest's: the host is shared, and another tenant's burst
     only ever adds time (the minimum over repeats, as Python's ``timeit``)."""
-    rounds = rounds or int(os.environ.get("SEAEYE_BENCH_ROUNDS", "4"))
+    rounds = rounds or bench_rounds()
     for img, sc, _ in frames[:2]:
         det.detect(img, sc)  # warm-up (JAX compilations of the scene callables)
     passes = []

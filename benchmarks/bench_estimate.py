@@ -28,6 +28,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from benchmarks import bench_rounds
+
 
 def _rss_mb() -> float:
     with open("/proc/self/statm") as f:
@@ -76,7 +78,7 @@ def _stage_rows():
     # its per-frame mean includes the periodic full detection at its real share; every round the
     # same frames, the full detections on the same ones (the runner's cycle count carries on)
     cycle = max(st.horizon_track_frames, 0) + 1
-    rounds = int(os.environ.get("SEAEYE_BENCH_ROUNDS", "4"))
+    rounds = bench_rounds()
     ms, wall, per, spread = timed(st, cycle * max(1, -(-16 // cycle)), rounds)
     ms_full, _, _, _ = timed(RunnerSettings(horizon_track_frames=0), 8, rounds)  # every frame a full detection
     rest = ms["horizon"] + ms["waterline"] + ms["ranging"]
