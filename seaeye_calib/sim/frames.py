@@ -232,6 +232,8 @@ def _occlusion(views: list[VesselView], draws: list[VesselDraw]) -> tuple[list[b
         w_pix = (int(round(q[0])), int(round(q[1]))) if q is not None and np.all(np.isfinite(q)) else None
         hidden = False
         keep = None if dk.alpha is None else np.ones_like(dk.alpha, dtype=float)
+        if keep is not None:
+            (ku, kv), (kh, kw) = dk.origin, dk.alpha.shape
         for j, (vj, dj) in enumerate(zip(views, draws)):
             if j == k or dj.alpha is None or vj.centre_range_m >= v.centre_range_m:
                 continue
@@ -241,7 +243,6 @@ def _occlusion(views: list[VesselView], draws: list[VesselDraw]) -> tuple[list[b
                 uu, vv = w_pix
                 hidden = bool(u0 <= uu < u0 + ww and v0 <= vv < v0 + hh and dj.alpha[vv - v0, uu - u0] >= 0.5)
             if keep is not None:
-                (ku, kv), (kh, kw) = dk.origin, dk.alpha.shape
                 a0, a1 = max(u0, ku), min(u0 + ww, ku + kw)
                 b0, b1 = max(v0, kv), min(v0 + hh, kv + kh)
                 if a0 < a1 and b0 < b1:
