@@ -141,6 +141,20 @@ def test_plain_serial_stream_takes_its_clock_from_gps_sentences():
     assert log.reports[0].used == 8
 
 
+
+def test_a_gps_gap_still_bounds_the_fix_time_from_above():
+    """A plain serial capture with 7 s between GPS epochs (more than ``max_bracket_s``): an AIS
+    report received in the gap, stating second 4 or 6, was made at 10:00:04 / :06 — the later GPS
+    line still bounds the receive time from above. (lo + 1 s as the bound put them a minute early,
+    found on gpsd's ais-nmea.log with a 7 s dropout cut into it.) With a minute or more between the
+    epochs the report's second no longer names one time, and the earlier epoch + 1 s bounds it."""
+    rmc = lambda hms: nmea(f"GPRMC,{hms},A,5250.53669,N,00542.34920,E,0.02,,010620,,,A")
+    log = read([rmc("100000.00"), ais(second=4, **POS)[0], ais(second=6, **POS)[0], rmc("100007.00")])
+    assert [p.time_s for p in log.positions] == [T0 + 4, T0 + 6]
+    assert [p.rx_time_s for p in log.positions] == [T0, T0]
+    log = read([rmc("100000.00"), ais(second=0, **POS)[0], rmc("100100.00")])
+    assert [p.time_s for p in log.positions] == [T0]
+
 def test_gga_alone_gets_its_date_from_the_receive_time_across_midnight():
     midnight = T0 - 10 * 3600
     lines = [f"{format_iso_utc(midnight + 0.2)} " + nmea("GPGGA,235959.80,5250.5,N,00542.3,E,1,09,1.0,1.0,M,45.8,M,,"),
@@ -202,6 +216,19 @@ def test_truncated_payload_is_counted_not_decoded_as_garbage():
     log = read([nmea("AIVDM,1,1,,A,,0", "!")])
     assert log.reports[0].problems["empty_payload"] == 1
 
+
+
+@pytest.mark.parametrize("payload", ["H", "H3", "H3KLe"])
+@pytest.mark.parametrize("timed", [True, False])
+def test_a_type_24_too_short_for_its_part_number_is_truncated(payload, timed):
+    """A type 24 payload that ends before its part number (pyais gives partno None, and for "H"
+    no MMSI) is dropped as truncated — not read as a static of a made-up MMSI, and not a crash
+    of the second pass, which finishes the records of a serial capture's untimed lines."""
+    line = nmea(f"AIVDM,1,1,,A,{payload},0", "!")
+    rmc = lambda hms: nmea(f"GPRMC,{hms},A,5250.53669,N,00542.34920,E,0.02,,010620,,,A")
+    lines = [tag(f"c:{T0}") + line] if timed else [rmc("100000.00"), line, rmc("100001.00")]
+    log = read(lines)
+    assert log.statics == [] and log.reports[0].problems["truncated"] == 1
 
 def test_position_not_available_is_ignored_not_bad():
     log = read([tag(f"c:{T0}") + ais(second=0, **{**POS, "lat": 91.0, "lon": 181.0})[0]])

@@ -136,7 +136,9 @@ def decode(sentence: AISSentence):
     n_bits = len(sentence.payload) * 6 - sentence.fill_bits
     t = msg.msg_type
     if t == 24:
-        need = REQUIRED_BITS_24.get(msg.partno, 0)
+        # (a payload too short to hold the part number decodes with partno None: it is truncated,
+        # whichever part it was)
+        need = REQUIRED_BITS_24.get(msg.partno, max(REQUIRED_BITS_24.values()))
     else:
         need = REQUIRED_BITS.get(t, 0)
     if n_bits < need:

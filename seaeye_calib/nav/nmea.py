@@ -21,8 +21,10 @@ Times (all UNIX seconds, UTC):
   file's own clock: the times of the nearest earlier and later lines that have a time — a receive
   time, or the UTC time inside an RMC/GGA/GLL/ZDA sentence. The sentence arrived between those two,
   so the later one bounds it from above; their midpoint is the estimate. When the neighbours are
-  more than ``max_bracket_s`` apart, only the earlier one (+1 s) is used; a neighbour more than
-  ``max_clock_lines`` lines away does not count (the file is then not a continuous capture).
+  more than ``max_bracket_s`` apart (a GPS gap), the earlier one is the estimate and the later
+  one still the upper bound when they are less than a minute apart (an AIS report's second then
+  names one fix time), else the earlier one + 1 s; a neighbour more than ``max_clock_lines``
+  lines away does not count (the file is then not a continuous capture).
 * An AIS position's **fix time** is ``timeutil.fix_time_from_second(upper bound of the receive
   time, UTC second of the report)`` (DESIGN §6).
 * GGA/GLL carry a time of day only; the date comes from the line's receive time, or else from the
@@ -305,22 +307,36 @@ class _FileReader:
             self._add_fix(rec, t, src)
         self._count_out_of_order(clock)
         (prev_c, prev_i), (next_c, next_i) = _ffill(clock, True), _bfill(clock, True)
-        reach = self.max_clock_lines
         for u in self.untimed:
-            lo, hi = float(prev_c[u.index]), float(next_c[u.index])
-            if u.index - prev_i[u.index] > reach:
-                lo = NAN
-            if next_i[u.index] - u.index > reach:
-                hi = NAN
-            if not math.isnan(lo) and not math.isnan(hi) and hi - lo <= self.max_bracket_s:
-                mid, upper = 0.5 * (lo + hi), hi
-            elif not math.isnan(lo):
-                mid, upper = lo, lo + 1.0
-            elif not math.isnan(hi):
-                mid, upper = hi, hi
-            else:
-                mid = upper = NAN
-            self._finish(u.kind, u.payload, mid, upper, u.lines)
+            try:
+                self._resolve_one(u, prev_c, prev_i, next_c, next_i)
+            except Exception:  # noqa: BLE001 — as in pass 1: a reader never dies on content
+                for i in u.lines:
+                    self.report.drop("decode_error", i + 1)
+
+    def _resolve_one(self, u, prev_c, prev_i, next_c, next_i):
+        """One untimed record's receive time (estimate, upper bound) from the clock lines around
+        it, and its final form."""
+        reach = self.max_clock_lines
+        lo, hi = float(prev_c[u.index]), float(next_c[u.index])
+        if u.index - prev_i[u.index] > reach:
+            lo = NAN
+        if next_i[u.index] - u.index > reach:
+            hi = NAN
+        if not math.isnan(lo) and not math.isnan(hi) and hi - lo <= self.max_bracket_s:
+            mid, upper = 0.5 * (lo + hi), hi
+        elif not math.isnan(lo) and not math.isnan(hi) and hi - lo < 60.0:
+            # a wide bracket (a GPS gap) gives no receive time, but still bounds it: within a
+            # minute an AIS report's second names one fix time (lo + 1 s put a report received
+            # later in the gap a minute early)
+            mid, upper = lo, hi
+        elif not math.isnan(lo):
+            mid, upper = lo, lo + 1.0
+        elif not math.isnan(hi):
+            mid, upper = hi, hi
+        else:
+            mid = upper = NAN
+        self._finish(u.kind, u.payload, mid, upper, u.lines)
 
     def _count_out_of_order(self, clock):
         finite = np.flatnonzero(np.isfinite(clock))
