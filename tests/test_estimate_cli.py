@@ -158,8 +158,128 @@ def test_a_frame_the_detector_fails_on_is_reported_and_the_run_goes_on(sd, tmp_p
     assert "b.jpg: skipped: processing failed: IndexError: index 7" in text
     assert "Traceback" in text and "in detect" in text
     assert s.frames == 2 and s.unreadable == 1
+    assert sum(s.attitude_counts.values()) == 2   # (the failed frame is not counted)
     frames = {json.loads(line)["frame"] for line in det.read_text().splitlines()}
     assert frames == {"a.jpg", "c.jpg"}
+
+
+def _corner_box_detector(boxes):
+    """A detector that returns the same boxes (frame pixels) on every frame."""
+    from seaeye_calib.vision.detection import Detection
+
+    class Fixed:
+        name = "fixed"
+
+        def detect(self, image, scene):
+            return [Detection(box=tuple(map(float, b)), score=0.9, label="boat") for b in boxes]
+
+    return Fixed()
+
+
+def test_a_run_that_processes_no_frame_leaves_an_earlier_output_as_it_was(sd, tmp_path, capsys):
+    """Pointed at a folder of unreadable frames, `seaeye estimate` exits 1 and the previous run's
+    detections.jsonl at OUTPUT is still there, unchanged (it was replaced by an empty file)."""
+    out, truth = sd
+    folder = tmp_path / "bad"
+    folder.mkdir()
+    (folder / "x.jpg").write_bytes(b"not a jpeg")
+    (folder / "y.png").write_bytes(b"")
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(truth["camera"]))
+    det = tmp_path / "d.jsonl"
+    det.write_text('{"frame": "earlier"}\n')
+    assert main(["estimate", "--camera", str(cam), str(folder), "-o", str(det), "--no-progress"]) == 1
+    assert det.read_text() == '{"frame": "earlier"}\n'
+    assert "no frame could be processed" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad", "cam.json", "d.jsonl"]   # no temporary left
+
+
+def test_two_folders_are_two_sequences_with_frame_names_of_their_own(sd, tmp_path):
+    """Two folder INPUTs with the same file names: each frame is named by its folder too (else
+    records and annotated pictures of both collide), and the second folder starts afresh — its
+    first frame's vessels start new tracks (tracks, attitude and horizon prior carried over before)."""
+    from seaeye_calib.camera_file import camera_from_dict
+    from seaeye_calib.estimate.job import run_estimate
+
+    out, truth = sd
+    for d in ("A", "B"):   # (frame 0 twice: a still scene, which the fixed box keeps one track)
+        (tmp_path / d).mkdir()
+        for k in (0, 1):
+            shutil.copy(out / truth["frames"][0]["file"], tmp_path / d / f"{k}.jpg")
+    t = _target(truth)
+    det = tmp_path / "d.jsonl"
+    s = run_estimate([str(tmp_path / "A"), str(tmp_path / "B")], camera_from_dict(truth["camera"]),
+                     output=str(det), detector=_corner_box_detector([t["box"]]), progress=False,
+                     annotate_dir=str(tmp_path / "ann"))
+    recs = [json.loads(line) for line in det.read_text().splitlines()]
+    names = [r["frame"] for r in recs]
+    assert s.frames == 4 and names == [str(tmp_path / d / f"{k}.jpg") for d in "AB" for k in (0, 1)]
+    assert [r["track_updates"] for r in recs] == [1, 2, 1, 2]
+    assert len(list((tmp_path / "ann").glob("*.png"))) == 4
+
+
+def test_a_frame_whose_picture_fails_keeps_its_records_and_the_run_goes_on(sd, tmp_path, monkeypatch):
+    """The side outputs of a frame failing — a box the annotation cannot draw (a NaN box from a
+    detector: the Detector protocol is public), or the picture's writing itself — cost that frame's
+    picture at most, never the run's records (the whole output was lost)."""
+    import io
+
+    from seaeye_calib.camera_file import camera_from_dict
+    from seaeye_calib.estimate import job
+    from seaeye_calib.estimate.job import run_estimate
+
+    out, truth = sd
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    for k in (0, 1):
+        shutil.copy(out / truth["frames"][k]["file"], folder / f"{k}.jpg")
+    t = _target(truth)
+    cam = camera_from_dict(truth["camera"])
+    nan_box = _corner_box_detector([t["box"], (float("nan"), 10.0, 20.0, 30.0)])
+    det = tmp_path / "d.jsonl"
+    s = run_estimate([str(folder)], cam, output=str(det), detector=nan_box, progress=False,
+                     annotate_dir=str(tmp_path / "ann"))
+    assert s.frames == 2 and s.notes == [] and len(det.read_text().splitlines()) == 4
+    assert len(list((tmp_path / "ann").glob("*.png"))) == 2
+
+    def broken(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(job, "annotate", broken)
+    log = io.StringIO()
+    s = run_estimate([str(folder)], cam, output=str(det), detector=nan_box, progress=False,
+                     annotate_dir=str(tmp_path / "ann2"), log=log)
+    assert s.frames == 2 and len(det.read_text().splitlines()) == 4
+    assert [n for n, _ in s.notes] == ["0.jpg", "1.jpg"] and "No space left on device" in log.getvalue()
+
+
+def test_sigterm_ends_the_run_with_the_frames_so_far_written(sd, tmp_path, monkeypatch, capsys):
+    """SIGTERM — how a service manager stops a day's run — ends it as Ctrl-C does: the frames
+    processed so far are in OUTPUT (before, the temporary file was left and OUTPUT never made)."""
+    import os
+    import signal
+
+    from seaeye_calib.estimate.runner import Runner
+
+    out, truth = sd
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(truth["camera"]))
+    real = Runner.process
+    calls = []
+
+    def process(self, image, **kw):
+        calls.append(kw.get("frame"))
+        if len(calls) == 2:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return real(self, image, **kw)
+
+    monkeypatch.setattr(Runner, "process", process)
+    det = tmp_path / "d.jsonl"
+    rc = main(["estimate", "--camera", str(cam), str(out), str(out), "-o", str(det), "--no-progress"])
+    assert rc == 0 and "INTERRUPTED" in capsys.readouterr().err
+    frames = {json.loads(line)["frame"] for line in det.read_text().splitlines()}
+    assert frames == {truth["frames"][0]["file"]} and len(calls) == 2
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL   # (the handler was the run's only)
 
 
 def test_bad_arguments(sd, tmp_path, capsys):

@@ -28,12 +28,14 @@ frame (range in NM, bearing relative to the bow) for chart plotters such as Open
 the track's number, filtered range and bearing, and status Q until its third update, then T.
 
 Exit status: 0 when the run finished (unreadable frames are listed and skipped), 1 when no frame
-could be processed or the job failed (bad camera file, input, model), 2 on bad arguments.
+could be processed (an earlier OUTPUT is then left as it was) or the job failed (bad camera file,
+input, model), 2 on bad arguments. Ctrl-C or SIGTERM ends the run with the frames so far written.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 from seaeye_calib.errors import SeaeyeError
@@ -66,6 +68,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def run(args) -> int:
     from seaeye_calib.camera_file import read_init
     from seaeye_calib.estimate.job import make_detector, run_estimate
@@ -79,9 +85,15 @@ def run(args) -> int:
         c.strip() for c in args.classes.split(",") if c.strip())
     detector = make_detector(args.detector, classes=classes, options=args.detector_option)
     settings = RunnerSettings(horizon_correction=not args.no_horizon_correction, tracking=not args.no_tracking)
-    s = run_estimate(args.inputs, cf, output=args.output, detector=detector, settings=settings,
-                     annotate_dir=args.annotate, nmea_udp=args.nmea_udp, start_time=args.start_time,
-                     fps=args.fps, progress=not args.no_progress)
+    # SIGTERM (a service manager stopping a day's run) ends the run as Ctrl-C does: the frames so
+    # far are written
+    old = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        s = run_estimate(args.inputs, cf, output=args.output, detector=detector, settings=settings,
+                         annotate_dir=args.annotate, nmea_udp=args.nmea_udp, start_time=args.start_time,
+                         fps=args.fps, progress=not args.no_progress)
+    finally:
+        signal.signal(signal.SIGTERM, old)
     ms = s.per_frame_ms
     att = ", ".join(f"{k} {v}" for k, v in s.attitude_counts.items() if v)
     where = "stdout" if args.output == "-" else args.output
@@ -90,6 +102,7 @@ def run(args) -> int:
           f"per frame: detector {ms['detector']:.1f} ms, horizon {ms['horizon']:.1f} ms, "
           f"waterline {ms['waterline']:.1f} ms, ranging {ms['ranging']:.1f} ms"
           + (f"; {s.unreadable} frames skipped" if s.unreadable else "")
+          + (f"; {len(s.notes)} frames without their picture or TTM" if s.notes else "")
           + ("; INTERRUPTED (frames so far kept)" if s.interrupted else ""), file=sys.stderr)
     if s.frames == 0:
         raise SeaeyeError("no frame could be processed" + (f" ({s.problems[0][1]})" if s.problems else ""))

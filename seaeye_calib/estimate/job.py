@@ -13,7 +13,7 @@ import math
 import sys
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -35,7 +35,8 @@ class EstimateSummary:
     per_frame_ms: dict
     seconds: float
     interrupted: bool
-    problems: list  # (frame, problem)
+    problems: list  # (frame, problem): frames skipped
+    notes: list = field(default_factory=list)  # (frame, note): frames whose pictures or TTM failed
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -154,6 +155,10 @@ class _TtmNumbers:
         return {k: self.of[k] for k in track_ids if k in self.of}
 
 
+class _NothingDone(Exception):
+    """No frame was processed: the output is not written (an earlier file stays as it was)."""
+
+
 def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, detector=None,
                  settings: RunnerSettings | None = None, annotate_dir: str | None = None,
                  nmea_udp: str | None = None, start_time: str | None = None, fps: float | None = None,
@@ -180,7 +185,7 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
     if nmea_udp:
         from seaeye_calib.nav.ttm import TtmSender
         sender = TtmSender(nmea_udp)
-    problems, failures, n_det, interrupted = [], [], 0, False
+    problems, notes, failures, n_det, interrupted = [], [], [], 0, False
     t_start = time.perf_counter()
     to_stdout = output == "-"
 
@@ -213,10 +218,9 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                 elif id(fr.ref) in vtimes:
                     t_unix = vtimes[id(fr.ref)]
                     t_utc = format_iso_utc(t_unix)
-                clip = fr.ref.video if fr.ref.video is not None else Path(name).parent
-                if clip != last_clip and last_clip is not None:
+                if fr.ref.clip != last_clip and last_clip is not None:
                     runner.new_sequence()   # another video or folder: nothing carries over
-                last_clip = clip
+                last_clip = fr.ref.clip
                 try:
                     res = runner.process(fr.image, frame=name, time_utc=t_utc,
                                          time_s=t_unix if t_unix is not None else vrel.get(id(fr.ref)))
@@ -232,13 +236,19 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                 if to_stdout:
                     out.flush()
                 n_det += len(res.records)
-                if sender is not None:
-                    _send_ttm(sender, res.records, t_unix, runner.tracker, ttm_numbers)
-                if ann is not None:
-                    ok, buf = cv2.imencode(".png", annotate(fr.image, res, frame=name))
-                    if ok:
-                        with atomic_open(ann / hio.overlay_name(name), "wb") as f:
-                            f.write(buf.tobytes())
+                # the side outputs of one frame failing (a full disk for the pictures, a box the
+                # annotation cannot draw) is that frame's note, not the end of the run's records
+                try:
+                    if sender is not None:
+                        _send_ttm(sender, res.records, t_unix, runner.tracker, ttm_numbers)
+                    if ann is not None:
+                        ok, buf = cv2.imencode(".png", annotate(fr.image, res, frame=name))
+                        if ok:
+                            with atomic_open(ann / hio.overlay_name(name), "wb") as f:
+                                f.write(buf.tobytes())
+                except Exception as e:  # noqa: BLE001
+                    notes.append((name, f"{'annotation or TTM' if sender is not None else 'annotation'} "
+                                        f"failed: {type(e).__name__}: {e}"))
                 if bar.n % 10 == 0 and runner.timings.frames:
                     bar.set_postfix(targets=n_det, refresh=False)
         except KeyboardInterrupt:
@@ -250,13 +260,20 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
         if to_stdout:
             loop(sys.stdout)
         else:
-            with atomic_open(output, "w") as f:
-                loop(f)
+            try:
+                with atomic_open(output, "w") as f:
+                    loop(f)
+                    if runner.timings.frames == 0:
+                        raise _NothingDone   # a run that processed no frame leaves an earlier file as it was
+            except _NothingDone:
+                pass
     finally:
         if sender is not None:
             sender.close()
     for name, problem in problems:
         print(f"  {name}: skipped: {problem}", file=log or sys.stderr)
+    for name, note in notes:
+        print(f"  {name}: {note}", file=log or sys.stderr)
     if failures:
         print("seaeye estimate: the first frame that failed, for a bug report (with that frame):\n"
               + failures[0].rstrip(), file=log or sys.stderr)
@@ -264,7 +281,7 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
     return EstimateSummary(frames=tm.frames, unreadable=len(problems), detections=n_det,
                            attitude_counts=dict(runner.counts), per_frame_ms=tm.per_frame_ms(),
                            seconds=time.perf_counter() - t_start, interrupted=interrupted,
-                           problems=problems)
+                           problems=problems, notes=notes)
 
 
 def _send_ttm(sender, records, t_unix: float | None, tracker=None, numbers: _TtmNumbers | None = None):

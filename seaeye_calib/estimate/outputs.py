@@ -48,16 +48,25 @@ def annotate(image: np.ndarray, result, *, frame: str = "") -> np.ndarray:
         u = np.arange(0, w, max(1, w // 200), dtype=float)
         pts = np.round(np.stack([u, hz.curve(u)], -1) * k).astype(np.int32)
         cv2.polylines(img, [pts], False, (0, 255, 255), 1, cv2.LINE_AA, shift=sh)
+    lim = 8.0 * max(w, h)   # (cv2's fixed-point coordinates are int32)
     for rec in result.records:
-        x0, y0, x1, y1 = rec["box"]
+        # a detector's box may be anything (the Detector protocol is public): what cannot be
+        # drawn is left out, the record itself is written as it is
+        box = [min(max(float(b), -lim), lim) if b is not None else math.nan for b in rec["box"]]
+        if not all(math.isfinite(b) for b in box):
+            continue
+        x0, y0, x1, y1 = box
         edge = rec.get("waterline") == "edge"
         colour = (0, 220, 0) if edge else (0, 165, 255)
         cv2.rectangle(img, (int(round(x0 * k)), int(round(y0 * k))), (int(round(x1 * k)), int(round(y1 * k))),
                       colour, 1, cv2.LINE_AA, shift=sh)
         cu, cv_ = rec["u"], rec["v"]
         r = 4 * k
-        cv2.line(img, (int((cu) * k) - r, int(cv_ * k)), (int(cu * k) + r, int(cv_ * k)), (0, 0, 255), 1, cv2.LINE_AA, shift=sh)
-        cv2.line(img, (int(cu * k), int(cv_ * k) - r), (int(cu * k), int(cv_ * k) + r), (0, 0, 255), 1, cv2.LINE_AA, shift=sh)
+        if cu is not None and cv_ is not None and abs(cu) < lim and abs(cv_) < lim:
+            cv2.line(img, (int((cu) * k) - r, int(cv_ * k)), (int(cu * k) + r, int(cv_ * k)), (0, 0, 255), 1,
+                     cv2.LINE_AA, shift=sh)
+            cv2.line(img, (int(cu * k), int(cv_ * k) - r), (int(cu * k), int(cv_ * k) + r), (0, 0, 255), 1,
+                     cv2.LINE_AA, shift=sh)
         text = range_label(rec.get("range_m"), rec.get("rel_bearing_deg"))
         (tw, th), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, fs, 1)
         tx = int(min(max(0, x0), w - tw - 2))

@@ -296,7 +296,6 @@ class Runner:
         video's own clock); without it the tracks use ``time_utc``."""
         t_track = self._frame_time(time_utc, time_s) if self.tracker is not None else None
         hres, source, pitch, roll, att_cov = self._attitude(image)
-        self.counts[source] += 1
         w = self.cam.imagersize[0]
         horizon_v = None
         if hres is not None and hres.found:
@@ -362,4 +361,5 @@ class Runner:
         tm.waterline += t2 - t1
         tm.ranging += t3 - t2
         tm.frames += 1
+        self.counts[source] += 1   # (a frame whose detector failed is not counted)
         return FrameResult(records, hres, source, pitch, roll, wls)

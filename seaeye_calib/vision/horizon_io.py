@@ -2,8 +2,11 @@
 
 INPUT forms (INTERFACES.md): image files, a folder of images, a video file, or a DATASET folder
 (``frames.csv`` with columns ``file,time_utc``, files relative to DATASET). Each frame gets a name:
-the ``file`` of frames.csv for a DATASET, the path relative to the folder for a folder of images,
-the path as given for an image file, and ``VIDEO#index`` for a video's frames.
+the ``file`` of frames.csv for a DATASET, the path relative to the folder for a folder of images
+(the folder as given joined to it when there are several INPUTs, so that two folders' frames keep
+apart), the path as given for an image file, and ``VIDEO#index`` for a video's frames. Each frame
+also names its ``clip``, the sequence it belongs to: its DATASET, folder or video, or for an image
+file its parent folder (``frames/*.png`` given one by one is one sequence).
 
 A frame that cannot be read is not an error of the run: ``iter_frames`` yields it with
 ``image = None`` and the problem, and the run goes on.
@@ -38,6 +41,7 @@ class FrameRef:
     video: Path | None = None
     index: int | None = None
     time_utc: str | None = None  # ISO 8601 from frames.csv, when the input is a DATASET
+    clip: str = ""  # the sequence the frame belongs to (its DATASET, folder, video or image's folder)
 
 
 @dataclass
@@ -47,39 +51,41 @@ class Frame:
     problem: str = ""
 
 
-def _dataset_frames(root: Path) -> list[FrameRef]:
+def _dataset_frames(root: Path, clip: str) -> list[FrameRef]:
     path = root / "frames.csv"
     refs = []
     for i, row in csv_rows(path, ["file"]):
         name = (row.get("file") or "").strip()
         if not name:
             raise InputFileError(path, "empty 'file' value", line=i, key="file")
-        refs.append(FrameRef(name, root / name, time_utc=(row.get("time_utc") or "").strip() or None))
+        refs.append(FrameRef(name, root / name, time_utc=(row.get("time_utc") or "").strip() or None, clip=clip))
     return refs
 
 
 def list_frames(inputs: list[str | os.PathLike]) -> list[FrameRef]:
     """Frame references for the command line's INPUT arguments, in order."""
     refs: list[FrameRef] = []
-    for arg in inputs:
+    for k, arg in enumerate(inputs):
         p = Path(arg)
+        clip = f"{k}:{arg}"   # (the same folder given twice is two sequences)
         if p.is_dir():
             if (p / "frames.csv").is_file():
-                refs += _dataset_frames(p)
+                refs += _dataset_frames(p, clip)
             else:
                 files = sorted(q for q in p.rglob("*") if q.is_file() and q.suffix.lower() in IMAGE_EXTS)
                 if not files:
                     raise InputFileError(p, "folder has no images (and no frames.csv)")
-                refs += [FrameRef(q.relative_to(p).as_posix(), q) for q in files]
+                top = Path(arg) if len(inputs) > 1 else Path()
+                refs += [FrameRef((top / q.relative_to(p)).as_posix(), q, clip=clip) for q in files]
         elif p.is_file() and p.suffix.lower() in VIDEO_EXTS:
             cap = cv2.VideoCapture(str(p))
             n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else 0
             cap.release()
             if n <= 0:
                 raise InputFileError(p, "cannot read the video (no frames)")
-            refs += [FrameRef(f"{arg}#{i}", None, p, i) for i in range(n)]
+            refs += [FrameRef(f"{arg}#{i}", None, p, i, clip=clip) for i in range(n)]
         elif p.is_file():
-            refs.append(FrameRef(str(arg), p))
+            refs.append(FrameRef(str(arg), p, clip=str(p.resolve().parent)))
         else:
             raise InputFileError(p, "no such file or folder")
     return refs
