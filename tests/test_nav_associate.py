@@ -140,6 +140,26 @@ def test_hull_reference_points():
         assert not unknown.shifted and (unknown.lat_deg, unknown.lon_deg) == (lat, lon)
 
 
+def test_a_zero_bow_and_port_offset_is_dimensions_without_a_reference_point():
+    """A = C = 0 (B, D ≠ 0) says "reference point not available, dimensions only" (ITU-R M.1371,
+    message 5; three real type 24 statics of gpsd's sample.aivdm, e.g. PROGUY, A 0 B 15 C 0 D 5):
+    the point stays at the antenna, unshifted (it was moved half a hull, 9–104 m, as if the antenna
+    sat at the bow's port corner), while the hull's length and beam are still known. An antenna
+    at the bow on the centre line (A = 0, C = D) is an offset and moves the point."""
+    lat, lon = 52.0, 5.0
+    for a, b, c, d in ((0, 15, 0, 5), (0, 200, 0, 30)):
+        st = _static(a, b, c, d)
+        assert not st.has_dimensions and (st.length_m, st.beam_m) == (b, d)
+        for ref in ("centre", "waterline"):
+            hp = hull_point(lat, lon, 0.0, st, ref, 90.0, 3000.0)
+            assert not hp.shifted and (hp.lat_deg, hp.lon_deg) == (lat, lon)
+            assert hp.extent_m == pytest.approx(d, abs=1e-6) and hp.length_m == b
+    bow = _static(0, 100, 10, 10)
+    hp = hull_point(lat, lon, 0.0, bow, "centre", 90.0, 3000.0)
+    assert bow.has_dimensions and hp.shifted
+    assert _local(lat, lon, hp.lat_deg, hp.lon_deg, 0.0) == pytest.approx((-50.0, 0.0), abs=1e-6)
+
+
 def _local(lat, lon, lat2, lon2, heading):
     s, azi = geodesy.range_azimuth(lat, lon, lat2, lon2)
     a = math.radians(azi - heading)

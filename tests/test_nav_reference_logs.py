@@ -113,8 +113,10 @@ def test_positions_equal_gpsd_scaled_decode_of_sample_aivdm(logs):
         assert _na(p.heading_deg, 511) == d["heading"]
     # gpsd never emits a 24B without a 24A of the same MMSI (the file's comment says so for
     # 271020195); each part is complete on its own, so we keep it
+    # (the decoded fields, whatever they mean: A = C = 0 is dimensions without a reference point)
     ours_dims = {(s.mmsi, s.to_bow_m, s.to_stern_m, s.to_port_m, s.to_starboard_m)
-                 for s in logs["gpsd/sample.aivdm"].statics if s.has_dimensions and s.mmsi != 271020195}
+                 for s in logs["gpsd/sample.aivdm"].statics
+                 if (s.to_bow_m + s.to_stern_m) and (s.to_port_m + s.to_starboard_m) and s.mmsi != 271020195}
     assert ours_dims == {t for t in ref_dims if (t[1] + t[2]) and (t[3] + t[4])}
 
 

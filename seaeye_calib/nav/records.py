@@ -68,7 +68,11 @@ class AisStatic:
 
     @property
     def has_dimensions(self) -> bool:
-        """Antenna offsets known in both directions (the hull reference point can be computed)."""
+        """Antenna offsets known in both directions (the hull reference point can be computed).
+        A = C = 0 says the reference point is not available, only the dimensions (B the length, D
+        the beam: ITU-R M.1371, message 5): no offsets then, though ``length_m`` and ``beam_m`` are."""
+        if self.to_bow_m == 0 and self.to_port_m == 0:
+            return False
         return (self.to_bow_m + self.to_stern_m) > 0 and (self.to_port_m + self.to_starboard_m) > 0
 
     @property
