@@ -199,6 +199,22 @@ def test_multipart_by_tag_group_even_with_different_sequence_ids():
     assert len(log.statics) == 1
 
 
+
+def test_a_tag_group_id_is_its_station_s_own():
+    """Two stations send a 2-part type 5 each under the same TAG group id, interleaved: each part
+    goes to its station's group (part 1 of one station was joined to part 2 of the other, and a
+    message lost); a later part without s: (NMEA 4.0 allows it) still joins the one pending group."""
+    a1, a2 = encode_dict(STATIC5, talker_id="AI", sentence_type="VDM", seq_id=3)
+    b1, b2 = encode_dict({**STATIC5, "mmsi": 219005012, "shipname": "ROSINANTE", "to_bow": 9}, talker_id="AI",
+                         sentence_type="VDM", seq_id=5)
+    log = read([tag(f"g:1-2-7,s:rA,c:{T0}") + a1, tag(f"g:1-2-7,s:rB,c:{T0}") + b1,
+                tag(f"g:2-2-7,s:rA,c:{T0}") + a2, tag(f"g:2-2-7,s:rB,c:{T0}") + b2])
+    assert sorted((st.mmsi, st.name, st.to_bow_m) for st in log.statics) == [
+        (219005012, "ROSINANTE", 9), (244660274, "SEA ENTERPRISE", 13)]
+    assert log.reports[0].used == 4
+    log = read([tag(f"g:1-2-8,s:rA,c:{T0}") + a1, tag("g:2-2-8") + a2])
+    assert [st.name for st in log.statics] == ["SEA ENTERPRISE"]
+
 def test_incomplete_multipart_counts_every_fragment_line():
     p1, p2 = encode_dict(STATIC5, talker_id="AI", sentence_type="VDM", seq_id=3)
     log = read([p1, p1, p2, p2])   # second p1 restarts the group: first p1 incomplete; last p2 orphaned

@@ -73,13 +73,22 @@ class Assembler:
         self.max_line_span = max_line_span
         self._pending: dict = {}   # key -> {"total": n, "parts": {num: (sentence, item)}, "line": first}
 
-    def add(self, sentence: AISSentence, item, line_no: int, group=None):
+    def add(self, sentence: AISSentence, item, line_no: int, group=None, station=None):
+        """``group``: the TAG block's (part, total, id); ``station``: its ``s:`` (a group id is
+        the station's own: two stations may use the same one at once)."""
         incomplete = []
         if sentence.frag_cnt == 1 and group is None:
             return (sentence, [item]), incomplete
         incomplete += self._expire(line_no)
         if group is not None:
-            key = ("g", group[2])
+            key = ("g", group[2], station)
+            if key not in self._pending:
+                # NMEA 4.0 lets the later parts leave s: out (or only they carry it): the one pending
+                # group of that id whose station is unknown on either side
+                alike = [k for k in self._pending if k[0] == "g" and k[1] == group[2]
+                         and (station is None or k[2] is None)]
+                if len(alike) == 1:
+                    key = alike[0]
             total, num = group[1], group[0]
             if total != sentence.frag_cnt or num != sentence.frag_num:
                 # the TAG group and the sentence disagree: trust the sentence

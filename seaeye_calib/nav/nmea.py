@@ -195,7 +195,7 @@ class _FileReader:
         if sentence.frag_cnt == 1 and fr.group is None:   # the common case: one sentence, one message
             assembled, items = sentence, (index,)
         else:
-            done, incomplete = self.assembler.add(sentence, index, index + 1, fr.group)
+            done, incomplete = self.assembler.add(sentence, index, index + 1, fr.group, fr.station)
             for item in incomplete:
                 report.drop("incomplete_multipart", item + 1)
             if done is None:
