@@ -163,6 +163,20 @@ def test_gga_alone_gets_its_date_from_the_receive_time_across_midnight():
     assert [f.time_s for f in log.own_fixes] == pytest.approx([midnight - 0.2, midnight + 0.2])
 
 
+
+def test_gga_without_a_receive_time_takes_the_date_that_fits_its_place_in_the_file():
+    """GGA has no date. After one dated RMC, a GGA-only stretch of a day keeps that date, each GGA
+    taking it from the one before (from the RMC alone, 12:00:11 after 00:00:10 went to the previous
+    day); a GGA between two dated lines takes the date that puts it between them in time."""
+    rmc = lambda hms: nmea(f"GPRMC,{hms},A,5250.53669,N,00542.34920,E,0.02,,070420,,,A")
+    gga = lambda hms: nmea(f"GPGGA,{hms},5250.53669,N,00542.34920,E,1,09,1.03,-6.0,M,45.8,M,,")
+    day = datetime(2020, 4, 7, tzinfo=timezone.utc).timestamp()
+    log = read([rmc("000010.00")] + [gga(f"{hh}0011.00") for hh in ("06", "11", "12", "18", "23")])
+    assert [f.time_s - day for f in log.own_fixes if f.kind == "GGA"] == [h * 3600 + 11 for h in (6, 11, 12, 18, 23)]
+    log = read([rmc("000010.00"), gga("123009.00"), rmc("123010.00")])
+    (g,) = [f for f in log.own_fixes if f.kind == "GGA"]
+    assert g.time_s - day == 12 * 3600 + 30 * 60 + 9 and log.reports[0].n_problems == 0
+
 def test_records_without_any_time_are_kept_and_flagged():
     log = read([ais(second=10, **POS)[0]])
     (p,) = log.positions

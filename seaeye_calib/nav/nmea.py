@@ -28,7 +28,9 @@ Times (all UNIX seconds, UTC):
 * An AIS position's **fix time** is ``timeutil.fix_time_from_second(upper bound of the receive
   time, UTC second of the report)`` (DESIGN §6).
 * GGA/GLL carry a time of day only; the date comes from the line's receive time, or else from the
-  nearest RMC/ZDA or timed line of the same file. HDT/THS/VTG are stamped with their receive time.
+  dated lines around it — RMC/ZDA or timed lines of the same file, and the GGA/GLL dated before it
+  (a GGA-only stretch keeps its date across a day) —, the one that puts it between its neighbours
+  in time (else the nearer in the file). HDT/THS/VTG are stamped with their receive time.
 
 Records whose time cannot be determined at all are kept with ``time_s = NaN`` and counted as the
 notice ``no_time`` (the track builder skips them). A line whose time is earlier than an earlier
@@ -291,17 +293,33 @@ class _FileReader:
         for i, t in self.own_clock.items():
             if math.isnan(anchor[i]):
                 anchor[i] = t
-        prev_anchor, next_anchor = _ffill(anchor), _bfill(anchor)
+        (prev_anchor, prev_ai), (next_anchor, next_ai) = _ffill(anchor, True), _bfill(anchor, True)
         clock = anchor.copy()
+        last_t, last_i = NAN, -(1 << 40)   # the latest GGA/GLL dated so far: a date carries on
         for index, rec, src in self.tod_lines:
-            ref = float(rx[index])
-            if math.isnan(ref):
-                ref = float(prev_anchor[index] if not math.isnan(prev_anchor[index]) else next_anchor[index])
-            if math.isnan(ref):
+            t = NAN
+            if not math.isnan(rx[index]):
+                t = time_of_day_near(rec.tod_s, float(rx[index]))
+            else:
+                p, pi = float(prev_anchor[index]), int(prev_ai[index])
+                if last_i > pi and not math.isnan(last_t):
+                    p, pi = last_t, last_i   # (a GGA-only stretch: each takes the date of the one before)
+                q, qi = float(next_anchor[index]), int(next_ai[index])
+                tp = time_of_day_near(rec.tod_s, p) if not math.isnan(p) else NAN
+                tq = time_of_day_near(rec.tod_s, q) if not math.isnan(q) else NAN
+                if math.isnan(tq):
+                    t = tp
+                elif math.isnan(tp):
+                    t = tq
+                elif p <= tp <= q or not (p <= tq <= q) and index - pi <= qi - index:
+                    t = tp   # the line lies between its neighbours in time as in the file
+                else:
+                    t = tq
+            if math.isnan(t):
                 self.report.problem("no_time", index + 1)
                 self._add_fix(rec, NAN, src)
                 continue
-            t = time_of_day_near(rec.tod_s, ref)
+            last_t, last_i = t, index
             if math.isnan(clock[index]):
                 clock[index] = t
             self._add_fix(rec, t, src)
