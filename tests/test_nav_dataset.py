@@ -47,3 +47,20 @@ def test_detections_frame_references_and_fallbacks(tmp_path):
     rep = d.report
     assert rep.used == 4 and rep.problems == {"bad_value": 1, "malformed": 3} and rep.balanced
     assert rep.first_lines["malformed"] == [6, 7, 8]
+
+
+def test_a_numeric_frame_is_the_row_of_frames_csv_not_of_the_frames_with_a_time(tmp_path):
+    """``"frame": 1`` is frames.csv's second row, also when the first row has no usable time (it
+    counted the rows that parsed, and put the detection on the third frame, a second later, with no
+    sign); the row without a time is no frame, and its detections are dropped as unmatched."""
+    frames_csv = tmp_path / "frames.csv"
+    frames_csv.write_text("file,time_utc\nframes/a.png,not-a-time\nframes/b.png,2020-06-01T10:00:01Z\n"
+                          "frames/c.png,2020-06-01T10:00:02Z\n")
+    frames, _ = read_frames_csv(frames_csv)
+    assert [(fr.index, fr.file, fr.row) for fr in frames] == [(0, "frames/b.png", 1), (1, "frames/c.png", 2)]
+    p = tmp_path / "d.jsonl"
+    p.write_text("\n".join(json.dumps(x) for x in ({"frame": 1, "u": 10, "v": 20}, {"frame": 2, "u": 11, "v": 21},
+                                                   {"frame": 0, "u": 12, "v": 22})) + "\n")
+    d = read_detections_jsonl(p, frames)
+    assert d.of(0).tolist() == [[10.0, 20.0]] and d.of(1).tolist() == [[11.0, 21.0]]
+    assert d.report.problems == {"bad_value": 1}

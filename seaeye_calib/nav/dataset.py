@@ -5,7 +5,7 @@ without a usable time cannot be matched: such rows are counted (``LineReport``),
 without the two columns is an ``InputFileError``.
 
 detections.jsonl: one JSON object per detection with ``frame`` (the frames.csv ``file``, its base
-name, or the 0-based frame index) and the waterline pixel ``u``, ``v`` — or, without them, a
+name, or the 0-based row of frames.csv) and the waterline pixel ``u``, ``v`` — or, without them, a
 ``box`` [x0, y0, x1, y1] whose bottom-middle stands in. ``pitch_deg``/``roll_deg`` (the attitude the
 runner used for the frame, from its horizon) are kept when present. ``time_utc`` alone (no
 ``frame``) is matched to the frame within 1 ms. Bad lines are counted per kind.
@@ -29,9 +29,10 @@ from seaeye_calib.nav.timeutil import parse_iso_utc, plausible
 
 @dataclass(slots=True)
 class Frame:
-    index: int
+    index: int      # among the frames with a usable time
     file: str
     time_s: float
+    row: int = -1   # frames.csv's 0-based data row (what a numeric ``frame`` of detections.jsonl counts)
 
 
 @dataclass
@@ -53,7 +54,7 @@ def read_frames_csv(path: str | os.PathLike) -> tuple[list[Frame], LineReport]:
     frames = []
     rep.ignore("header")
     n = 1
-    for n, row in csv_rows(path, ["file", "time_utc"]):
+    for row_no, (n, row) in enumerate(csv_rows(path, ["file", "time_utc"])):
         file = (row.get("file") or "").strip()
         try:
             t = parse_iso_utc(row.get("time_utc") or "")
@@ -65,7 +66,7 @@ def read_frames_csv(path: str | os.PathLike) -> tuple[list[Frame], LineReport]:
         if not file:
             rep.drop("malformed", n)
             continue
-        frames.append(Frame(len(frames), file, t))
+        frames.append(Frame(len(frames), file, t, row_no))
         rep.use()
     rep.lines = n
     return frames, rep
@@ -75,6 +76,7 @@ def read_detections_jsonl(path: str | os.PathLike, frames: list[Frame]) -> Detec
     path = os.fspath(path)
     rep = LineReport(path)
     by_file = {fr.file: fr.index for fr in frames}
+    by_row = {(fr.row if fr.row >= 0 else fr.index): fr.index for fr in frames}
     by_base = {}
     for fr in frames:
         by_base.setdefault(Path(fr.file).name, fr.index)
@@ -100,7 +102,7 @@ def read_detections_jsonl(path: str | os.PathLike, frames: list[Frame]) -> Detec
             except ValueError:
                 rep.drop("malformed", n)
                 continue
-            k = _frame_index(d, by_file, by_base, times, order, len(frames))
+            k = _frame_index(d, by_file, by_base, by_row, times, order)
             if k is None:
                 rep.drop("bad_value", n)
                 continue
@@ -123,7 +125,7 @@ def _finite(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
-def _frame_index(d, by_file, by_base, times, order, n_frames):
+def _frame_index(d, by_file, by_base, by_row, times, order):
     fr = d.get("frame")
     if isinstance(fr, str):
         if fr in by_file:
@@ -132,8 +134,8 @@ def _frame_index(d, by_file, by_base, times, order, n_frames):
             return by_base[Path(fr).name]
         if fr.isdigit():
             fr = int(fr)
-    if isinstance(fr, int) and not isinstance(fr, bool) and 0 <= fr < n_frames:
-        return fr
+    if isinstance(fr, int) and not isinstance(fr, bool) and fr in by_row:
+        return by_row[fr]   # frames.csv's row (a row without a usable time is no frame)
     t = d.get("time_utc")
     if isinstance(t, str) and len(times):
         try:
