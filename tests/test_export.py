@@ -193,3 +193,48 @@ def test_frame_of_wrong_size_is_refused(tmp_path):
     cv2.imwrite(str(tmp_path / "f.png"), np.zeros((10, 10, 3), np.uint8))
     r = _run_cli("export", str(EXAMPLE), "-o", str(tmp_path / "o"), "--frame", str(tmp_path / "f.png"))
     assert r.returncode == 1 and "704×576" in r.stderr and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("yaw_deg,pitch_deg,size", [(180.0, -10.0, (160, 120)), (-170.0, -10.0, (160, 120)),
+                                                     (0.0, 40.0, (160, 120)), (0.0, -10.0, (8, 6))],
+                         ids=["aft", "aft-170", "sky", "8x6"])
+def test_a_camera_without_a_bearing_formula_still_gets_its_maps(tmp_path, yaw_deg, pitch_deg, size):
+    """A camera facing aft (its bearings all beyond ±89°, where the formula takes no samples), one
+    looking at the sky (no sea) and an 8 × 6 px one: `seaeye export` writes the maps, with no
+    bearing formula (null) and a note saying why — it ended in a traceback before. The aft maps
+    are the geometry's own, and no bearing is −180 (float32 rounded one to it: (−180, 180])."""
+    from seaeye_calib.camera_file import write_camera
+    w, h = size
+    cam = Camera.make("LENSMODEL_PINHOLE", [0.8 * w, 0.8 * w, (w - 1) / 2, (h - 1) / 2], size, height_m=20.0,
+                      pitch_deg=pitch_deg, yaw_deg=yaw_deg)
+    write_camera(tmp_path / "cam.json", cam)
+    r = _run_cli("export", str(tmp_path / "cam.json"), "-o", str(tmp_path / "p"), "--formats", "npz")
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((tmp_path / "p" / "products.json").read_text())
+    assert meta["bearing_model"] is None and any("no compact bearing model" in n for n in meta["notes"])
+    z = np.load(tmp_path / "p" / "range.npz")
+    b, rng = z["bearing_deg"], z["range_m"]
+    assert b.shape == (h, w) and not np.any(b == -180.0) and np.all(b[np.isfinite(b)] <= 180.0)
+    if pitch_deg > 0:
+        assert np.all(np.isnan(rng))
+    elif w > 100:
+        vv, uu = np.nonzero(np.isfinite(rng))
+        s, brg = (np.asarray(a) for a in pixel_to_range_bearing(cam, np.stack([uu, vv], -1).astype(float)))
+        brg = np.degrees(brg)
+        assert np.allclose(rng[vv, uu], s, rtol=1e-5) and np.all(np.abs(np.abs(brg) - 180.0) < 45.0)
+        assert np.allclose(((b[vv, uu] - brg + 180.0) % 360.0) - 180.0, 0.0, atol=1e-4)
+
+
+def test_a_lens_calibration_without_a_mount_is_refused(tmp_path):
+    """A chessboard .cameramodel (the real OPENCV8 one of mrcal's docs) has a lens but no mount:
+    its range maps would be those of a level camera 1 m above the sea (it exported them, exit 0).
+    Refused with the reason; nothing written. A .cameramodel that export wrote (mount in its
+    extrinsics) still exports."""
+    r = _run_cli("export", str(REPO.parent / "shared" / "data" / "mrcal" / "opencv8-0.cameramodel"),
+                 "-o", str(tmp_path / "p"))
+    if "no such file" in r.stderr.lower() or "not a readable" in r.stderr:
+        pytest.skip("the shared mrcal data is not beside this checkout")
+    assert r.returncode == 1 and "no mount" in r.stderr and not (tmp_path / "p").exists()
+    assert main(["export", str(EXAMPLE), "-o", str(tmp_path / "a"), "--formats", "cameramodel"]) == 0
+    assert main(["export", str(tmp_path / "a" / "camera.cameramodel"), "-o", str(tmp_path / "b"),
+                 "--formats", "npz"]) == 0

@@ -51,6 +51,11 @@ def run(args) -> int:
     from seaeye_calib.products.writers import read_frame, write_products
 
     cf = read_camera(args.camera)
+    if cf.extra.get("mount_from") == "placeholder":
+        # a lens calibration alone (a chessboard .cameramodel): its range maps would be those of a
+        # level camera 1 m above the sea
+        raise InputFileError(args.camera, "has a lens but no mount (height, pitch, roll, yaw): range products need "
+                                          "a camera.json from `seaeye calibrate` (or a .cameramodel it exported)")
     frame = None
     if args.frame:
         frame = read_frame(args.frame)
@@ -65,7 +70,8 @@ def run(args) -> int:
     dt = time.perf_counter() - t0
     for n in products.notes:
         print(f"note: {n}", file=sys.stderr)
-    print(f"bearing model: degree {bm.degree}, max error {bm.max_error_deg:.4f}°, rms {bm.rms_error_deg:.2g}°",
-          file=sys.stderr)
+    if bm is not None:
+        print(f"bearing model: degree {bm.degree}, max error {bm.max_error_deg:.4f}°, rms {bm.rms_error_deg:.2g}°",
+              file=sys.stderr)
     print(f"wrote {len(paths)} files to {args.output} in {dt:.2f} s: {', '.join(p.name for p in paths)}")
     return 0

@@ -110,7 +110,12 @@ def _range_bearing_maps(cam: Camera):
     above = ~jnp.isfinite(s)
     f32 = lambda a: a.astype(jnp.float32)
     return (f32(jnp.where(above, jnp.nan, s)), f32(jnp.where(above, jnp.nan, near)),
-            f32(jnp.where(above, jnp.nan, far)), f32(jnp.rad2deg(az)), dep)
+            f32(jnp.where(above, jnp.nan, far)), _half_open(f32(jnp.rad2deg(az))), dep)
+
+
+def _half_open(bearing_deg):
+    """Bearings in (−180°, 180°]: float32 rounds one within 3e-7° of −180° to −180.0 itself."""
+    return jnp.where(bearing_deg == -180.0, jnp.asarray(180.0, bearing_deg.dtype), bearing_deg)
 
 
 def range_bearing_sigma(cam: Camera, covariance: dict, q_px, ship_pitch_rad=0.0, ship_roll_rad=0.0):
@@ -492,7 +497,7 @@ def _pixel_stage(cam: Camera, names: tuple | None, cov, kx, ky, sigma_fields, sk
             s = barrier(_range_closed_form(lx, ly, lz, height, r_eff, n_asin, False))
         az = jnp.arctan(ly / lx)
         az = jnp.where(lx < 0.0, az + jnp.where(jnp.signbit(ly), -jnp.pi, jnp.pi), az)   # atan2
-        bearing = barrier(az * (180.0 / jnp.pi)).astype(dtype)
+        bearing = _half_open(barrier(az * (180.0 / jnp.pi)).astype(dtype))
         near = jnp.minimum(jnp.minimum(sc[:-1, :-1], sc[:-1, 1:]), jnp.minimum(sc[1:, :-1], sc[1:, 1:]))
         far = jnp.maximum(jnp.maximum(sc[:-1, :-1], sc[:-1, 1:]), jnp.maximum(sc[1:, :-1], sc[1:, 1:]))
         above = ~jnp.isfinite(s)
@@ -510,7 +515,7 @@ def _pixel_stage(cam: Camera, names: tuple | None, cov, kx, ky, sigma_fields, sk
         lx, ly, _ = level(ray(v_interp(fields_m[:2], j, wts_m), um, v0 + rows))
         az = jnp.arctan(ly / lx)
         az = jnp.where(lx < 0.0, az + jnp.where(jnp.signbit(ly), -jnp.pi, jnp.pi), az)   # atan2
-        bearing = barrier(az * (180.0 / jnp.pi)).astype(dtype)
+        bearing = _half_open(barrier(az * (180.0 / jnp.pi)).astype(dtype))
         nan = jnp.full((_STEP, w), jnp.nan, dtype)
         return [nan, nan, nan, bearing] + ([nan] if with_sigma else [])
 
@@ -691,11 +696,18 @@ def compute_products(cam: Camera, covariance: dict | None = None, *,
         sig = _nan_image(h, w)
     if bearing_tolerance_deg is not None:
         sea = np.isfinite(s)
-        if model is None:   # the exact path, or too few sea knots: fitted to samples of the map
-            cx, cy = (float(c) for c in np.asarray(cam.intrinsics)[2:4])
-            model = fit_bearing_model(b, sea, cx, cy, tolerance_deg=bearing_tolerance_deg)
-        else:
-            model = measure_on_map(model, b, sea)
+        try:
+            if model is None:   # the exact path, or too few sea knots: fitted to samples of the map
+                cx, cy = (float(c) for c in np.asarray(cam.intrinsics)[2:4])
+                model = fit_bearing_model(b, sea, cx, cy, tolerance_deg=bearing_tolerance_deg)
+            else:
+                model = measure_on_map(model, b, sea)
+        except ValueError as e:
+            # no formula, the maps stand: a camera that sees (almost) no sea, or none within ±89° of
+            # the bow (the formula's fit takes its samples there: a camera facing aft)
+            model = None
+            notes = list(notes) + [f"no compact bearing model: {e} within ±89° of the bow "
+                                   f"({int(np.count_nonzero(sea))} sea pixels in all); use bearing_deg"]
     return Products(range_m=s, range_near_m=near, range_far_m=far, range_sigma_m=sig, bearing_deg=b, notes=notes,
                     bearing_model=model)
 

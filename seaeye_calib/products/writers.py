@@ -57,7 +57,7 @@ def write_csv(path, image: np.ndarray) -> None:
         np.savetxt(f, image, fmt="%.3f", delimiter=",")
 
 
-def products_metadata(cf: CameraFile, products: Products, bearing_model: BearingModel,
+def products_metadata(cf: CameraFile, products: Products, bearing_model: BearingModel | None,
                       files: list[str], model_name: str = "seaeye") -> dict:
     w, h = cf.camera.imagersize
     return {"format": "seaeye-products/1", "model": model_name, "shape": [h, w],
@@ -65,7 +65,7 @@ def products_metadata(cf: CameraFile, products: Products, bearing_model: Bearing
             "units": {"range_m": "m", "range_near_m": "m", "range_far_m": "m", "range_sigma_m": "m",
                       "bearing_deg": "deg"},
             "conventions": CONVENTIONS, "notes": list(products.notes), "files": files,
-            "bearing_model": bearing_model.to_dict(), "camera": camera_to_dict(cf)}
+            "bearing_model": None if bearing_model is None else bearing_model.to_dict(), "camera": camera_to_dict(cf)}
 
 
 def write_range_rings_png(path, cf: CameraFile, products: Products, frame: np.ndarray | None) -> None:
@@ -128,7 +128,7 @@ def read_frame(path) -> np.ndarray:
     return img
 
 
-def write_products(out_dir, cf: CameraFile, products: Products, bearing_model: BearingModel, *,
+def write_products(out_dir, cf: CameraFile, products: Products, bearing_model: BearingModel | None, *,
                    formats=("npz", "tiff", "csv", "cameramodel"), frame: np.ndarray | None = None,
                    model_name: str = "seaeye") -> list[Path]:
     """Write the chosen product files into ``out_dir``; returns the paths written (products.json last)."""
