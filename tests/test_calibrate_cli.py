@@ -96,3 +96,67 @@ def test_bad_matches_file_names_the_line(tmp_path):
 def test_bad_arguments_exit_2(tmp_path, args):
     base = ["calibrate", str(tmp_path), "--init", "x.json", "-o", "y.json"] if args else ["calibrate"]
     assert _cli(*base, *args).returncode == 2
+
+
+@pytest.mark.parametrize("free,message", [
+    ("f,cx,cy,k1,k2,k3,height,pitch,roll,yaw", "height cannot be fitted from the horizon alone"),
+    ("pitch,roll,yaw", "yaw cannot be fitted without AIS points"),
+    ("f,cx,k1,pitch,roll", "the observations do not determine f ±")])
+def test_a_horizon_only_fit_of_what_a_horizon_cannot_see_is_refused(tmp_path, free, message):
+    """A horizon alone fixes neither height (its dip trades with pitch) nor yaw (the horizon looks
+    the same all round), nor — here — the focal length: refused with the reason and nothing
+    written (they exited 0 with height 8e-6 m ± 2 m, yaw 7° ± 770°, f = 299 286 px). The
+    attitude alone is a horizon's to fit."""
+    scene = make_scene(frames=20, ais_points=0, seed=2)
+    ds = _write_inputs(tmp_path, scene)
+    base = ["calibrate", str(ds), "--init", str(tmp_path / "init.json"), "--horizon", str(tmp_path / "horizon.csv"),
+            "-q"]
+    r = _cli(*base, "--free", free, "-o", str(tmp_path / "camera.json"))
+    assert r.returncode == 1 and message in r.stderr, r.stderr
+    assert not (tmp_path / "camera.json").exists()
+    assert main([*base, "--free", "pitch,roll", "-o", str(tmp_path / "att.json")]) == 0
+
+
+def test_a_lens_calibration_gives_every_intrinsic_not_only_priors_on_the_free_ones(tmp_path):
+    """--prior-intrinsics with a chessboard lens whose fy differs from INIT's aspect (and with
+    tangential terms): under `--free f,…` the fixed fy/fx ratio and p1, p2 are the lens's, so the
+    fit recovers the camera (INIT's aspect stayed: fy 601 against 543 px, height 12 σ off)."""
+    import mrcal
+
+    from seaeye_calib.fit.synthetic import thesis_truth
+    truth = thesis_truth()
+    intr = np.asarray(truth.intrinsics, float).copy()
+    intr[1] *= 0.93                   # fy: an aspect INIT's hfov-only guess does not have
+    intr[6:8] = [4e-4, -3e-4]         # p1, p2: not free below
+    import equinox as eqx
+    truth = eqx.tree_at(lambda c: c.intrinsics, truth, intr)
+    scene = make_scene(truth, frames=20, ais_points=120, seed=3)
+    ds = _write_inputs(tmp_path, scene)
+    lens = tmp_path / "lens.cameramodel"
+    mrcal.cameramodel(intrinsics=(truth.lensmodel, intr), imagersize=np.array(truth.imagersize)).write(str(lens))
+    rc = main(["calibrate", str(ds), "--init", str(tmp_path / "init.json"), "--horizon", str(tmp_path / "horizon.csv"),
+               "--matches", str(tmp_path / "matches.csv"), "--prior-intrinsics", str(lens),
+               "--detection-sigma-px", "0.3", "-o", str(tmp_path / "camera.json"), "-q"])
+    assert rc == 0
+    cam = read_camera(tmp_path / "camera.json").camera
+    got = np.asarray(cam.intrinsics, float)
+    assert got[1] / got[0] == pytest.approx(intr[1] / intr[0], rel=1e-9)
+    assert np.allclose(got[6:8], intr[6:8], atol=1e-12)
+    assert abs(float(cam.height_m) - float(truth.height_m)) < 0.3
+
+
+def test_horizon_and_matches_spelling_one_frame_two_ways_are_one_frame(tmp_path):
+    """`seaeye horizon DATASET/frames` names frames by their file (frame0000.png), matches.csv by
+    frames.csv's file (frames/frame0000.png): one frame, fitted with one attitude (it was two
+    frames, each with an attitude of its own, and a vaguer height)."""
+    from seaeye_calib.fit import observations_from_files
+    scene = make_scene(frames=6, ais_points=30, seed=5)
+    o = scene.obs
+    _write_inputs(tmp_path, scene)   # horizon.csv: frame0000.png …
+    frames = [f"frames/{f}" for f in o.frames]
+    lines = (tmp_path / "matches.csv").read_text().splitlines()
+    (tmp_path / "matches.csv").write_text("\n".join([lines[0]] + [f"frames/{x}" for x in lines[1:]]) + "\n")
+    for order in (frames, None):
+        obs = observations_from_files(tmp_path / "horizon.csv", tmp_path / "matches.csv", frame_order=order)
+        assert sorted(obs.frames) == sorted(frames) and obs.n_frames == 6
+        assert len(obs.h_frame) == len(o.h_frame) and set(obs.h_frame) == set(range(6))

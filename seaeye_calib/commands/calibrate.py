@@ -25,6 +25,7 @@ Examples:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import re
 import sys
 from pathlib import Path
@@ -98,6 +99,16 @@ def _frame_order(dataset: Path) -> list[str] | None:
     return [fr.file for fr in frames]
 
 
+def _aspect_from_fovs(init_path) -> bool:
+    """Whether an INIT file gives its pixel aspect only through hfov_deg and vfov_deg."""
+    import json
+    try:
+        d = json.loads(Path(init_path).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(d, dict) and "intrinsics" not in d and "vfov_deg" in d and "pixel_aspect" not in d
+
+
 def _intrinsic_priors(path, names, sigma_px):
     from seaeye_calib.camera_file import read_cameramodel
     from seaeye_calib.geometry.parameters import get_params
@@ -136,6 +147,17 @@ def run(args) -> int:
             raise InputFileError(args.prior_intrinsics, f"is {pcam.lensmodel} {pcam.imagersize}, but INIT is "
                                                         f"{init.lensmodel} {init.imagersize}")
         priors = {**ip, **priors}
+        # the lens calibration is the start of every intrinsic, not only a prior on the free ones:
+        # the parameters left fixed (fy's aspect under `f`, p1, p2, …) are the chessboard's too
+        # (INIT's stayed: fy 601 px against 543, height 12 σ off)
+        import equinox as eqx
+        init = eqx.tree_at(lambda c: c.intrinsics, init, pcam.intrinsics)
+        init_cf = dataclasses.replace(init_cf, camera=init)
+        say(f"lens from {args.prior_intrinsics}: every intrinsic starts there; priors on {', '.join(ip) or 'none'}")
+    elif _aspect_from_fovs(args.init) and not {"fx", "fy"} & set(args.free):
+        say(f"note: INIT's pixel aspect fx/fy comes from hfov_deg and vfov_deg, and it stays fixed under "
+            "`--free f`: a datasheet's rounded fields of view are off by a few %, which biases height and pitch "
+            "(docs/model.md); free fx,fy instead, give pixel_aspect, or a lens calibration (--prior-intrinsics)")
     unknown = [n for n in priors if n not in args.free]
     if unknown:
         say(f"note: priors on parameters that are not free are ignored: {', '.join(unknown)}")

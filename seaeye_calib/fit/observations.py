@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import os
+from pathlib import PurePosixPath
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -138,12 +139,34 @@ def read_matches_csv(path: str | os.PathLike):
     return out
 
 
+def _spelling_of(ref: list[str]):
+    """A function: a frame name, or the one name of ``ref`` with its base name when the name itself
+    is not in ``ref`` (another spelling of one frame)."""
+    names, by_base = set(ref), {}
+    for r in ref:
+        by_base.setdefault(PurePosixPath(r.replace("\\", "/")).name, []).append(r)
+
+    def spelling(name: str) -> str:
+        if name in names:
+            return name
+        hit = by_base.get(PurePosixPath(name.replace("\\", "/")).name, [])
+        return hit[0] if len(hit) == 1 else name
+    return spelling
+
+
 def observations_from_files(horizon_csv=None, matches_csv=None, *, frame_order: list[str] | None = None,
                             horizon_sigma_px: float = 0.3) -> Observations:
     """Assemble Observations from horizon.csv and/or matches.csv (frames ordered as ``frame_order``)."""
     h = read_horizon_csv(horizon_csv, sigma_px=horizon_sigma_px) if horizon_csv else ([], np.zeros((0, 2)), np.zeros(0))
     m = (read_matches_csv(matches_csv) if matches_csv
          else {k: [] for k in ("frame", "q", "s", "b", "ss", "sb", "mmsi", "vs")})
+    # one frame, two spellings: `seaeye horizon DATASET/frames` names frame_0000.jpg what matches.csv
+    # (from frames.csv) names frames/frame_0000.jpg — joined by the base name when that is unique
+    # (else each frame's attitude was fitted twice, once per spelling)
+    spelling = _spelling_of(list(frame_order) if frame_order else list(dict.fromkeys(m["frame"])))
+    h = ([spelling(f) for f in h[0]], h[1], h[2])
+    if frame_order:
+        m["frame"] = [spelling(f) for f in m["frame"]]
     seen = set(h[0]) | set(m["frame"])
     order = [f for f in (frame_order or []) if f in seen]
     order += sorted(seen - set(order))

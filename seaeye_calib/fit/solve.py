@@ -226,6 +226,16 @@ def _check_posed(obs: Observations, names, priors, fit_frames: bool):
     if n_h == 0 and "height" in names and "height" not in priors and n_a < 3:
         raise RefusedError("height cannot be fitted: no horizon and fewer than 3 AIS points; give a horizon, "
                            "more AIS matches, or a height prior (--prior height=M±S)")
+    if "height" in names and "height" not in priors and n_a < 3:
+        # the horizon's row is pitch + dip(height): with the attitude free, a horizon alone cannot
+        # tell a higher camera from a more depressed one (seen: height 8e-6 m ± 2 m, exit 0)
+        raise RefusedError(f"height cannot be fitted from the horizon alone ({n_a} AIS points): its dip trades with "
+                           "pitch; give AIS matches (--matches), a height prior (--prior height=M±S), or fix height "
+                           "(leave it out of --free)")
+    if "yaw" in names and "yaw" not in priors and n_a == 0:
+        raise RefusedError("yaw cannot be fitted without AIS points: the horizon looks the same whichever way the "
+                           "camera points; give AIS matches (--matches), a yaw prior, or fix yaw (leave it out "
+                           "of --free)")
     if n_a:
         v = obs.a_q[:, 1]
         intrinsic = {"f", "fy", "height", "k1", "k2", "k3"} & set(names)
@@ -331,6 +341,20 @@ def _check_plausible(result: "FitResult", init: Camera) -> None:
         raise RefusedError(f"the fit went to an implausible camera ({str(e).split(': ', 1)[-1]}); the observations "
                            "do not determine the free parameters: free fewer (--free), add priors, or check the "
                            "matches") from None
+    # a parameter the data barely see comes out with any value and a σ to match; the condition
+    # number (of the column-normalised Jacobian) misses it when it trades with nothing in particular
+    sig = result.sigma()
+    c = result.camera
+    w, h = c.imagersize
+    f = float(np.asarray(c.intrinsics)[0])
+    limits = {"f": 0.25 * f, "fx": 0.25 * f, "fy": 0.25 * f, "cx": 0.25 * w, "cy": 0.25 * h,
+              "height": max(0.5 * float(c.height_m), 1.0), "pitch": 5.0, "roll": 5.0, "yaw": 20.0,
+              **{k_: 1.0 for k_ in ("k1", "k2", "k3", "k4", "k5", "k6", "p1", "p2")}}
+    vague = [f"{n_} ± {sig[n_]:.3g} {UNITS[n_]}".rstrip() for n_ in result.names
+             if n_ in limits and not sig[n_] <= limits[n_]]
+    if vague:
+        raise RefusedError(f"the observations do not determine {', '.join(vague)} (the fit's own 1-σ): free fewer "
+                           "(--free), add priors, or add AIS matches spread over the image")
     n = len(result.ais_outlier)
     k = int(np.sum(result.ais_outlier))
     if n >= 6 and k > MAX_AIS_REJECTED * n:
