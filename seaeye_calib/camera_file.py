@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -293,8 +294,31 @@ def write_cameramodel(path: str | os.PathLike, cf: CameraFile | Camera) -> None:
                           imagersize=np.array(c.imagersize, dtype=np.int32),
                           rt_cam_ref=_rt_cam_ref(c), **kw)
     with atomic_path(path) as tmp:
+        # the sea model is no part of mrcal's format: a comment line that read_cameramodel reads back
         m.write(str(tmp), note="seaeye_calib camera; reference frame: level (x bow, y starboard, z down), "
-                               "origin on the sea surface below the camera")
+                               "origin on the sea surface below the camera\n"
+                               f"seaeye earth: radius_m={float(c.earth_radius_m)!r} "
+                               f"refraction_k={float(c.refraction_k)!r}")
+
+
+_EARTH_NOTE = re.compile(rb"^#\s*seaeye earth: radius_m=(\S+) refraction_k=(\S+)\s*$", re.M)
+
+
+def _earth_from_note(path) -> dict:
+    """The sea model ``write_cameramodel`` noted in a .cameramodel's comments ({} when none)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return {}
+    m = _EARTH_NOTE.search(head)
+    if m is None:
+        return {}
+    try:
+        r, k = float(m.group(1)), float(m.group(2))
+    except ValueError:
+        return {}
+    return dict(earth_radius_m=r, refraction_k=k) if 6.3e6 <= r <= 6.4e6 and -1.0 <= k <= 0.9 else {}
 
 
 def read_cameramodel(path: str | os.PathLike, *, mount: dict | None = None) -> CameraFile:
@@ -322,7 +346,7 @@ def read_cameramodel(path: str | os.PathLike, *, mount: dict | None = None) -> C
         mount, mount_from = _mount_from_extrinsics(m.rt_cam_ref()), "extrinsics"
     if mount is None:
         mount, mount_from = dict(height_m=1.0, pitch_deg=0.0, roll_deg=0.0, yaw_deg=0.0), "placeholder"
-    cam = Camera.make(lensmodel, intrinsics, imagersize, **mount)
+    cam = Camera.make(lensmodel, intrinsics, imagersize, **mount, **_earth_from_note(path))
     vir = m.valid_intrinsics_region()
     return CameraFile(camera=cam, valid_intrinsics_region=None if vir is None else np.asarray(vir).tolist(),
                       extra={"mount_from": mount_from} if mount_from != "extrinsics" else {})

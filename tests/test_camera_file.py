@@ -138,6 +138,21 @@ def test_seaeye_cameramodel_round_trip_keeps_the_mount(tmp_path):
         assert camera_to_dict(back)["mount"][k] == pytest.approx(v, abs=1e-6)
 
 
+def test_seaeye_cameramodel_round_trip_keeps_the_sea_model(tmp_path):
+    """The Earth radius and refraction k are no part of mrcal's format: written as a comment line
+    and read back (they fell back to 6371 km and 0.13: ranges +1.3 % at 10 km for k = 0.16). A
+    .cameramodel without that line (mrcal's own, a hand edit) keeps the defaults."""
+    d = _example()
+    d["earth"] = {"radius_m": 6378137.0, "refraction_k": 0.16}
+    (tmp_path / "c.json").write_text(json.dumps(d))
+    write_camera(tmp_path / "c.cameramodel", read_camera(tmp_path / "c.json"))
+    assert camera_to_dict(read_camera(tmp_path / "c.cameramodel"))["earth"] == d["earth"]
+    text = (tmp_path / "c.cameramodel").read_text()
+    (tmp_path / "plain.cameramodel").write_text("\n".join(x for x in text.splitlines() if "seaeye earth" not in x))
+    assert camera_to_dict(read_camera(tmp_path / "plain.cameramodel"))["earth"] == {"radius_m": 6371000.0,
+                                                                                   "refraction_k": 0.13}
+
+
 def test_bad_cameramodel(tmp_path):
     p = tmp_path / "x.cameramodel"
     p.write_text("{ 'lensmodel': 'LENSMODEL_OPENCV5', 'intrinsics': [1, 2] }")
