@@ -166,6 +166,9 @@ def test_bearing_model_error_is_the_float64_max_over_every_sea_pixel(cam):
         assert bm.max_error_deg == pytest.approx(err.max(), rel=1e-9, abs=1e-12)
         assert bm.rms_error_deg == pytest.approx(np.sqrt(np.mean(err ** 2)), rel=1e-2)   # (float32 sums)
     assert p.bearing_model.max_error_deg < (0.01 if w == 1920 else 0.02)
+    # a formula that misses the tolerance says so in the notes (products.json), one that meets it not
+    missed = [n for n in p.notes if "misses its tolerance" in n]
+    assert bool(missed) == (p.bearing_model.max_error_deg > 0.01), (p.notes, p.bearing_model.max_error_deg)
 
 
 def _run_cli(*args):

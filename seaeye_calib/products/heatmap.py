@@ -708,6 +708,10 @@ def compute_products(cam: Camera, covariance: dict | None = None, *,
             model = None
             notes = list(notes) + [f"no compact bearing model: {e} within ±89° of the bow "
                                    f"({int(np.count_nonzero(sea))} sea pixels in all); use bearing_deg"]
+        if model is not None and not model.max_error_deg <= bearing_tolerance_deg:
+            notes = list(notes) + [f"the compact bearing model misses its tolerance: max error "
+                                   f"{model.max_error_deg:.3g}° (asked {bearing_tolerance_deg:g}°, degree "
+                                   f"{model.degree}); where that matters use bearing_deg"]
     return Products(range_m=s, range_near_m=near, range_far_m=far, range_sigma_m=sig, bearing_deg=b, notes=notes,
                     bearing_model=model)
 
