@@ -92,7 +92,8 @@ def test_bad_matches_file_names_the_line(tmp_path):
     assert r.returncode == 1 and "matches.csv:3" in r.stderr and "range_m" in r.stderr
 
 
-@pytest.mark.parametrize("args", [["--free", "f,zoom"], ["--prior", "height=30"], []])
+@pytest.mark.parametrize("args", [["--free", "f,zoom"], ["--prior", "height=30"], [], ["--free", "f,fx"],
+                                  ["--free", "f,f,height"], ["--prior", "foo=1:1"]])
 def test_bad_arguments_exit_2(tmp_path, args):
     base = ["calibrate", str(tmp_path), "--init", "x.json", "-o", "y.json"] if args else ["calibrate"]
     assert _cli(*base, *args).returncode == 2

@@ -41,6 +41,11 @@ def _free(text: str) -> tuple[str, ...]:
     if bad or not names:
         raise argparse.ArgumentTypeError(f"unknown parameter(s) {', '.join(bad) or '(none)'}; choose from "
                                          f"{','.join(PARAMETER_NAMES)}")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise argparse.ArgumentTypeError(f"{', '.join(twice)} given twice")
+    if "f" in names and {"fx", "fy"} & set(names):
+        raise argparse.ArgumentTypeError("f (one focal length, fy = f · aspect) or fx,fy, not both")
     return names
 
 
@@ -54,6 +59,10 @@ def _prior(text: str):
         raise argparse.ArgumentTypeError(f"expected numbers in {text!r}") from None
     if not sig > 0:
         raise argparse.ArgumentTypeError(f"the prior's σ must be > 0 in {text!r}")
+    from seaeye_calib.geometry.parameters import PARAMETER_NAMES
+    if m.group(1) not in PARAMETER_NAMES:
+        raise argparse.ArgumentTypeError(f"unknown parameter {m.group(1)!r} in {text!r}; choose from "
+                                         f"{','.join(PARAMETER_NAMES)}")
     return m.group(1), (mean, sig)
 
 
