@@ -142,6 +142,30 @@ def test_two_detections_on_one_target_make_one_tp_and_one_fp():
     assert m.bands[2].median_rel_error == pytest.approx(0.04, abs=1e-12)
 
 
+def test_of_two_detections_the_nearer_in_pixels_is_the_pair_whatever_their_boxes():
+    """A detection 3 px from the target with a 10 px box and one 8 px away with a 40 px box: the
+    nearer is the true positive (divided by each one's gate the far one won, and the frame's
+    median error was 30 % instead of 1 %)."""
+    ts = [target(100.0, 100.0, 2000.0)]
+    a = det(103.0, 100.0, 2020.0, box=[98.0, 90.0, 108.0, 100.0])
+    b = det(108.0, 100.0, 2600.0, box=[88.0, 60.0, 128.0, 100.0])
+    for ds in ([a, b], [b, a]):
+        m = evaluate(ds, truth(ts))
+        assert m.counts["matched"] == 1 and m.counts["false_positives"] == 1
+        assert m.bands[2].median_rel_error == pytest.approx(0.01, abs=1e-12)
+
+
+def test_a_frame_named_by_a_unicode_digit_is_an_unknown_frame_not_a_crash(tmp_path):
+    """"²" is a digit to str.isdigit but no number to int: the line is reported as naming no frame
+    and skipped (the run stopped with a ValueError)."""
+    from seaeye_calib.evaluate.readers import read_detections
+    p = tmp_path / "d.jsonl"
+    p.write_text(json.dumps({"frame": "²", "u": 1.0, "v": 2.0, "range_m": 100.0}) + "\n"
+                 + json.dumps({"frame": "frames/frame_0000.jpg", "u": 400.0, "v": 500.0, "range_m": 2500.0}) + "\n")
+    m = evaluate(read_detections(p), truth([target(400.0, 500.0, 2500.0)]))
+    assert m.counts["matched"] == 1
+
+
 def test_false_positive_and_missed_target():
     ts = [target(100.0, 600.0, 500.0), target(900.0, 500.0, 4000.0), target(1100.0, 480.0, 12000.0)]
     ds = [det(100.5, 600.0, 510.0), det(600.0, 900.0, 120.0)]  # the second is on no target

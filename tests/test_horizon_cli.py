@@ -100,9 +100,13 @@ def test_failures_exit_1_and_write_nothing(tmp_path, capsys):
     assert main(["horizon", str(bad), "-o", str(out), "--no-progress"]) == 1
     assert "no frame could be read" in capsys.readouterr().err
     assert not out.exists() or _rows(out) == []
+    (ds / "frames.csv").write_text("file,time_utc\n")   # a DATASET of no frame (it exited 0)
+    assert main(["horizon", str(ds), "-o", str(out), "--no-progress"]) == 1
+    assert "no frame could be read" in capsys.readouterr().err
 
 
-def test_bad_arguments_exit_2(tmp_path):
+@pytest.mark.parametrize("args", [[], ["--min-confidence", "2"], ["--columns", "3"]])
+def test_bad_arguments_exit_2(tmp_path, args):
     with pytest.raises(SystemExit) as e:
-        main(["horizon", str(tmp_path)])  # no -o
+        main(["horizon", str(tmp_path), *(["-o", str(tmp_path / "h.csv")] if args else []), *args])
     assert e.value.code == 2

@@ -37,16 +37,30 @@ from seaeye_calib.errors import InputFileError, SeaeyeError
 HELP = "sub-pixel horizon points per frame (horizon.csv), refusing frames without a horizon"
 
 
+def _share(text: str) -> float:
+    x = float(text)
+    if not 0.0 <= x <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {text}")
+    return x
+
+
+def _columns(text: str) -> int:
+    n = int(text)
+    if n < 8:
+        raise argparse.ArgumentTypeError(f"must be at least 8, got {text}")
+    return n
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="image files, a folder of images, a video, or a DATASET")
     p.add_argument("-o", "--output", required=True, metavar="HORIZON.csv", help="output CSV")
     p.add_argument("--overlay", metavar="DIR", help="write each frame with its points and curve drawn, as PNG")
     p.add_argument("--camera", metavar="CAM.json", help="camera file (seaeye-camera/1) to limit the search band")
     p.add_argument("--summary", metavar="FILE.json", help="JSON summary (default: beside the CSV)")
-    p.add_argument("--min-confidence", type=float, default=None, help="refuse frames below this confidence (0.5)")
+    p.add_argument("--min-confidence", type=_share, default=None, help="refuse frames below this confidence (0.5)")
     p.add_argument("--max-pitch-deg", type=float, default=None, help="with --camera: ship pitch range searched (8)")
     p.add_argument("--max-roll-deg", type=float, default=None, help="with --camera: ship roll range searched (20)")
-    p.add_argument("--columns", type=int, default=None, help="sampled columns per frame (64)")
+    p.add_argument("--columns", type=_columns, default=None, help="sampled columns per frame (64; at least 8)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -146,7 +160,7 @@ def run(args) -> int:
     print(f"seaeye horizon: {len(frames)} frames: {n_found} with a horizon ({len(rows)} points{conf_txt}), "
           f"{n_refused} refused, {n_error} unreadable; {out} and {summary_path} written in {elapsed:.1f} s",
           file=sys.stderr)
-    if n_error and n_error == len(frames):
+    if n_error == len(frames):   # (also none at all: a frames.csv with its header only)
         print("seaeye horizon: error: no frame could be read", file=sys.stderr)
         return 1
     return 0

@@ -6,7 +6,7 @@ their waterline pixels is within the gate:
     |q_d − q_t| ≤ g,   g = max(gate_min_px, gate_box_fraction · max(box width, box height))
 
 with the detection's box (else the truth's box, else g = gate_min_px). Among the allowed pairs the
-assignment maximises the number of pairs and then minimises Σ |q_d − q_t| / g (Hungarian algorithm,
+assignment maximises the number of pairs and then minimises Σ |q_d − q_t| (Hungarian algorithm,
 ``scipy.optimize.linear_sum_assignment``). Two stages: first against the *visible* truth points
 (``visible`` true, u and v known) — these pairs are true positives; then the detections left over
 against the not-visible targets that still have a waterline pixel (occluded, …), or a box (hull-down:
@@ -76,7 +76,9 @@ def _assign(dets: list[Detection], pts: list[TruthPoint], gate_min_px: float, ga
     ok = dist <= gate
     if not ok.any():
         return []
-    cost = np.where(ok, dist / gate, _BIG)
+    # the gate admits a pair, the distance ranks them: of two detections on one target the nearer
+    # is its pair (per gate, a big box's detection farther away won)
+    cost = np.where(ok, dist, _BIG)
     rows, cols = linear_sum_assignment(cost)
     return [(int(i), int(j), float(dist[i, j]), float(gate[i, j])) for i, j in zip(rows, cols) if ok[i, j]]
 
@@ -160,7 +162,7 @@ class FrameIndex:
             b = PurePosixPath(n).name
             if b in self.by_base:
                 return self.by_base[b]
-            if fr.isdigit():
+            if fr.isascii() and fr.isdigit():   # ("²" is a digit to str.isdigit, not to int)
                 fr = int(fr)
         if isinstance(fr, int) and 0 <= fr < len(self.frames):
             return fr

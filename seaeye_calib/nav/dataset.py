@@ -132,7 +132,7 @@ def _frame_index(d, by_file, by_base, by_row, times, order):
             return by_file[fr]
         if Path(fr).name in by_base:
             return by_base[Path(fr).name]
-        if fr.isdigit():
+        if fr.isascii() and fr.isdigit():   # ("²" is a digit to str.isdigit, not to int)
             fr = int(fr)
     if isinstance(fr, int) and not isinstance(fr, bool) and fr in by_row:
         return by_row[fr]   # frames.csv's row (a row without a usable time is no frame)
