@@ -205,3 +205,19 @@ def test_gamma_is_undone_before_the_subpixel_fit():
     e_lin = np.median(lin.points[:, 1] - v_edge(lin.points[:, 0]))
     e_raw = np.median(raw.points[:, 1] - v_edge(raw.points[:, 0]))
     assert abs(e_lin) < 0.05 < abs(e_raw)
+
+
+def test_one_edge_measured_twice_is_taken_at_its_best_measurement():
+    """A clean blurred step at row 300.25 (noise σ 2): two candidates measure the same edge, a rough
+    one 0.5 px higher (quality 0.39, RMS 0.85 px) and a clean one (quality 1, RMS 0.03 px). Taking
+    "the topmost" literally chose the rough copy and the frame was refused for low confidence (0.24);
+    candidates within 3 px of the topmost are one edge, and the best of them is taken."""
+    from scipy.stats import norm
+    from seaeye_calib.vision import detect_horizon
+    h, w, v0 = 576, 704, 300.25
+    rng = np.random.default_rng(2)
+    vv = np.mgrid[0:h, 0:w][0].astype(float)
+    img = np.clip(np.round(180 - 100 * norm.cdf((vv - v0) / 1.0) + rng.normal(0, 2, (h, w))), 0, 255).astype(np.uint8)
+    r = detect_horizon(img)
+    assert r.found, (r.reason, r.confidence)
+    assert abs(float(np.median(r.points[:, 1])) - v0) < 0.05 and r.confidence > 0.9

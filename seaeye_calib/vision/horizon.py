@@ -430,8 +430,12 @@ def _horizon_like(ft, settings, s=1.0) -> bool:
             and ft["rms_px"] <= max(0.9 * settings.max_rms_px, 0.4 * s))
 
 
+SAME_EDGE_PX = 3.0
+
+
 def _choose(fines, w, settings, s=1.0):
-    """The sea horizon among measured candidates: the topmost horizon-like one.
+    """The sea horizon among measured candidates: the topmost horizon-like one (the best of those
+    within ``SAME_EDGE_PX`` of it: one edge measured twice).
 
     Edges inside the sea (foam and surf lines, wakes, swell crests in thermal images) can be
     stronger and just as long as the horizon, but the horizon is the top of the sea; edges above it
@@ -443,7 +447,11 @@ def _choose(fines, w, settings, s=1.0):
     ok = [t for t in fines if t[0] >= 0.15 * q0 and _horizon_like(t[1].feats, settings, s)]
     if not ok:
         return fines[0]
-    return min(ok, key=lambda t: float(median(t[1].curve(uu))))
+    row = [float(median(t[1].curve(uu))) for t in ok]
+    # candidates within SAME_EDGE_PX of the topmost are measurements of one edge (the rival test's
+    # 3 px): the best of them, not a rough copy 0.5 px higher (which the confidence then refused)
+    top = min(row)
+    return max((t for t, r in zip(ok, row) if r <= top + SAME_EDGE_PX), key=lambda t: t[0])
 
 
 def _evaluate_candidates(grey, cands, s_u, s_v, settings, memo=None):
