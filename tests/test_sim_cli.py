@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from seaeye_calib.camera_file import camera_from_dict, read_init
@@ -39,6 +40,41 @@ def test_simulate_never_replaces_a_folder_that_is_not_a_dataset(capsys):
     assert main(["simulate", str(out), "--frames", "1", "--targets", "1", "--quiet", "--force"]) == 1
     assert "not a dataset" in capsys.readouterr().err
     assert (out / "precious.txt").read_text() == "keep me"
+
+
+def test_simulate_into_the_current_folder_and_through_a_link(capsys, monkeypatch):
+    """OUT = "." (run from inside it): an empty folder gets a dataset, and --force replaces the
+    dataset with a new one — it deleted both, the new one having been made inside the old, and
+    ended in a traceback. The dataset folder has a plain folder's permissions (mkdtemp's were
+    0700). A symbolic link as OUT is refused with the reason (rmtree refused it after rendering)."""
+    import os
+    import stat
+    out = scratch("dot")
+    out.mkdir()
+    monkeypatch.chdir(out)
+    assert main(["simulate", ".", "--frames", "1", "--targets", "1", "--quiet"]) == 0
+    assert (out / "truth.json").is_file()
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o777 & ~umask
+    assert main(["simulate", ".", "--frames", "1", "--targets", "1", "--seed", "5", "--quiet", "--force"]) == 0
+    assert json.loads((out / "truth.json").read_text())["simulation"]["seed"] == 5
+    assert os.getcwd() == str(out) and not [p for p in out.parent.iterdir() if p.name.startswith(".dot.tmp")]
+    link = out.parent / "dotlink"
+    link.symlink_to(out)
+    capsys.readouterr()
+    assert main(["simulate", str(link), "--frames", "1", "--targets", "1", "--quiet", "--force"]) == 1
+    assert "symbolic link" in capsys.readouterr().err and (out / "truth.json").is_file()
+
+
+def test_frames_stay_in_time_order_at_video_rates():
+    """At 25 frames/s the 20 ms jitter (clipped at 60 ms) put a frame before the one before it;
+    clipped at a quarter of the interval too, the times increase."""
+    from seaeye_calib.sim import build_scenario, get_preset
+    from seaeye_calib.sim.options import SimOptions
+    for seed in range(4):
+        scn = build_scenario(get_preset("thesis-sd"), SimOptions.from_kwargs(frames=40, seed=seed, frame_interval_s=0.04))
+        assert np.all(np.diff(scn.frame_t) > 0.0)
 
 
 @pytest.mark.parametrize("argv", [["--frames", "0"], ["--targets", "-1"], ["--target-range", "900,300"],

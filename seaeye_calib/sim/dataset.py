@@ -68,19 +68,33 @@ def simulate_dataset(out_dir, preset: str | Preset = "thesis-sd", *, frames: int
     pre = get_preset(preset) if isinstance(preset, str) else preset
     opt = SimOptions.from_kwargs(frames=frames, targets=targets, seed=seed, **options)
     out = Path(out_dir)
+    if out.is_symlink():
+        raise SeaeyeError(f"{out}: is a symbolic link; give the folder it points to "
+                          f"({os.path.realpath(out)}) or a new one")
+    # absolute: for OUT = ".", the parent of "." is "." itself, and the new dataset was made inside
+    # the folder that then replaced it (a --force run deleted both)
+    out = out.resolve()
     _check_out(out, overwrite)
     scn = build_scenario(pre, opt)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    # mkdtemp's folder is private (0700): the permissions a plain mkdir would give
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)
     try:
         _write_all(scn, tmp, preview=preview, progress=progress, workers=workers)
         _check_out(out, overwrite)
+        cwd = Path.cwd()
+        here = cwd == out or out in cwd.parents   # (run from inside OUT: its folder is replaced)
         if out.exists():
             if any(out.iterdir()):
                 shutil.rmtree(out)
             else:
                 out.rmdir()
         os.replace(tmp, out)
+        if here:
+            os.chdir(out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -137,7 +137,9 @@ def build_scenario(preset: Preset, opt: SimOptions) -> Scenario:
     t0_unix = parse_utc(opt.start_utc)
     dt_frame = opt.frame_interval_s if opt.frame_interval_s is not None else preset.frame_interval_s
     first = opt.log_preroll_s + rt.uniform(0.0, 1.0)
-    jit = np.clip(rt.normal(0.0, opt.frame_jitter_s, size=opt.frames), -3 * opt.frame_jitter_s, 3 * opt.frame_jitter_s)
+    # (clipped to a quarter of the interval too: frames stay in time order at video rates)
+    lim = min(3 * opt.frame_jitter_s, 0.25 * dt_frame)
+    jit = np.clip(rt.normal(0.0, opt.frame_jitter_s, size=opt.frames), -lim, lim)
     t_frames = first + dt_frame * np.arange(opt.frames) + (jit if opt.frames > 1 else 0.0)
     t_frames = np.round((t0_unix + t_frames) * 1000.0) / 1000.0 - t0_unix
     t_end = float(t_frames[-1] + opt.log_postroll_s)
