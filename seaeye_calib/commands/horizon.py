@@ -32,23 +32,10 @@ import cv2
 import numpy as np
 
 from seaeye_calib.atomic import atomic_open
+from seaeye_calib.commands.argtypes import int_at_least, number_in
 from seaeye_calib.errors import InputFileError, SeaeyeError
 
 HELP = "sub-pixel horizon points per frame (horizon.csv), refusing frames without a horizon"
-
-
-def _share(text: str) -> float:
-    x = float(text)
-    if not 0.0 <= x <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {text}")
-    return x
-
-
-def _columns(text: str) -> int:
-    n = int(text)
-    if n < 8:
-        raise argparse.ArgumentTypeError(f"must be at least 8, got {text}")
-    return n
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -57,10 +44,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overlay", metavar="DIR", help="write each frame with its points and curve drawn, as PNG")
     p.add_argument("--camera", metavar="CAM.json", help="camera file (seaeye-camera/1) to limit the search band")
     p.add_argument("--summary", metavar="FILE.json", help="JSON summary (default: beside the CSV)")
-    p.add_argument("--min-confidence", type=_share, default=None, help="refuse frames below this confidence (0.5)")
+    p.add_argument("--min-confidence", type=number_in(0.0, 1.0), default=None, help="refuse frames below this confidence (0.5)")
     p.add_argument("--max-pitch-deg", type=float, default=None, help="with --camera: ship pitch range searched (8)")
     p.add_argument("--max-roll-deg", type=float, default=None, help="with --camera: ship roll range searched (20)")
-    p.add_argument("--columns", type=_columns, default=None, help="sampled columns per frame (64; at least 8)")
+    p.add_argument("--columns", type=int_at_least(8), default=None, help="sampled columns per frame (64; at least 8)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import argparse
 
+from seaeye_calib.commands.argtypes import int_at_least
+
 HELP = "write a synthetic commissioning dataset (frames, NMEA log, camera_init.json, truth.json)"
 
 
@@ -33,21 +35,7 @@ def _pair(text: str) -> tuple[float, float]:
     return a, b
 
 
-def _nonneg_int(text: str) -> int:
-    try:
-        x = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if x < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {x}")
-    return x
-
-
-def _pos_int(text: str) -> int:
-    x = _nonneg_int(text)
-    if x < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {x}")
-    return x
+_nonneg_int, _pos_int = int_at_least(0), int_at_least(1)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -1,0 +1,31 @@
+"""argparse ``type=`` checks shared by the sub-commands: a bad value is a bad argument (exit 2)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def int_at_least(lo: int):
+    """An integer ≥ ``lo``."""
+    def parse(text: str) -> int:
+        try:
+            x = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if x < lo:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {lo}, got {x}")
+        return x
+    return parse
+
+
+def number_in(lo: float, hi: float):
+    """A number in [``lo``, ``hi``]."""
+    def parse(text: str) -> float:
+        try:
+            x = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not lo <= x <= hi:
+            raise argparse.ArgumentTypeError(f"expected a number in [{lo:g}, {hi:g}], got {text}")
+        return x
+    return parse
