@@ -166,6 +166,16 @@ def test_a_frame_named_by_a_unicode_digit_is_an_unknown_frame_not_a_crash(tmp_pa
     assert m.counts["matched"] == 1
 
 
+def test_a_band_of_misses_has_its_median_true_range_with_or_without_a_camera(pinhole):
+    """A band whose targets were all missed states their median true range (as the docs say), also
+    without a camera (it was null then, the camera's branch alone fell back to the misses)."""
+    ts = [target(400.0, 500.0, 2500.0), target(200.0, 300.0, 7000.0), target(250.0, 300.0, 8000.0)]
+    for cam in (None, pinhole):
+        m = evaluate([det(401.0, 500.0, 2500.0)], truth(ts, camera=cam))
+        assert m.bands[2].median_true_range_m == 2500.0
+        assert m.bands[4].median_true_range_m == 7500.0
+
+
 def test_false_positive_and_missed_target():
     ts = [target(100.0, 600.0, 500.0), target(900.0, 500.0, 4000.0), target(1100.0, 480.0, 12000.0)]
     ds = [det(100.5, 600.0, 510.0), det(600.0, 900.0, 120.0)]  # the second is on no target

@@ -208,6 +208,17 @@ def _fill_range_stats(b: BandStats, e: np.ndarray, be: np.ndarray, z: np.ndarray
         b.bearing_median_error_deg = float(np.median(be))
 
 
+
+def _median_true_ranges(stats, pairs, bands) -> None:
+    """Each band's ``median_true_range_m``: of its matched targets, else of its missed ones (with a
+    camera or without: a band of misses only had none without one), else None."""
+    for i, st in enumerate(stats):
+        s_in = [p.truth.range_m for p in pairs if p.status == MATCHED and band_index(p.truth.range_m, bands) == i]
+        if not s_in:
+            s_in = [p.truth.range_m for p in pairs if p.status == UNMATCHED_TRUTH
+                    and band_index(p.truth.range_m, bands) == i]
+        st.median_true_range_m = float(np.median(s_in)) if s_in else None
+
 def evaluate(detections: Sequence[dict] | Detections, truth: dict | Sequence[dict], *, camera=None,
              floor_px: Sequence[float] = (0.3, 1.0), gate_min_px: float = 5.0, gate_box_fraction: float = 0.5,
              only_detected_frames: bool = False, bands=BANDS_M, label: str | None = None) -> Metrics:
@@ -321,15 +332,8 @@ def evaluate(detections: Sequence[dict] | Detections, truth: dict | Sequence[dic
         visible_b = [p.truth.rel_bearing_deg for p in pairs if p.status in (MATCHED, UNMATCHED_TRUTH)]
         bsrc = [b for b in (all_b or visible_b) if math.isfinite(b)]
         floor_bearing = float(np.median(bsrc)) if bsrc else float(np.rad2deg(camera.yaw_rad))
-        med = []
-        for i, st in enumerate(stats):
-            s_in = [p.truth.range_m for p in pairs if p.status == MATCHED and band_index(p.truth.range_m, bands) == i]
-            if not s_in:
-                s_in = [p.truth.range_m for p in pairs if p.status == UNMATCHED_TRUTH
-                        and band_index(p.truth.range_m, bands) == i]
-            st.median_true_range_m = float(np.median(s_in)) if s_in else None
-            med.append(st.median_true_range_m)
-        todo = [(i, s) for i, s in enumerate(med) if s is not None]
+        _median_true_ranges(stats, pairs, bands)
+        todo = [(i, st.median_true_range_m) for i, st in enumerate(stats) if st.median_true_range_m is not None]
         if todo:
             from seaeye_calib.evaluate.floor import floor_relative_error
             s_arr = np.array([s for _, s in todo])[:, None]
@@ -339,9 +343,7 @@ def evaluate(detections: Sequence[dict] | Detections, truth: dict | Sequence[dic
                 stats[i].floors = [Floor(float(dv), float(s), floor_bearing, float(near[r, c]), float(far[r, c]))
                                    for c, dv in enumerate(floor_px)]
     else:
-        for i, st in enumerate(stats):
-            s_in = [p.truth.range_m for p in pairs if p.status == MATCHED and band_index(p.truth.range_m, bands) == i]
-            st.median_true_range_m = float(np.median(s_in)) if s_in else None
+        _median_true_ranges(stats, pairs, bands)
 
     n_match = sum(p.status == MATCHED for p in pairs)
     n_fp = sum(p.status == UNMATCHED_DETECTION for p in pairs)
