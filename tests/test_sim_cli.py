@@ -67,6 +67,31 @@ def test_simulate_into_the_current_folder_and_through_a_link(capsys, monkeypatch
     assert "symbolic link" in capsys.readouterr().err and (out / "truth.json").is_file()
 
 
+def test_target_range_is_kept_or_refused():
+    """--target-range is the user's interval: a crowded spot retries another range in it (the range
+    grew 3 % a try with no bound: 36 of 40 targets asked at 300–400 m lay up to 1.1 km away), too
+    many targets for it are refused, and an interval wholly nearer than the own ship's clearance
+    (250 m) is refused with that reason."""
+    from seaeye_calib.errors import RefusedError
+    from seaeye_calib.sim import build_scenario, get_preset
+    from seaeye_calib.sim.options import SimOptions
+    pre = get_preset("thesis-sd")
+    for seed, (lo, hi), n in ((1, (5000.0, 6000.0), 12), (2, (400.0, 1200.0), 10)):
+        scn = build_scenario(pre, SimOptions.from_kwargs(frames=1, targets=n, seed=seed, target_range_m=(lo, hi),
+                                                         out_of_view=0))
+        t_mid = scn.frame_t[0]
+        lat, lon = scn.own.at(t_mid)[:2]
+        from geographiclib.geodesic import Geodesic
+        for p in scn.fleet:
+            plat, plon = p.track.at(t_mid)[:2]
+            s = Geodesic.WGS84.Inverse(lat, lon, float(plat), float(plon))["s12"]
+            assert lo * 0.999 <= s <= hi * 1.001, (seed, s)
+    with pytest.raises(RefusedError, match="too many targets"):
+        build_scenario(pre, SimOptions.from_kwargs(frames=1, targets=40, seed=0, target_range_m=(300.0, 400.0)))
+    with pytest.raises(RefusedError, match="250 m"):
+        build_scenario(pre, SimOptions.from_kwargs(frames=1, targets=3, seed=0, target_range_m=(100.0, 200.0)))
+
+
 def test_frames_stay_in_time_order_at_video_rates():
     """At 25 frames/s the 20 ms jitter (clipped at 60 ms) put a frame before the one before it;
     clipped at a quarter of the interval too, the times increase."""

@@ -94,6 +94,9 @@ def place_fleet(rng: np.random.Generator, *, own: Track, t_frames: tuple[float, 
         plans = [(r, tag, True) for r, tag in _band_ranges(targets, rng, horizon_m)]
     else:
         lo, hi = (float(x) for x in target_range_m)
+        if hi < MIN_RANGE_M:
+            raise RefusedError(f"--target-range {lo:g},{hi:g}: vessels keep {MIN_RANGE_M:g} m or more from the own "
+                               "ship; give an interval reaching beyond that")
         tag = "near" if hi <= 1500.0 else "mid"
         plans = [(float(np.exp(rng.uniform(np.log(lo), np.log(hi)))), tag, True) for _ in range(targets)]
     plans += [(float(np.exp(rng.uniform(np.log(800.0), np.log(30000.0)))), "out", False) for _ in range(out_of_view)]
@@ -112,8 +115,15 @@ def place_fleet(rng: np.random.Generator, *, own: Track, t_frames: tuple[float, 
             if attempt and attempt % 10 == 0:  # a crowded spot: try another ship type, a little farther out
                 kind = _pick(rng, _KIND_WEIGHTS[tag])
             v = make_vessel(i + 1, kind, rng, has_ais=i not in no_ais, used_mmsi=used_mmsi, gps_rms_m=gps_rms_m)
-            r = r0 if attempt == 0 else float(r0 * rng.uniform(0.85, 1.2) * 1.03 ** attempt)
-            r = max(r, 250.0, 2.5 * v.length_m)
+            if target_range_m is not None and in_view:
+                # the interval is the user's: a crowded spot retries another range in it, not a farther one
+                r = r0 if attempt == 0 else float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+                r = max(r, MIN_RANGE_M, 2.5 * v.length_m)
+                if r > hi:
+                    continue   # (this kind is too long to lie that near: another one after 10 tries)
+            else:
+                r = r0 if attempt == 0 else float(r0 * rng.uniform(0.85, 1.2) * 1.03 ** attempt)
+                r = max(r, MIN_RANGE_M, 2.5 * v.length_m)
             if in_view:
                 b = cam_yaw_deg + rng.uniform(-1.0, 1.0) * max(fov_half_deg - 4.0, 1.0)
             else:
@@ -140,6 +150,9 @@ def place_fleet(rng: np.random.Generator, *, own: Track, t_frames: tuple[float, 
             raise RefusedError(f"could not place vessel {i + 1} ({kind}) clear of the others in {max_tries} tries: "
                                "too many targets for the range interval; use fewer or a wider --target-range")
     return placed
+
+
+MIN_RANGE_M = 250.0   # no vessel is placed nearer the own ship (its clearance check: max(220 m, 2 L))
 
 
 def _clear(tr: Track, v: Vessel, check_t, own_pos, placed: list[Placed]) -> bool:
