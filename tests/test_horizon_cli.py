@@ -110,3 +110,13 @@ def test_bad_arguments_exit_2(tmp_path, args):
     with pytest.raises(SystemExit) as e:
         main(["horizon", str(tmp_path), *(["-o", str(tmp_path / "h.csv")] if args else []), *args])
     assert e.value.code == 2
+
+
+def test_overlays_of_frames_with_one_flat_name_keep_apart():
+    """a.jpg and a.png, x/y.png and x__y.png flatten to one overlay name: the later frame's picture
+    gets "~2" (it overwrote the earlier one's)."""
+    from seaeye_calib.vision.horizon_io import OverlayNames, overlay_name
+    names = OverlayNames()
+    got = [names(n) for n in ("a.jpg", "a.png", "x/y.png", "x__y.png", "a.tif", "b~2.png")]
+    assert got == ["a.png", "a~2.png", "x__y.png", "x__y~2.png", "a~3.png", "b_2.png"]
+    assert len(set(got)) == len(got) and overlay_name("a.jpg") == "a.png"

@@ -92,6 +92,7 @@ def run(args) -> int:
     t_start = time.perf_counter()
     bar = tqdm(total=len(refs), unit="frame", file=sys.stderr, disable=args.no_progress or None,
                desc="horizon", leave=False)
+    overlay_names = hio.OverlayNames()
     for fr in hio.iter_frames(refs):
         bar.update(1)
         entry = {"frame": fr.ref.name}
@@ -124,7 +125,7 @@ def run(args) -> int:
         if overlay is not None:
             ok, buf = cv2.imencode(".png", hio.draw_overlay(fr.image, res))
             if ok:
-                with atomic_open(overlay / hio.overlay_name(fr.ref.name), "wb") as f:
+                with atomic_open(overlay / overlay_names(fr.ref.name), "wb") as f:
                     f.write(buf.tobytes())
     bar.close()
     elapsed = time.perf_counter() - t_start

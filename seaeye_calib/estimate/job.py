@@ -194,6 +194,7 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
         bar = tqdm(total=len(refs), unit="frame", file=sys.stderr, disable=(not progress) or None,
                    desc="estimate", leave=False, dynamic_ncols=True)
         last_clip = None
+        overlay_names = hio.OverlayNames()
         try:
             for fr in hio.iter_frames(refs):
                 bar.update(1)
@@ -244,7 +245,7 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                     if ann is not None:
                         ok, buf = cv2.imencode(".png", annotate(fr.image, res, frame=name))
                         if ok:
-                            with atomic_open(ann / hio.overlay_name(name), "wb") as f:
+                            with atomic_open(ann / overlay_names(name), "wb") as f:
                                 f.write(buf.tobytes())
                 except Exception as e:  # noqa: BLE001
                     notes.append((name, f"{'annotation or TTM' if sender is not None else 'annotation'} "

@@ -193,9 +193,22 @@ def draw_overlay(image: np.ndarray, result) -> np.ndarray:
 
 
 def overlay_name(frame_name: str) -> str:
-    """A flat, safe PNG file name for a frame name."""
+    """A flat, safe PNG file name for a frame name (no "~" in it: ``OverlayNames`` adds one)."""
     stem, ext = os.path.splitext(frame_name)
     if ext.lower() in IMAGE_EXTS:
         frame_name = stem
     safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in frame_name.replace("/", "__"))
     return f"{safe}.png"
+
+
+class OverlayNames:
+    """``overlay_name`` made unique over one run, in frame order: a frame whose flat name an earlier
+    frame took (a.jpg and a.png, x/y.png and x__y.png) gets "~2", "~3", … (it overwrote the other)."""
+
+    def __init__(self):
+        self._count: dict[str, int] = {}
+
+    def __call__(self, frame_name: str) -> str:
+        base = overlay_name(frame_name)
+        n = self._count[base] = self._count.get(base, 0) + 1
+        return base if n == 1 else f"{base[:-4]}~{n}.png"
