@@ -161,3 +161,15 @@ def test_horizon_and_matches_spelling_one_frame_two_ways_are_one_frame(tmp_path)
         obs = observations_from_files(tmp_path / "horizon.csv", tmp_path / "matches.csv", frame_order=order)
         assert sorted(obs.frames) == sorted(frames) and obs.n_frames == 6
         assert len(obs.h_frame) == len(o.h_frame) and set(obs.h_frame) == set(range(6))
+
+
+def test_a_prior_on_a_parameter_left_fixed_sets_its_value(tmp_path):
+    """`--prior height=29.2±0.05` with height not in --free: the measured height is the camera's
+    (it was ignored with a note, camera.json keeping INIT's)."""
+    scene = make_scene(frames=10, ais_points=60, seed=6)
+    ds = _write_inputs(tmp_path, scene)
+    rc = main(["calibrate", str(ds), "--init", str(tmp_path / "init.json"), "--horizon", str(tmp_path / "horizon.csv"),
+               "--matches", str(tmp_path / "matches.csv"), "--free", "f,pitch,roll,yaw", "--prior", "height=29.2±0.05",
+               "-o", str(tmp_path / "camera.json"), "-q"])
+    assert rc == 0
+    assert float(read_camera(tmp_path / "camera.json").camera.height_m) == pytest.approx(29.2, abs=1e-9)

@@ -164,13 +164,19 @@ def run(args) -> int:
         init_cf = dataclasses.replace(init_cf, camera=init)
         say(f"lens from {args.prior_intrinsics}: every intrinsic starts there; priors on {', '.join(ip) or 'none'}")
     elif _aspect_from_fovs(args.init) and not {"fx", "fy"} & set(args.free):
-        say(f"note: INIT's pixel aspect fx/fy comes from hfov_deg and vfov_deg, and it stays fixed under "
-            "`--free f`: a datasheet's rounded fields of view are off by a few %, which biases height and pitch "
+        say(f"note: INIT's pixel aspect fx/fy comes from hfov_deg and vfov_deg, and it stays fixed unless fx,fy "
+            "are free: a datasheet's rounded fields of view can be off by several %, which biases height and pitch "
             "(docs/model.md); free fx,fy instead, give pixel_aspect, or a lens calibration (--prior-intrinsics)")
-    unknown = [n for n in priors if n not in args.free]
-    if unknown:
-        say(f"note: priors on parameters that are not free are ignored: {', '.join(unknown)}")
-        priors = {k: v for k, v in priors.items() if k in args.free}
+    fixed = [n for n in dict(args.prior) if n not in args.free]
+    if fixed:
+        # a measured value of a parameter the fit keeps fixed is its value (it was ignored: a measured
+        # height left INIT's in camera.json)
+        from seaeye_calib.geometry.parameters import with_params
+        init = with_params(init, fixed, [float(priors[n][0]) for n in fixed])
+        init_cf = dataclasses.replace(init_cf, camera=init)
+        say("note: not free, so set to the prior's value (its σ unused): "
+            + ", ".join(f"{n} = {priors[n][0]:g}" for n in fixed))
+    priors = {k: v for k, v in priors.items() if k in args.free}
     settings = Settings(detection_sigma_px=args.detection_sigma_px, cauchy_c=args.robust_scale,
                         vessel_offset_sigma_m=args.vessel_offset_sigma_m,
                         horizon_bias_sigma_px=args.horizon_bias_sigma_px)
