@@ -131,6 +131,18 @@ def test_sigma_map_equals_exact_propagation_everywhere(products):
     assert rel.max() < 5e-3 and np.median(rel) < 5e-4
 
 
+def test_a_one_pixel_wide_image_gets_its_sigma():
+    """A 1 × 576 px camera: one knot across, whose value is the column's (the interpolation divided
+    0 by 0 and σ was NaN at every sea pixel, with no note)."""
+    cam = Camera.make("LENSMODEL_PINHOLE", [400.0, 400.0, 0.0, 287.5], (1, 576), height_m=30.0, pitch_deg=-15.0)
+    cov = {"parameters": ["height", "pitch"], "matrix": [[0.01, 0.0], [0.0, 1e-4]]}
+    p = compute_products(cam, cov, bearing_tolerance_deg=None)
+    vv = np.flatnonzero(np.isfinite(p.range_m[:, 0]))
+    assert vv.size > 300 and np.isfinite(p.range_sigma_m[vv, 0]).all()
+    exact, _ = range_bearing_sigma(cam, cov, jnp.asarray(np.c_[np.zeros(vv.size), vv], float))
+    assert np.allclose(p.range_sigma_m[vv, 0], np.asarray(exact), rtol=5e-3)
+
+
 def test_sigma_is_nan_without_covariance():
     cam = Camera.make("LENSMODEL_PINHOLE", [200.0, 200.0, 79.5, 59.5], (160, 120), height_m=20.0, pitch_deg=-10.0)
     p = compute_products(cam, None)

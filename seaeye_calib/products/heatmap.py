@@ -147,6 +147,8 @@ def range_bearing_sigma(cam: Camera, covariance: dict, q_px, ship_pitch_rad=0.0,
 def _interp_matrix(n_out: int, knots: np.ndarray) -> np.ndarray:
     """(n_out, len(knots)) weights of linear interpolation from values at ``knots`` to 0 … n_out−1."""
     x = np.arange(n_out, dtype=float)
+    if len(knots) == 1:   # a one-pixel-wide (or tall) image: its one knot is every pixel's value
+        return np.ones((n_out, 1))
     i = np.clip(np.searchsorted(knots, x, side="right") - 1, 0, len(knots) - 2)
     t = (x - knots[i]) / (knots[i + 1] - knots[i])
     m = np.zeros((n_out, len(knots)))
