@@ -120,3 +120,18 @@ def test_overlays_of_frames_with_one_flat_name_keep_apart():
     got = [names(n) for n in ("a.jpg", "a.png", "x/y.png", "x__y.png", "a.tif", "b~2.png")]
     assert got == ["a.png", "a~2.png", "x__y.png", "x__y~2.png", "a~3.png", "b_2.png"]
     assert len(set(got)) == len(got) and overlay_name("a.jpg") == "a.png"
+
+
+def test_frames_of_another_size_than_the_camera_are_not_called_unreadable(tmp_path, capsys):
+    """Read, but 64 × 48 against the camera's 704 × 576: counted apart, and with no other frame the
+    error says so (it said "no frame could be read")."""
+    from conftest import REPO
+    img = tmp_path / "small.png"
+    cv2.imwrite(str(img), np.full((48, 64), 128, np.uint8))
+    out = tmp_path / "h.csv"
+    assert main(["horizon", str(img), "-o", str(out), "--camera", str(REPO / "examples" / "thesis_camera.json"),
+                 "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert "1 of 1 are of another size than the camera's" in err and "no frame could be read" not in err
+    totals = json.loads((tmp_path / "h.summary.json").read_text())["totals"]
+    assert totals["unreadable"] == 0 and totals["wrong_size"] == 1
