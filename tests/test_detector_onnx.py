@@ -368,3 +368,49 @@ def test_parse_detector_spec(v8_model, tmp_path):
         with pytest.raises(DetectorSpecError, match=message) as e:
             parse_detector_spec(spec)
         assert isinstance(e.value, SeaeyeError) and isinstance(e.value, ValueError)
+
+
+@pytest.mark.parametrize("bad", [(float("nan"), 300, 40, 20), (300, 300, float("nan"), 20), (300, 300, -100, 20),
+                                 (300, 300, float("inf"), 20)], ids=["nan-cx", "nan-w", "negative-w", "inf-w"])
+def test_a_degenerate_box_is_dropped_before_nms_not_suppressing_its_class(tmp_path, bad):
+    """A top-scoring box with a NaN or infinite side or a negative width, handed to NMSBoxes,
+    suppressed every other box of its class anywhere in the frame (the frame came out empty, or with
+    a full-width box): it is no box, and the two real boats stay."""
+    rows = [(*bad, BOAT, 0.9), (100, 100, 40, 20, BOAT, 0.8), (500, 500, 40, 20, BOAT, 0.7)]
+    det = OnnxDetector(make_model(tmp_path / "m.onnx", v8_output(rows)))
+    got = det.detect(np.zeros((640, 640, 3), np.uint8))
+    assert [round(d.score, 3) for d in got] == [0.8, 0.7]
+    assert got[0].box == pytest.approx((79.5, 89.5, 119.5, 109.5), abs=1e-6)
+
+
+def test_max_detections_counts_the_boxes_kept_not_one_in_the_padding(tmp_path):
+    """The top-scoring box lies wholly in the letterbox padding (dropped); with max_detections 1
+    the next box is the answer (the cut came first and left nothing)."""
+    rows = [(320, 550, 40, 20, BOAT, 0.9), (320, 320, 40, 20, BOAT, 0.8)]
+    det = OnnxDetector(make_model(tmp_path / "m.onnx", v8_output(rows)), max_detections=1)
+    got = det.detect(np.zeros((1080, 1920, 3), np.uint8))
+    assert len(got) == 1 and got[0].score == pytest.approx(0.8)
+
+
+def test_a_one_class_model_with_nms_inside_is_refused_not_read_as_yolov5(tmp_path):
+    """(1, 300, 6) rows x1 y1 x2 y2 score class of a one-class model have a YOLOv5 head's shape;
+    read as one, the class ids (0) were the scores and every frame came out empty without a word.
+    Refused unless layout='yolov5' says it is a head (a real one has 63·W·H/1024 rows)."""
+    out = np.zeros((1, 300, 6), np.float32)
+    out[0, 0] = (100, 100, 140, 120, 0.9, 0)
+    path = make_model(tmp_path / "e2e.onnx", out)
+    with pytest.raises(InputFileError, match="NMS inside"):
+        OnnxDetector(path, classes=None, class_names=["ship"])
+    assert OnnxDetector(path, classes=None, class_names=["ship"], layout="yolov5").layout == "yolov5"
+    head = np.zeros((1, 63 * 640 * 640 // 1024, 6), np.float32)
+    assert OnnxDetector(make_model(tmp_path / "v5.onnx", head), classes=None, class_names=["ship"]).layout == "yolov5"
+
+
+def test_an_empty_class_filter_is_refused():
+    """--classes "" (or ",") kept nothing: a run of no targets and no word why; refused."""
+    from seaeye_calib.commands.estimate import _classes
+    import argparse
+    for text in ("", ",", " "):
+        with pytest.raises(argparse.ArgumentTypeError, match="names no class"):
+            _classes(text)
+    assert _classes("all") is None and _classes("boat, ship") == ("boat", "ship")

@@ -55,7 +55,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "fine_strip_m=0 (no second, finer pass over the far sea: faster at 1080p, small "
                         "far boats missed) or min_range_m=300; onnx: conf_threshold, nms_iou, input_size, "
                         "layout, max_detections (docs/detector.md lists them)")
-    p.add_argument("--classes", default="boat", metavar="NAMES",
+    p.add_argument("--classes", type=_classes, default=("boat",), metavar="NAMES",
                    help="with onnx: comma-separated class names to keep (default: boat; 'all' keeps every class)")
     p.add_argument("--annotate", metavar="DIR", help="write annotated frames (PNG) into DIR")
     p.add_argument("--nmea-udp", metavar="HOST:PORT", help="send NMEA 0183 TTM target sentences over UDP")
@@ -66,6 +66,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start-time", metavar="ISO", help="UTC time of a video's first frame, e.g. 2020-06-01T10:00:00Z")
     p.add_argument("--fps", type=float, help="video frame rate when the container has none")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _classes(text: str):
+    """--classes: None for "all", else the names (an empty list keeps nothing: refused)."""
+    if text.strip().lower() == "all":
+        return None
+    names = tuple(c.strip() for c in text.split(",") if c.strip())
+    if not names:
+        raise argparse.ArgumentTypeError(f"{text!r} names no class; give names (e.g. boat) or all")
+    return names
 
 
 def _interrupt(signum, frame):
@@ -81,8 +91,7 @@ def run(args) -> int:
     if cf.covariance is None:
         print(f"seaeye estimate: note: {args.camera} has no covariance (not from calibrate): "
               "range σ covers only the waterline and attitude", file=sys.stderr)
-    classes = None if args.classes.strip().lower() == "all" else tuple(
-        c.strip() for c in args.classes.split(",") if c.strip())
+    classes = args.classes
     detector = make_detector(args.detector, classes=classes, options=args.detector_option)
     settings = RunnerSettings(horizon_correction=not args.no_horizon_correction, tracking=not args.no_tracking)
     # SIGTERM (a service manager stopping a day's run) ends the run as Ctrl-C does: the frames so

@@ -278,6 +278,8 @@ class OnnxDetector:
     # -- construction helpers
 
     def _class_ids(self, classes: Sequence[str]) -> tuple[int, ...]:
+        if len(classes) == 0:
+            raise ValueError("classes names no class (None keeps them all)")
         missing = [c for c in classes if c not in self.class_names]
         if missing:
             shown = ", ".join(self.class_names[:12]) + (", …" if len(self.class_names) > 12 else "")
@@ -326,6 +328,16 @@ class OnnxDetector:
                 raise InputFileError(self.path, f"output shape {tuple(shape)} is not a YOLO detection layout: "
                                                 f"{expected} (class_names= if the model has other classes; "
                                                 "models with NMS inside, output (1, K, 6), are not supported)")
+            w, h = self.input_size
+            n = shape[-2]
+            if found == "yolov5" and c == 1 and n != 63 * w * h // 1024:
+                # one class: NMS inside, (1, K, 6) rows x1 y1 x2 y2 score class, has the shape of a
+                # YOLOv5 head; read as one, its class ids were the scores (0: no detection, no error)
+                raise InputFileError(self.path, f"output shape {tuple(shape)}: a one-class model whose {n} rows "
+                                                f"are not a YOLOv5 head's {63 * w * h // 1024} at {w}×{h} — "
+                                                "likely NMS inside (x1, y1, x2, y2, score, class), which is not "
+                                                "supported: export without NMS, or pass layout='yolov5' if it "
+                                                "is a YOLOv5 head")
             return found
         if found not in (layout, "ambiguous"):
             raise InputFileError(self.path, f"output shape {tuple(shape)} is not a {layout} layout: {expected}")
@@ -360,19 +372,24 @@ class OnnxDetector:
         ok = scores > self.conf_threshold
         if self.class_ids is not None:
             ok &= np.isin(cls, self.class_ids)
+        # a box with a NaN or infinite side, or no width or height, is no box: given to NMSBoxes
+        # at the top, it suppressed every other box of its class in the frame
+        with np.errstate(invalid="ignore"):
+            ok &= np.isfinite(boxes).all(axis=1) & (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
         idx = np.flatnonzero(ok)
         if len(idx) > self.max_candidates:
             idx = idx[np.argsort(-scores[idx], kind="stable")[:self.max_candidates]]
         # NMS in model-input pixels, before clipping, as Ultralytics does.
-        keep = idx[nms_per_class(boxes[idx], scores[idx], cls[idx], self.nms_iou)][:self.max_detections]
+        keep = idx[nms_per_class(boxes[idx], scores[idx], cls[idx], self.nms_iou)]
 
         b = lb.boxes_to_frame(boxes[keep])
         b[:, [0, 2]] = np.clip(b[:, [0, 2]], -0.5, frame_w - 0.5)
         b[:, [1, 3]] = np.clip(b[:, [1, 3]], -0.5, frame_h - 0.5)
-        return [Detection(box=(float(x0), float(y0), float(x1), float(y1)), score=float(s),
+        dets = [Detection(box=(float(x0), float(y0), float(x1), float(y1)), score=float(s),
                           label=self.class_names[int(k)])
                 for (x0, y0, x1, y1), s, k in zip(b, scores[keep], cls[keep])
                 if x1 > x0 and y1 > y0]  # nothing left of a box wholly in the padding
+        return dets[:self.max_detections]   # (after that: a box in the padding takes no place)
 
     def __repr__(self) -> str:
         return (f"OnnxDetector({self.path!r}, layout={self.layout!r}, input_size={self.input_size}, "
