@@ -414,3 +414,13 @@ def test_an_empty_class_filter_is_refused():
         with pytest.raises(argparse.ArgumentTypeError, match="names no class"):
             _classes(text)
     assert _classes("all") is None and _classes("boat, ship") == ("boat", "ship")
+
+
+def test_a_half_fixed_input_takes_its_fixed_side(tmp_path):
+    """Input (1, 3, 384, "width"): the height is the model's, 384 (it was fed 640 × 640); an
+    input_size with another height is refused, one with the same height sets the width."""
+    path = make_model(tmp_path / "half.onnx", v8_output([(160, 160, 60, 30, BOAT, 0.5)]), input_shape=(1, 3, 384, "width"))
+    assert OnnxDetector(path).input_size == (640, 384)
+    assert OnnxDetector(path, input_size=(512, 384)).input_size == (512, 384)
+    with pytest.raises(InputFileError, match="height is fixed at 384"):
+        OnnxDetector(path, input_size=640)

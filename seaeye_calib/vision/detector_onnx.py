@@ -310,10 +310,15 @@ class OnnxDetector:
                 raise InputFileError(self.path, f"model input is fixed at {size[0]}×{size[1]} (width×height); "
                                                 f"input_size {req[0]}×{req[1]} cannot be used")
             return size
-        if req is not None:
-            return req
-        imgsz = _imgsz_from_metadata(self.metadata)
-        return imgsz if imgsz is not None else (DEFAULT_INPUT_SIZE, DEFAULT_INPUT_SIZE)
+        size = req or _imgsz_from_metadata(self.metadata) or (DEFAULT_INPUT_SIZE, DEFAULT_INPUT_SIZE)
+        # one side fixed, the other dynamic: the fixed side is the model's (it was fed 640 there)
+        fixed_w = dims[3] if isinstance(dims[3], int) and dims[3] > 0 else None
+        fixed_h = dims[2] if isinstance(dims[2], int) and dims[2] > 0 else None
+        if req is not None and ((fixed_w and req[0] != fixed_w) or (fixed_h and req[1] != fixed_h)):
+            raise InputFileError(self.path, f"model input is {_dims_text(dims)}: its "
+                                            f"{'width' if fixed_w else 'height'} is fixed at {fixed_w or fixed_h}; "
+                                            f"input_size {req[0]}×{req[1]} cannot be used")
+        return (fixed_w or size[0], fixed_h or size[1])
 
     def _resolve_layout(self, layout: str, shape: tuple[int, ...]) -> str:
         c = len(self.class_names)
