@@ -213,11 +213,12 @@ def test_frame_of_wrong_size_is_refused(tmp_path):
 @pytest.mark.parametrize("yaw_deg,pitch_deg,size", [(180.0, -10.0, (160, 120)), (-170.0, -10.0, (160, 120)),
                                                      (0.0, 40.0, (160, 120)), (0.0, -10.0, (8, 6))],
                          ids=["aft", "aft-170", "sky", "8x6"])
-def test_a_camera_without_a_bearing_formula_still_gets_its_maps(tmp_path, yaw_deg, pitch_deg, size):
-    """A camera facing aft (its bearings all beyond ±89°, where the formula takes no samples), one
-    looking at the sky (no sea) and an 8 × 6 px one: `seaeye export` writes the maps, with no
-    bearing formula (null) and a note saying why — it ended in a traceback before. The aft maps
-    are the geometry's own, and no bearing is −180 (float32 rounded one to it: (−180, 180])."""
+def test_a_camera_facing_aft_or_seeing_no_sea_gets_its_maps(tmp_path, yaw_deg, pitch_deg, size):
+    """A camera facing aft (its bearings all beyond ±89° of the bow, where tan b is infinite), one
+    looking at the sky (no sea) and an 8 × 6 px one: `seaeye export` writes the maps — it ended in
+    a traceback before. The aft camera's formula is relative to its own bearing (``offset_deg``)
+    and states its max error over every sea pixel; the others get none (null) and a note. The aft
+    maps are the geometry's own, and no bearing is −180 (float32 rounded one to it: (−180, 180])."""
     from seaeye_calib.camera_file import write_camera
     w, h = size
     cam = Camera.make("LENSMODEL_PINHOLE", [0.8 * w, 0.8 * w, (w - 1) / 2, (h - 1) / 2], size, height_m=20.0,
@@ -226,9 +227,17 @@ def test_a_camera_without_a_bearing_formula_still_gets_its_maps(tmp_path, yaw_de
     r = _run_cli("export", str(tmp_path / "cam.json"), "-o", str(tmp_path / "p"), "--formats", "npz")
     assert r.returncode == 0, r.stderr
     meta = json.loads((tmp_path / "p" / "products.json").read_text())
-    assert meta["bearing_model"] is None and any("no compact bearing model" in n for n in meta["notes"])
     z = np.load(tmp_path / "p" / "range.npz")
     b, rng = z["bearing_deg"], z["range_m"]
+    if abs(yaw_deg) > 90 and w > 100:
+        bm = BearingModel.from_dict(meta["bearing_model"])
+        assert abs(((bm.offset_deg - yaw_deg + 180.0) % 360.0) - 180.0) <= 2.0   # (the sea's mean bearing)
+        vv, uu = np.nonzero(np.isfinite(rng))
+        err = np.abs(((bm(uu, vv) - b[vv, uu] + 180.0) % 360.0) - 180.0)
+        assert err.max() <= bm.max_error_deg * (1 + 1e-6) + 1e-6 and bm.max_error_deg < 1e-3
+        assert np.all(np.abs(bm(uu, vv)) <= 180.0)
+    else:
+        assert meta["bearing_model"] is None and any("no compact bearing model" in n for n in meta["notes"])
     assert b.shape == (h, w) and not np.any(b == -180.0) and np.all(b[np.isfinite(b)] <= 180.0)
     if pitch_deg > 0:
         assert np.all(np.isnan(rng))

@@ -18,6 +18,7 @@ costs against the map.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,23 +69,27 @@ class BearingModel:
     height: int
     max_error_deg: float
     rms_error_deg: float
+    offset_deg: float = 0.0   # the bearing the rational part is relative to (a camera facing aft: ~180)
 
     def __call__(self, u, v):
-        """Bearing (deg) at pixels u, v (arrays broadcast)."""
+        """Bearing (deg, in (−180, 180]) at pixels u, v (arrays broadcast)."""
         x = (np.asarray(u, float) - self.cx) / self.width
         y = (np.asarray(v, float) - self.cy) / self.height
         P = _poly(x, y, _exponents(self.degree), self.p)
         Q = 1.0 + _poly(x, y, _exponents(self.degree, constant=False), self.q)
-        return np.degrees(np.arctan2(P, Q))
+        b = np.degrees(np.arctan2(P, Q))
+        return wrap_deg(b + self.offset_deg) if self.offset_deg else b
 
     def to_dict(self) -> dict:
         return {"kind": "rational2d",
-                "formula": "bearing_deg = degrees(atan2(P, Q)); x = (u - cx) / width, y = (v - cy) / height; "
+                "formula": "bearing_deg = offset_deg + degrees(atan2(P, Q)), wrapped to (-180, 180]; "
+                           "x = (u - cx) / width, y = (v - cy) / height; "
                            "P = sum_k p[k] * x**i_k * y**j_k over p_exponents; "
                            "Q = 1 + sum_k q[k] * x**i_k * y**j_k over q_exponents",
                 "degree": self.degree, "cx": self.cx, "cy": self.cy, "width": self.width, "height": self.height,
                 "p_exponents": [list(e) for e in _exponents(self.degree)], "p": list(self.p),
                 "q_exponents": [list(e) for e in _exponents(self.degree, constant=False)], "q": list(self.q),
+                "offset_deg": self.offset_deg,
                 "max_error_deg": self.max_error_deg, "rms_error_deg": self.rms_error_deg,
                 "fitted_over": "pixels below the horizon (that see the sea)"}
 
@@ -93,12 +98,32 @@ class BearingModel:
         return BearingModel(degree=int(d["degree"]), p=tuple(float(c) for c in d["p"]),
                             q=tuple(float(c) for c in d["q"]), cx=float(d["cx"]), cy=float(d["cy"]),
                             width=int(d["width"]), height=int(d["height"]),
-                            max_error_deg=float(d["max_error_deg"]), rms_error_deg=float(d["rms_error_deg"]))
+                            max_error_deg=float(d["max_error_deg"]), rms_error_deg=float(d["rms_error_deg"]),
+                            offset_deg=float(d.get("offset_deg", 0.0)))
 
 
-def usable_pixels(bearing_deg: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """The pixels a bearing model is fitted to and measured on: in ``mask``, finite, |bearing| < 89°."""
-    usable = np.abs(bearing_deg) < 89.0   # (False at NaN)
+def wrap_deg(b):
+    """Angles (deg) into (−180, 180]."""
+    return 180.0 - np.mod(180.0 - b, 360.0)
+
+
+def offset_for(bearings_deg) -> float:
+    """The bearing a model is made relative to: 0 for a camera looking within ±45° of the bow (the
+    forward cameras' formulas stay as they were), else the sea's circular mean bearing, whole
+    degrees (tan b is finite only within ±90° of it: a camera facing aft or to the side)."""
+    b = np.radians(np.asarray(bearings_deg, float))
+    b = b[np.isfinite(b)]
+    if b.size == 0:
+        return 0.0
+    m = float(np.degrees(np.arctan2(np.mean(np.sin(b)), np.mean(np.cos(b)))))
+    return 0.0 if abs(m) <= 45.0 else float(wrap_deg(np.round(m)))
+
+
+def usable_pixels(bearing_deg: np.ndarray, mask: np.ndarray, offset_deg: float = 0.0) -> np.ndarray:
+    """The pixels a bearing model is fitted to and measured on: in ``mask``, finite, within 89° of
+    ``offset_deg``."""
+    rel = bearing_deg if not offset_deg else wrap_deg(bearing_deg - np.float32(offset_deg))
+    usable = np.abs(rel) < 89.0   # (False at NaN)
     usable &= mask
     return usable
 
@@ -113,7 +138,8 @@ def fit_bearing_model(bearing_deg: np.ndarray, mask: np.ndarray, cx: float, cy: 
     (``measure_on_map``).
     """
     h, w = bearing_deg.shape
-    usable = usable_pixels(bearing_deg, mask)
+    off = offset_for(bearing_deg[::8, ::8][mask[::8, ::8]] if mask[::8, ::8].any() else bearing_deg[mask])
+    usable = usable_pixels(bearing_deg, mask, off)
     n_usable = int(np.count_nonzero(usable))   # (a sampling density; the measure recounts)
     if n_usable < 100:
         raise ValueError("too few sea pixels to fit a bearing model")
@@ -125,10 +151,10 @@ def fit_bearing_model(bearing_deg: np.ndarray, mask: np.ndarray, cx: float, cy: 
     vv, uu = rows[vv], cols[uu]
     if uu.size < 100:   # a thin mask that a coarse grid misses
         vv, uu = np.nonzero(usable)
-    model = fit_bearing_samples(uu, vv, bearing_deg[vv, uu].astype(float), cx, cy, w, h,
+    model = fit_bearing_samples(uu, vv, wrap_deg(bearing_deg[vv, uu].astype(float) - off), cx, cy, w, h,
                                 tolerance_deg=tolerance_deg, max_degree=max_degree,
                                 max_samples=max_samples, seed=seed)
-    return measure_on_map(model, bearing_deg, mask)
+    return measure_on_map(dataclasses.replace(model, offset_deg=off), bearing_deg, mask)
 
 
 def fit_bearing_samples(u, v, bearing_deg, cx: float, cy: float, width: int, height: int, *,
@@ -213,7 +239,10 @@ def measure_on_map(model: BearingModel, bearing_deg: np.ndarray, mask: np.ndarra
     Q += np.float32(1.0)
     err = np.arctan2(P, Q, out=P)
     err *= np.float32(180.0 / np.pi)
-    err -= bearing_deg[r0:r1]
+    if model.offset_deg:   # (the rational part against the map's bearings relative to the offset)
+        err -= wrap_deg(bearing_deg[r0:r1] - np.float32(model.offset_deg)).astype(np.float32)
+    else:
+        err -= bearing_deg[r0:r1]
     np.abs(err, out=err)
     np.copyto(err, np.float32(0.0), where=~mask[r0:r1])   # (not a product: NaN · 0 is NaN)
     n = int(np.count_nonzero(mask[r0:r1]))
@@ -227,7 +256,7 @@ def measure_on_map(model: BearingModel, bearing_deg: np.ndarray, mask: np.ndarra
     vv, uu = np.nonzero(err[near] >= max_err - _F32_MARGIN_DEG)
     vv = near[vv]
     if max_err > 0.0 and vv.size:
-        max_err = float(np.abs(model(uu, vv + r0) - bearing_deg[vv + r0, uu].astype(float)).max())
+        max_err = float(np.abs(wrap_deg(model(uu, vv + r0) - bearing_deg[vv + r0, uu].astype(float))).max())
     flat = err.ravel()
     return BearingModel(**{**model.__dict__, "max_error_deg": max_err,
                            "rms_error_deg": float(np.sqrt(np.dot(flat, flat) / n))})

@@ -52,6 +52,7 @@ threshold), whose first-touch faults here cost more than the products: each prod
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import sys
@@ -67,7 +68,7 @@ from seaeye_calib.geometry import earth, lens
 from seaeye_calib.geometry.camera import Camera
 from seaeye_calib.geometry.parameters import check_names, get_params, with_params
 from seaeye_calib.products.bearing_model import (BearingModel, fit_bearing_model, fit_bearing_samples,
-                                                 measure_on_map)
+                                                 measure_on_map, offset_for, wrap_deg)
 
 
 @dataclass
@@ -705,11 +706,11 @@ def compute_products(cam: Camera, covariance: dict | None = None, *,
             else:
                 model = measure_on_map(model, b, sea)
         except ValueError as e:
-            # no formula, the maps stand: a camera that sees (almost) no sea, or none within ±89° of
-            # the bow (the formula's fit takes its samples there: a camera facing aft)
+            # no formula, the maps stand: a camera that sees (almost) no sea (at the sky, a few
+            # pixels wide)
             model = None
-            notes = list(notes) + [f"no compact bearing model: {e} within ±89° of the bow "
-                                   f"({int(np.count_nonzero(sea))} sea pixels in all); use bearing_deg"]
+            notes = list(notes) + [f"no compact bearing model: {e} "
+                                   f"({int(np.count_nonzero(sea))} sea pixels); use bearing_deg"]
         if model is not None and not model.max_error_deg <= bearing_tolerance_deg:
             notes = list(notes) + [f"the compact bearing model misses its tolerance: max error "
                                    f"{model.max_error_deg:.3g}° (asked {bearing_tolerance_deg:g}°, degree "
@@ -726,12 +727,15 @@ def _fit_on_knots(cam: Camera, knots, tolerance_deg: float) -> BearingModel | No
     cx, cy = (float(c) for c in np.asarray(cam.intrinsics)[2:4])
     kb, ks = (np.asarray(k) for k in knots)
     ku, kv = -0.5 + _STEP * np.arange(kb.shape[1]), -0.5 + _STEP * np.arange(kb.shape[0])
+    off = offset_for(kb[::4, ::4][ks[::4, ::4]])   # (a mean direction: every 4th knot each way tells it)
+    rel = wrap_deg(kb - off) if off else kb
     # the knots are pixel corners: those on the image's outer edge (u = −½, W − ½) belong to it
-    use = ks & (np.abs(kb) < 89.0) & (kv <= h - 0.5)[:, None] & (ku <= w - 0.5)[None, :]
+    use = ks & (np.abs(rel) < 89.0) & (kv <= h - 0.5)[:, None] & (ku <= w - 0.5)[None, :]
     vi, ui = np.nonzero(use)
     if vi.size < 100:
         return None
-    return fit_bearing_samples(ku[ui], kv[vi], kb[vi, ui], cx, cy, w, h, tolerance_deg=tolerance_deg)
+    model = fit_bearing_samples(ku[ui], kv[vi], rel[vi, ui], cx, cy, w, h, tolerance_deg=tolerance_deg)
+    return dataclasses.replace(model, offset_deg=off)
 
 
 @functools.lru_cache(maxsize=4)
