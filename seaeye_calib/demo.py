@@ -165,8 +165,10 @@ def table(res: PresetResult) -> str:
              f"  {'tracked':>8}"]
     tracked = res.tracked.bands if res.tracked is not None else [None] * len(res.ours.bands)
     for i, (b, bt, btr) in enumerate(zip(res.ours.bands, res.thesis.bands, tracked)):
-        if b.count == 0:
-            lines.append(f"{BAND_NAMES[i]:<9} {0:>4} {b.no_range:>6}")
+        if b.count == 0:   # (the thesis model and the tracks may still have values here)
+            lines.append(f"{BAND_NAMES[i]:<9} {0:>4} {b.no_range:>6} {'—':>8} {_pct(bt.median_abs_rel_error):>8} "
+                         f"{'':>8} {'':>8}  {'':>12} {'':>10}"
+                         f"  {_pct(btr.median_abs_rel_error if btr is not None else None):>8}")
             continue
         f03, f1 = b.floor(0.3), b.floor(1.0)
         f03v = getattr(f03, "abs_rel_error", None) if f03 is not None else None
@@ -181,13 +183,15 @@ def table(res: PresetResult) -> str:
                      f"{beats if lo >= 2000 else '(n/a)':>12} {floor_ok:>10}"
                      f"  {_pct(btr.median_abs_rel_error if btr is not None else None):>8}")
     o = res.ours
-    lines.append(f"bearing MAE: seaeye {o.bearing_mae_deg:.3f}° (goal ≤ 0.1°: {'met' if o.bearing_mae_deg <= 0.1 else 'NOT met'}), "
-                 f"thesis {res.thesis.bearing_mae_deg:.3f}°; recall {_pct(o.recall)}, precision {_pct(o.precision)}")
+    deg = lambda x: "–" if x is None else f"{x:.3f}°"   # (None: no detection matched)
+    met = "–" if o.bearing_mae_deg is None else ("met" if o.bearing_mae_deg <= 0.1 else "NOT met")
+    lines.append(f"bearing MAE: seaeye {deg(o.bearing_mae_deg)} (goal ≤ 0.1°: {met}), "
+                 f"thesis {deg(res.thesis.bearing_mae_deg)}; recall {_pct(o.recall)}, precision {_pct(o.precision)}")
     lines.append("no rng: matched detections with no range (waterline at or above the horizon), not in n nor in "
                  "the medians")
     if res.tracked is not None:
         lines.append("tracked: the same detections' frame-to-frame tracks (track_range_m, track_rel_bearing_deg: "
-                     f"a Kalman filter over the frames so far); bearing MAE {res.tracked.bearing_mae_deg:.3f}°")
+                     f"a Kalman filter over the frames so far); bearing MAE {deg(res.tracked.bearing_mae_deg)}")
     lines.append("camera: fitted vs true")
     fi, ti = res.fitted["intrinsics"], res.truth["intrinsics"]
     names = ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"]

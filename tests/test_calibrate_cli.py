@@ -60,7 +60,9 @@ def test_calibrate_writes_camera_with_covariance_and_report(tmp_path):
     assert {p["name"] for p in fit["parameters"]} >= {"height", "pitch"}
     assert len(fit["frames"]) == 30 and fit["residuals"]["ais"]["count"] == 150
     page = (tmp_path / "report" / "report.html").read_text()
-    assert "Calibration report" in page and page.count("data:image/png;base64,") >= 3
+    assert "Calibration report" in page and page.count("data:image/png;base64,") >= 4
+    # self-contained (the range rings were a file link) and the unfloored √(χ²/dof) shown
+    assert 'src="range_rings.png"' not in page and "√(χ²/dof)" in page
     # the exported products of the fitted camera carry a finite range σ now
     assert main(["export", str(tmp_path / "camera.json"), "-o", str(tmp_path / "p"), "--formats", "npz"]) == 0
     z = np.load(tmp_path / "p" / "range.npz")
@@ -173,3 +175,28 @@ def test_a_prior_on_a_parameter_left_fixed_sets_its_value(tmp_path):
                "-o", str(tmp_path / "camera.json"), "-q"])
     assert rc == 0
     assert float(read_camera(tmp_path / "camera.json").camera.height_m) == pytest.approx(29.2, abs=1e-9)
+
+
+def test_report_residual_arrows_point_from_the_detection_to_the_projection(monkeypatch):
+    """The AIS residual arrows are drawn in data coordinates on the image's (inverted) v axis: a
+    projection 2 px below its detection points down (the v component was negated: drawn upwards)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib.axes import Axes
+
+    from seaeye_calib.fit import fit_camera
+    from seaeye_calib.fit.report import _residual_plots
+    from seaeye_calib.fit.solve import default_free
+    scene = make_scene(frames=10, ais_points=80, seed=1)
+    res = fit_camera(scene.init, scene.obs, default_free(scene.init.lensmodel))
+    seen = {}
+    real = Axes.quiver
+
+    def quiver(self, x, y, u, v, *a, **k):
+        seen["uv"] = (np.asarray(u), np.asarray(v))
+        return real(self, x, y, u, v, *a, **k)
+
+    monkeypatch.setattr(Axes, "quiver", quiver)
+    _residual_plots(res, res.obs, res.camera)
+    good = ~res.ais_outlier
+    assert np.array_equal(seen["uv"][1], res.ais_residual_px[good, 1])

@@ -510,3 +510,19 @@ def test_demo_table_shows_the_no_range_count(pinhole):
     assert rows["0–1"][2:4] == ["1", "0"] and rows["5–10"][2:4] == ["1", "0"]
     assert rows["10+"][2:4] == ["0", "1"]
     assert "no rng" in text.splitlines()[1]
+
+
+def test_demo_table_with_no_match_and_a_band_only_the_thesis_model_ranged(pinhole):
+    """No detection matched: the table says "–" for the bearing MAE (it raised a TypeError on None);
+    a band where seaeye has n = 0 still shows the thesis model's value there (it was dropped)."""
+    from seaeye_calib.demo import PresetResult, table
+    ts = [target(100.0, 600.0, 500.0)]
+    none = evaluate([det(600.0, 100.0, 505.0)], truth(ts), camera=pinhole)
+    cam = {"intrinsics": [FX, FY, CX, CY], "mount": {"height_m": HEIGHT, "pitch_deg": PITCH_DEG, "roll_deg": 0.0,
+                                                     "yaw_deg": 0.0}}
+    text = table(PresetResult("unit", none, none, cam, cam, 1.0))
+    assert "bearing MAE: seaeye –" in text
+    ours = evaluate([det(100.0, 600.0, None)], truth(ts), camera=pinhole)      # no range: n = 0 in 0–1 km
+    thesis = evaluate([det(100.0, 600.0, 550.0)], truth(ts), camera=pinhole)   # the thesis model: 10 %
+    row = [x for x in table(PresetResult("unit", ours, thesis, cam, cam, 1.0)).splitlines() if x.startswith("0–1")][0]
+    assert row.split()[2:6] == ["0", "1", "—", "10.0%"]

@@ -8,7 +8,7 @@ error| of this toolkit, of the thesis's flat-sea model on the same detections, a
 ±1 px floors of the camera, side by side; bearing error; and the fitted vs true camera.
 
 OUT (default demo_out/) keeps everything for a person to open: per preset the dataset,
-calibrate/ (horizon.csv, detections, matches per round), camera.json, report/index.html, products/ (range.npz, TIFFs, range_rings.png),
+calibrate/ (horizon.csv, detections, matches per round), camera.json, report/report.html, products/ (range.npz, TIFFs, range_rings.png),
 annotated/ frames, evaluation/ and evaluation_thesis/ (metrics.json and plots), evaluation_tracked/
 (metrics.json of the frame-to-frame tracks' ranges), summary.txt.
 A dataset already in OUT is reused (delete OUT to start afresh).

@@ -49,7 +49,9 @@ def _residual_plots(result: FitResult, obs: Observations, cam: Camera) -> list[t
         r = result.ais_residual_px
         good = ~result.ais_outlier
         fig, ax = plt.subplots(1, 2, figsize=(11, 4))
-        ax[0].quiver(obs.a_q[good, 0], obs.a_q[good, 1], r[good, 0], -r[good, 1], angles="xy", scale_units="xy",
+        # (angles="xy" draws in data coordinates: on the inverted v axis a +v residual points down
+        # as it should; negated it was drawn upwards)
+        ax[0].quiver(obs.a_q[good, 0], obs.a_q[good, 1], r[good, 0], r[good, 1], angles="xy", scale_units="xy",
                      scale=0.05, width=0.003)
         ax[0].scatter(obs.a_q[~good, 0], obs.a_q[~good, 1], c="r", marker="x", label="rejected")
         ax[0].set_xlim(0, w)
@@ -142,7 +144,10 @@ def write_report(out_dir, cf: CameraFile, result: FitResult, *, dataset: Path | 
     if dataset is not None and obs.frames:
         import cv2
         frame = cv2.imread(str(dataset / obs.frames[0]), cv2.IMREAD_COLOR)
-    write_range_rings_png(out / "range_rings.png", cf, compute_products(cf.camera, None), frame)
+    rings = out / "range_rings.png"
+    write_range_rings_png(rings, cf, compute_products(cf.camera, None), frame)
+    # embedded like every other picture (the page is self-contained; the file stays beside it)
+    rings_src = "data:image/png;base64," + base64.b64encode(rings.read_bytes()).decode()
     body = "".join(f"<h3>{t}</h3><img src='{src}'>" for t, src in figs)
     corr = "".join(f"<li>{c['a']} ↔ {c['b']}: {c['correlation']:+.3f}</li>" for c in fit["strong_correlations"]) \
         or "<li>none above 0.9</li>"
@@ -150,14 +155,15 @@ def write_report(out_dir, cf: CameraFile, result: FitResult, *, dataset: Path | 
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}td,th{{padding:2px 10px;text-align:right}}
 table{{border-collapse:collapse}}tr:nth-child(even){{background:#f2f2f2}}img{{max-width:100%}}</style></head><body>
 <h1>Calibration report</h1>
-<p>residual scale {res['residual_scale']:.3f} (1 = residuals as large as their stated σ), χ² {res['chi2']:.1f} for
+<p>√(χ²/dof) {math.sqrt(res['chi2'] / max(res['dof'], 1)):.3f} (1 = residuals as large as their stated σ; the
+covariance is scaled by it when it is above 1: residual scale {res['residual_scale']:.3f}), χ² {res['chi2']:.1f} for
 {res['dof']} degrees of freedom, condition number {res['condition_number']:.3g}.</p>
 <h2>Parameters</h2><table><tr><th>name</th><th>value</th><th>σ</th><th>unit</th><th>INIT</th><th>change</th></tr>{rows}</table>
 <h2>Strong correlations</h2><ul>{corr}</ul>
 <h2>Residuals by kind</h2><table><tr><th>kind</th><th>points</th><th>rms (px)</th><th>rejected</th></tr>{kinds}</table>
 <h2>Rejected AIS points</h2><table><tr><th>frame</th><th>MMSI</th><th>range (m)</th><th>why</th></tr>{rej}</table>
 <h2>Plots</h2>{body}
-<h3>Range rings</h3><img src="range_rings.png">
+<h3>Range rings</h3><img src="{rings_src}">
 </body></html>"""
     path = out / "report.html"
     with atomic_open(path, "w") as f:
