@@ -41,7 +41,7 @@ def test_automatic_chain(sd_with_detections, tmp_path):
     auto = cam["fit"]["automatic"]
     work = tmp_path / "camera.auto"
     assert auto["work"] == str(work) and (work / "horizon.csv").exists() and (work / "matches_0.csv").exists()
-    assert len(auto["rounds"]) >= 2 and auto["rounds"][0]["matches"] > 50
+    assert len(auto["rounds"]) >= 2 and auto["rounds"][0]["matches"] > 50 and auto["converged"] is True
     t = truth["camera"]
     assert abs(cam["mount"]["height_m"] - t["mount"]["height_m"]) < 1.0
     assert abs(cam["mount"]["pitch_deg"] - t["mount"]["pitch_deg"]) < 0.5
@@ -57,6 +57,31 @@ def test_automatic_chain_needs_frames(tmp_path, capsys):
     assert main(["calibrate", str(ds), "--init", str(init), "-o", str(tmp_path / "c.json")]) == 1
     assert "frames.csv" in capsys.readouterr().err
     assert not (tmp_path / "c.json").exists()
+
+
+def test_unreadable_frames_or_no_log_are_refused_not_fitted_from_an_earlier_run(sd_with_detections, tmp_path,
+                                                                                 capsys):
+    """A DATASET whose frames are all unreadable: the detector processes none, and the chain
+    refuses — it fitted a camera from the detections.jsonl an earlier run had left in the work
+    folder (exit 0). A DATASET without nmea.log is refused before the horizon and detector runs,
+    with advice calibrate can follow (it pointed at a --nmea calibrate does not have)."""
+    import shutil
+    ds, _ = sd_with_detections
+    bad = tmp_path / "bad"
+    shutil.copytree(ds, bad, ignore=shutil.ignore_patterns("detections.jsonl"))
+    for f in (bad / "frames").iterdir():
+        f.write_bytes(b"not an image")
+    work = tmp_path / "work"
+    work.mkdir()
+    shutil.copy(ds / "detections.jsonl", work / "detections.jsonl")   # an earlier run's
+    out = tmp_path / "c.json"
+    assert main(["calibrate", str(bad), "--init", str(ds / "init.json"), "-o", str(out), "--work", str(work),
+                 "-q"]) == 1
+    assert "no frame could be processed by the detector" in capsys.readouterr().err and not out.exists()
+    (bad / "nmea.log").unlink()
+    assert main(["calibrate", str(bad), "--init", str(ds / "init.json"), "-o", str(out), "-q"]) == 1
+    err = capsys.readouterr().err
+    assert "no nmea.log" in err and "seaeye match" in err and not out.exists()
 
 
 def test_box_bottom_waterlines_are_fitted_by_their_column_only(tmp_path):
@@ -102,3 +127,26 @@ def test_a_fallback_row_has_no_weight_beside_its_column():
     # without the field (old constructors), no extra σ
     W0 = ais_whitening(cam, Observations(**base), np.zeros((1, 2)), 0.5)
     np.testing.assert_allclose(W0[1], W0[0], rtol=1e-12)
+
+
+def test_ctrl_c_in_the_detector_run_ends_the_chain(sd_with_detections, tmp_path, monkeypatch, capsys):
+    """Ctrl-C while the chain's detector runs ends the run with nothing written (the chain carried
+    on with the frames detected so far and wrote a camera, exit 0)."""
+    import shutil
+
+    from seaeye_calib.estimate.runner import Runner
+    ds, _ = sd_with_detections
+    nodet = tmp_path / "nodet"
+    shutil.copytree(ds, nodet, ignore=shutil.ignore_patterns("detections.jsonl"))
+    real, calls = Runner.process, []
+
+    def process(self, image, **kw):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(self, image, **kw)
+
+    monkeypatch.setattr(Runner, "process", process)
+    out = tmp_path / "c.json"
+    assert main(["calibrate", str(nodet), "--init", str(ds / "init.json"), "-o", str(out), "-q"]) == 1
+    assert "interrupted" in capsys.readouterr().err and not out.exists() and len(calls) == 3

@@ -105,6 +105,11 @@ def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Pa
     if not (dataset / "frames.csv").exists():
         raise RefusedError(f"{dataset}: no frames.csv — the automatic chain needs the DATASET's frames; "
                            "give --matches (and --horizon) to fit from files alone")
+    if not (dataset / "nmea.log").exists():
+        # (checked before the horizon and detector runs; calibrate has no --nmea of its own)
+        raise RefusedError(f"{dataset}: no nmea.log — the automatic chain matches AIS from the DATASET's log; "
+                           "for logs elsewhere run `seaeye match DATASET --nmea … --ais-csv …` and give "
+                           "calibrate --matches (and --horizon)")
     hcsv = work / "horizon.csv"
     n_h, n_f = detect_horizons(dataset, hcsv, progress=progress)
     say(f"auto: horizon found in {n_h} of {n_f} frames → {hcsv}")
@@ -117,10 +122,17 @@ def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Pa
         dets = work / "detections.jsonl"
         s = run_estimate([str(dataset)], init_cf, output=str(dets), detector=make_detector("classical"),
                          settings=RunnerSettings(), progress=progress)
+        if s.interrupted:   # (Ctrl-C in the detector's run ends the chain: nothing is fitted)
+            raise KeyboardInterrupt
+        if s.frames == 0:
+            # (run_estimate leaves an earlier run's file as it was: it must not be fitted to)
+            why = f" ({s.problems[0][0]}: {s.problems[0][1]})" if s.problems else ""
+            raise RefusedError(f"{dataset}: no frame could be processed by the detector{why}; nothing to match")
         say(f"auto: {s.detections} vessel detections in {s.frames} frames (classical detector, INIT camera) → {dets}")
     cam_path, rounds = init_path, []
     result = cf = None
     prev = None
+    converged = False
     for k in range(max_rounds):
         mcsv = work / f"matches_{k}.csv"
         # round 0 predicts with a datasheet lens: tens of px off towards the edges (a wide lens's FOV
@@ -135,7 +147,8 @@ def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Pa
                                "mount (yaw, pitch), the logs' time base and the detections (see " + str(work) + ")")
         if prev is not None and len(pairs ^ prev) <= max(2, 0.01 * len(pairs)):
             # a pair or two at the gate's edge may flip each round; that does not move the fit
-            say(f"auto: the matches changed by {len(pairs ^ prev)} pairs (≤ 1%): converged after {k} refits")
+            say(f"auto: the matches changed by {len(pairs ^ prev)} pairs (≤ max(2, 1 %)): converged after {k} refits")
+            converged = True
             break
         fit_csv = _fit_matches(mcsv, work / f"matches_{k}_fit.csv", say)
         if k == 0:
@@ -147,7 +160,11 @@ def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Pa
         cam_path = work / f"camera_{k + 1}.json"
         write_camera(cam_path, cf)
         del job
-    return result, cf, {"work": str(work), "horizon": str(hcsv), "detections": str(dets), "rounds": rounds}
+    if not converged:
+        say(f"auto: warning: the matches still changed after {max_rounds} rounds "
+            f"({rounds[-1]['matches']} in the last): the camera is the last fit's, not a converged one")
+    return result, cf, {"work": str(work), "horizon": str(hcsv), "detections": str(dets), "rounds": rounds,
+                        "converged": converged}
 
 
 def _bootstrap(fit, hcsv, mcsv, free, say):
