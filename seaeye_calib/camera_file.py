@@ -52,6 +52,7 @@ class CameraFile:
     fit: dict | None = None
     valid_intrinsics_region: list | None = None  # mrcal's polygon (u, v) where the lens is trusted
     extra: dict = field(default_factory=dict)  # unknown top-level keys, kept on rewrite
+    aspect_from: str = "intrinsics"  # INIT: what gave fy/fx ("intrinsics", "pixel_aspect", "fovs", "square")
 
 
 # ----------------------------------------------------------------------------------------- reading
@@ -205,15 +206,25 @@ def _parse(path, d, *, init: bool) -> CameraFile:
     fit = d.get("fit")
     if fit is not None and not isinstance(fit, dict):
         raise CameraFileError(path, f"expected an object, got {fit!r}", key="fit")
+    aspect_from = ("intrinsics" if "intrinsics" in d else "pixel_aspect" if "pixel_aspect" in d
+                   else "fovs" if "vfov_deg" in d else "square")
     return CameraFile(camera=cam, covariance=_covariance(path, d), fit=fit,
                       valid_intrinsics_region=d.get("valid_intrinsics_region"),
-                      extra={k: v for k, v in d.items() if k not in known})
+                      extra={k: v for k, v in d.items() if k not in known}, aspect_from=aspect_from)
 
 
 def read_camera(path: str | os.PathLike) -> CameraFile:
-    """Read a ``seaeye-camera/1`` camera.json (a ``.cameramodel`` path is imported through mrcal)."""
+    """Read a ``seaeye-camera/1`` camera.json (a ``.cameramodel`` path is imported through mrcal).
+
+    A camera, mount included: a .cameramodel without a sea-level mount (a chessboard calibration:
+    lens only) is refused — ranged, searched for a horizon or exported, it would be a level camera
+    1 m above the sea. ``read_cameramodel`` reads such a lens."""
     if str(path).endswith(".cameramodel"):
-        return read_cameramodel(path)
+        cf = read_cameramodel(path)
+        if cf.extra.get("mount_from") == "placeholder":
+            raise CameraFileError(path, "has a lens but no mount (height, pitch, roll, yaw): give a camera.json "
+                                        "from `seaeye calibrate` (or a .cameramodel that export wrote)")
+        return cf
     return _parse(path, _load_json(path), init=False)
 
 

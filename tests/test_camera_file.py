@@ -158,3 +158,26 @@ def test_bad_cameramodel(tmp_path):
     p.write_text("{ 'lensmodel': 'LENSMODEL_OPENCV5', 'intrinsics': [1, 2] }")
     with pytest.raises(CameraFileError, match="cameramodel"):
         read_camera(p)
+
+
+def test_an_init_says_what_gave_its_pixel_aspect(tmp_path):
+    """read_init records what gave fy/fx — calibrate's note on a two-FOV aspect reads it instead of
+    reading the INIT file a second time."""
+    base = {"imagersize": [704, 576], "mount": {"height_m": 30, "pitch_deg": -15}}
+    for extra, want in (({"hfov_deg": 84.4, "vfov_deg": 61.7}, "fovs"), ({"hfov_deg": 84.4}, "square"),
+                        ({"hfov_deg": 84.4, "vfov_deg": 61.7, "pixel_aspect": 1.1}, "pixel_aspect")):
+        (tmp_path / "i.json").write_text(json.dumps({**base, **extra}))
+        assert read_init(tmp_path / "i.json").aspect_from == want
+    assert read_camera(REPO / "examples" / "thesis_camera.json").aspect_from == "intrinsics"
+
+
+def test_read_camera_refuses_a_lens_without_a_mount_read_cameramodel_reads_it(tmp_path):
+    """A chessboard .cameramodel (lab frame: no camera above a sea) is a lens: read_camera, the
+    reader of export, horizon --camera and evaluate --camera, refuses it (it was a level camera 1 m
+    up for all three; export alone checked); read_cameramodel gives the lens (--prior-intrinsics)."""
+    m = mrcal.cameramodel(intrinsics=("LENSMODEL_PINHOLE", np.array([400.0, 400.0, 351.5, 287.5])),
+                          imagersize=np.array([704, 576]))
+    m.write(str(tmp_path / "lab.cameramodel"))
+    with pytest.raises(CameraFileError, match="no mount"):
+        read_camera(tmp_path / "lab.cameramodel")
+    assert read_cameramodel(tmp_path / "lab.cameramodel").extra["mount_from"] == "placeholder"

@@ -239,7 +239,8 @@ def test_a_frame_whose_picture_fails_keeps_its_records_and_the_run_goes_on(sd, t
     det = tmp_path / "d.jsonl"
     s = run_estimate([str(folder)], cam, output=str(det), detector=nan_box, progress=False,
                      annotate_dir=str(tmp_path / "ann"))
-    assert s.frames == 2 and s.notes == [] and len(det.read_text().splitlines()) == 4
+    # the NaN box is no detection (dropped by the runner): one record a frame, the pictures drawn
+    assert s.frames == 2 and s.notes == [] and len(det.read_text().splitlines()) == 2
     assert len(list((tmp_path / "ann").glob("*.png"))) == 2
 
     def broken(*a, **k):
@@ -249,7 +250,7 @@ def test_a_frame_whose_picture_fails_keeps_its_records_and_the_run_goes_on(sd, t
     log = io.StringIO()
     s = run_estimate([str(folder)], cam, output=str(det), detector=nan_box, progress=False,
                      annotate_dir=str(tmp_path / "ann2"), log=log)
-    assert s.frames == 2 and len(det.read_text().splitlines()) == 4
+    assert s.frames == 2 and len(det.read_text().splitlines()) == 2
     assert [n for n, _ in s.notes] == ["0.jpg", "1.jpg"] and "No space left on device" in log.getvalue()
 
 

@@ -108,16 +108,6 @@ def _frame_order(dataset: Path) -> list[str] | None:
     return [fr.file for fr in frames]
 
 
-def _aspect_from_fovs(init_path) -> bool:
-    """Whether an INIT file gives its pixel aspect only through hfov_deg and vfov_deg."""
-    import json
-    try:
-        d = json.loads(Path(init_path).read_text())
-    except (OSError, ValueError):
-        return False
-    return isinstance(d, dict) and "intrinsics" not in d and "vfov_deg" in d and "pixel_aspect" not in d
-
-
 def _intrinsic_priors(path, names, sigma_px):
     from seaeye_calib.camera_file import read_cameramodel
     from seaeye_calib.geometry.parameters import get_params
@@ -163,7 +153,7 @@ def run(args) -> int:
         init = eqx.tree_at(lambda c: c.intrinsics, init, pcam.intrinsics)
         init_cf = dataclasses.replace(init_cf, camera=init)
         say(f"lens from {args.prior_intrinsics}: every intrinsic starts there; priors on {', '.join(ip) or 'none'}")
-    elif _aspect_from_fovs(args.init) and not {"fx", "fy"} & set(args.free):
+    elif init_cf.aspect_from == "fovs" and not {"fx", "fy"} & set(args.free):
         say(f"note: INIT's pixel aspect fx/fy comes from hfov_deg and vfov_deg, and it stays fixed unless fx,fy "
             "are free: a datasheet's rounded fields of view can be off by several %, which biases height and pitch "
             "(docs/model.md); free fx,fy instead, give pixel_aspect, or a lens calibration (--prior-intrinsics)")

@@ -51,11 +51,6 @@ def run(args) -> int:
     from seaeye_calib.products.writers import read_frame, write_products
 
     cf = read_camera(args.camera)
-    if cf.extra.get("mount_from") == "placeholder":
-        # a lens calibration alone (a chessboard .cameramodel): its range maps would be those of a
-        # level camera 1 m above the sea
-        raise InputFileError(args.camera, "has a lens but no mount (height, pitch, roll, yaw): range products need "
-                                          "a camera.json from `seaeye calibrate` (or a .cameramodel it exported)")
     frame = None
     if args.frame:
         frame = read_frame(args.frame)

@@ -93,7 +93,7 @@ def run(args) -> int:
     bar = tqdm(total=len(refs), unit="frame", file=sys.stderr, disable=args.no_progress or None,
                desc="horizon", leave=False)
     overlay_names = hio.OverlayNames()
-    n_size = 0   # frames read but of another size than the camera's (among the n_error)
+    n_size = 0   # frames read but of another size than the camera's (n_error: unreadable ones)
     for fr in hio.iter_frames(refs):
         bar.update(1)
         entry = {"frame": fr.ref.name}
@@ -104,7 +104,6 @@ def run(args) -> int:
             continue
         cam = camera
         if cam is not None and tuple(cam.imagersize) != (fr.image.shape[1], fr.image.shape[0]):
-            n_error += 1
             n_size += 1
             entry.update(status="error", found=False,
                          reason=f"frame is {fr.image.shape[1]}×{fr.image.shape[0]}, the camera is for "
@@ -135,7 +134,7 @@ def run(args) -> int:
     confs = [f["confidence"] for f in frames if f.get("found")]
     summary = {"format": "seaeye-horizon-summary/1", "csv": str(out), "camera": args.camera,
                "settings": asdict(settings),
-               "totals": {"frames": len(frames), "found": n_found, "refused": n_refused, "unreadable": n_error - n_size,
+               "totals": {"frames": len(frames), "found": n_found, "refused": n_refused, "unreadable": n_error,
                           "wrong_size": n_size,
                           "points": len(rows), "median_confidence": float(np.median(confs)) if confs else None,
                           "seconds": elapsed},
@@ -149,10 +148,10 @@ def run(args) -> int:
             print(f"  {f['frame']}: skipped: {f['reason']}", file=sys.stderr)
     conf_txt = f", median confidence {np.median(confs):.2f}" if confs else ""
     print(f"seaeye horizon: {len(frames)} frames: {n_found} with a horizon ({len(rows)} points{conf_txt}), "
-          f"{n_refused} refused, {n_error - n_size} unreadable" + (f", {n_size} of the wrong size" if n_size else "")
+          f"{n_refused} refused, {n_error} unreadable" + (f", {n_size} of the wrong size" if n_size else "")
           + f"; {out} and {summary_path} written in {elapsed:.1f} s",
           file=sys.stderr)
-    if n_error == len(frames):   # (also none at all: a frames.csv with its header only)
+    if n_error + n_size == len(frames):   # (also none at all: a frames.csv with its header only)
         why = "no frame could be read" if not n_size else (
             f"no frame could be processed: {n_size} of {len(frames)} are of another size than the camera's")
         print(f"seaeye horizon: error: {why}", file=sys.stderr)

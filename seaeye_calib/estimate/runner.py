@@ -311,7 +311,10 @@ class Runner:
             scene = frame_scene(self.cam, pitch, roll, horizon_v=horizon_v)
 
         t0 = time.perf_counter()
-        dets: list[Detection] = list(self.detector.detect(image, scene))
+        # a box with a NaN or infinite side is no detection (the Detector protocol is public: any
+        # detector's output passes here, before waterline, ranging, records and pictures)
+        dets: list[Detection] = [d for d in self.detector.detect(image, scene)
+                                 if all(math.isfinite(float(x)) for x in d.box)]
         t1 = time.perf_counter()
         if self._batch_waterline is not None:
             wls = self._batch_waterline(image, [d.box for d in dets], horizon_v=scene.horizon_v, scene=scene)

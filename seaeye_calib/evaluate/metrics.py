@@ -208,7 +208,6 @@ def _fill_range_stats(b: BandStats, e: np.ndarray, be: np.ndarray, z: np.ndarray
         b.bearing_median_error_deg = float(np.median(be))
 
 
-
 def _median_true_ranges(stats, pairs, bands) -> None:
     """Each band's ``median_true_range_m``: of its matched targets, else of its missed ones (with a
     camera or without: a band of misses only had none without one), else None."""
@@ -218,6 +217,7 @@ def _median_true_ranges(stats, pairs, bands) -> None:
             s_in = [p.truth.range_m for p in pairs if p.status == UNMATCHED_TRUTH
                     and band_index(p.truth.range_m, bands) == i]
         st.median_true_range_m = float(np.median(s_in)) if s_in else None
+
 
 def evaluate(detections: Sequence[dict] | Detections, truth: dict | Sequence[dict], *, camera=None,
              floor_px: Sequence[float] = (0.3, 1.0), gate_min_px: float = 5.0, gate_box_fraction: float = 0.5,

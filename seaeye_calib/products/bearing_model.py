@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from seaeye_calib.nav.geodesy import wrap180
+
 
 def _exponents(degree, *, constant=True):
     return tuple((i, t - i) for t in range(0 if constant else 1, degree + 1) for i in range(t, -1, -1))
@@ -78,7 +80,7 @@ class BearingModel:
         P = _poly(x, y, _exponents(self.degree), self.p)
         Q = 1.0 + _poly(x, y, _exponents(self.degree, constant=False), self.q)
         b = np.degrees(np.arctan2(P, Q))
-        return wrap_deg(b + self.offset_deg) if self.offset_deg else b
+        return wrap180(b + self.offset_deg) if self.offset_deg else b
 
     def to_dict(self) -> dict:
         return {"kind": "rational2d",
@@ -102,11 +104,6 @@ class BearingModel:
                             offset_deg=float(d.get("offset_deg", 0.0)))
 
 
-def wrap_deg(b):
-    """Angles (deg) into (−180, 180]."""
-    return 180.0 - np.mod(180.0 - b, 360.0)
-
-
 def offset_for(bearings_deg) -> float:
     """The bearing a model is made relative to: 0 for a camera looking within ±45° of the bow (the
     forward cameras' formulas stay as they were), else the sea's circular mean bearing, whole
@@ -116,13 +113,13 @@ def offset_for(bearings_deg) -> float:
     if b.size == 0:
         return 0.0
     m = float(np.degrees(np.arctan2(np.mean(np.sin(b)), np.mean(np.cos(b)))))
-    return 0.0 if abs(m) <= 45.0 else float(wrap_deg(np.round(m)))
+    return 0.0 if abs(m) <= 45.0 else float(wrap180(np.round(m)))
 
 
 def usable_pixels(bearing_deg: np.ndarray, mask: np.ndarray, offset_deg: float = 0.0) -> np.ndarray:
     """The pixels a bearing model is fitted to and measured on: in ``mask``, finite, within 89° of
     ``offset_deg``."""
-    rel = bearing_deg if not offset_deg else wrap_deg(bearing_deg - np.float32(offset_deg))
+    rel = bearing_deg if not offset_deg else wrap180(bearing_deg - np.float32(offset_deg))
     usable = np.abs(rel) < 89.0   # (False at NaN)
     usable &= mask
     return usable
@@ -151,7 +148,7 @@ def fit_bearing_model(bearing_deg: np.ndarray, mask: np.ndarray, cx: float, cy: 
     vv, uu = rows[vv], cols[uu]
     if uu.size < 100:   # a thin mask that a coarse grid misses
         vv, uu = np.nonzero(usable)
-    model = fit_bearing_samples(uu, vv, wrap_deg(bearing_deg[vv, uu].astype(float) - off), cx, cy, w, h,
+    model = fit_bearing_samples(uu, vv, wrap180(bearing_deg[vv, uu].astype(float) - off), cx, cy, w, h,
                                 tolerance_deg=tolerance_deg, max_degree=max_degree,
                                 max_samples=max_samples, seed=seed)
     return measure_on_map(dataclasses.replace(model, offset_deg=off), bearing_deg, mask)
@@ -240,7 +237,7 @@ def measure_on_map(model: BearingModel, bearing_deg: np.ndarray, mask: np.ndarra
     err = np.arctan2(P, Q, out=P)
     err *= np.float32(180.0 / np.pi)
     if model.offset_deg:   # (the rational part against the map's bearings relative to the offset)
-        err -= wrap_deg(bearing_deg[r0:r1] - np.float32(model.offset_deg)).astype(np.float32)
+        err -= wrap180(bearing_deg[r0:r1] - np.float32(model.offset_deg)).astype(np.float32)
     else:
         err -= bearing_deg[r0:r1]
     np.abs(err, out=err)
@@ -256,7 +253,7 @@ def measure_on_map(model: BearingModel, bearing_deg: np.ndarray, mask: np.ndarra
     vv, uu = np.nonzero(err[near] >= max_err - _F32_MARGIN_DEG)
     vv = near[vv]
     if max_err > 0.0 and vv.size:
-        max_err = float(np.abs(wrap_deg(model(uu, vv + r0) - bearing_deg[vv + r0, uu].astype(float))).max())
+        max_err = float(np.abs(wrap180(model(uu, vv + r0) - bearing_deg[vv + r0, uu].astype(float))).max())
     flat = err.ravel()
     return BearingModel(**{**model.__dict__, "max_error_deg": max_err,
                            "rms_error_deg": float(np.sqrt(np.dot(flat, flat) / n))})

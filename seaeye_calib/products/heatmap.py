@@ -67,8 +67,9 @@ from seaeye_calib.geometry import camera as camgeom
 from seaeye_calib.geometry import earth, lens
 from seaeye_calib.geometry.camera import Camera
 from seaeye_calib.geometry.parameters import check_names, get_params, with_params
+from seaeye_calib.nav.geodesy import wrap180
 from seaeye_calib.products.bearing_model import (BearingModel, fit_bearing_model, fit_bearing_samples,
-                                                 measure_on_map, offset_for, wrap_deg)
+                                                 measure_on_map, offset_for)
 
 
 @dataclass
@@ -728,7 +729,7 @@ def _fit_on_knots(cam: Camera, knots, tolerance_deg: float) -> BearingModel | No
     kb, ks = (np.asarray(k) for k in knots)
     ku, kv = -0.5 + _STEP * np.arange(kb.shape[1]), -0.5 + _STEP * np.arange(kb.shape[0])
     off = offset_for(kb[::4, ::4][ks[::4, ::4]])   # (a mean direction: every 4th knot each way tells it)
-    rel = wrap_deg(kb - off) if off else kb
+    rel = wrap180(kb - off) if off else kb
     # the knots are pixel corners: those on the image's outer edge (u = −½, W − ½) belong to it
     use = ks & (np.abs(rel) < 89.0) & (kv <= h - 0.5)[:, None] & (ku <= w - 0.5)[None, :]
     vi, ui = np.nonzero(use)
