@@ -252,6 +252,28 @@ def test_a_big_dark_hull_in_rough_sea_is_strong_by_its_mean():
         assert n[0] == n[1], (seed, n)
 
 
+@pytest.mark.parametrize("height_px", [8.0, 12.0])
+def test_a_long_low_hull_in_rough_sea_is_strong_by_its_flat_dark_tone(height_px):
+    """An 84 px long, 8–12 px high dark hull (7–10 × as wide as high) in a rough near sea is found
+    by its Weber contrast and flat tone (``weber_band_dark``, ``plateau_band_dark``; fullhd seed 32's
+    fishing boat at 340 m, missed in 8 of 16 frames) and missed without that rule — it is too wide
+    for ``aspect_mean_dark`` and its darkest pixel under the roughness-scaled seed threshold. The
+    rough sea alone gets no detection from it: its troughs reach that contrast (Weber 0.44 over
+    103 × 14 px on seed 2) but peak in their middle."""
+    hull = [(280.0, 240.0, 84.0, height_px, 40.0, None)]
+    img, scene, truth = _drawn_frame(seed=3, boats=hull, rough=4.0)
+    iou = lambda dets: max((box_iou(d.box, truth[0]) for d in dets), default=0.0)
+    assert iou(ClassicalDetector().detect(img, scene)) >= 0.5
+    assert iou(ClassicalDetector(ClassicalSettings(weber_band_dark=0.0)).detect(img, scene)) < 0.3
+    for seed in range(8):
+        img, scene, _ = _drawn_frame(seed=seed, boats=(), rough=4.0)
+        n = [len(ClassicalDetector(ClassicalSettings(**kw)).detect(img, scene))
+             for kw in ({}, {"weber_band_dark": 0.0}, {"plateau_band_dark": 0.0})]
+        assert n[0] == n[1], (seed, n)
+        if seed == 2:
+            assert n[2] > n[0], "the trough that the flat-tone test is there for is gone from the drawn sea"
+
+
 def test_a_near_small_boat_with_a_dark_hull_and_a_bright_cabin_is_not_faint():
     """A boat at ~1 km, a 24 × 3 px hull 18 grey levels darker than the sea and a 5 × 2 px cabin 45
     brighter: Weber contrast 0.07 as a whole, below the near rule's 0.15, and no pixel past its

@@ -32,8 +32,9 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    *strong* (a pixel past ``k_high``, or ``k_high_bright`` for bright ones, × the roughness factor
    e = max(1, σ/σ_ref)^``rough_exponent``, σ_ref the frame's smoothest σ: rough sea is heavy
    tailed; or, dark, a mean |r| ≥ ``k_mean_dark`` × its mean σ over ≥ ``n_mean_dark`` px with a
-   Weber contrast ≥ ``weber_mean_dark`` and a width ≤ ``aspect_mean_dark`` × its height: a big
-   dark hull in sun glitter, whose mean has no heavy tail), *coherent* (|mean residual| ≥
+   Weber contrast ≥ ``weber_mean_dark`` and a width ≤ ``aspect_mean_dark`` × its height — or of
+   any shape with a Weber contrast ≥ ``weber_band_dark``: a big dark hull in sun glitter, or a long
+   low one in a rough near sea, whose mean has no heavy tail), *coherent* (|mean residual| ≥
    ``k_coherent``·σ_c) and *sharp* (median |∇I|/|r| on its outline ≥ ``min_sharpness`` per px: a
    blurred step gives ≈ 1/blur, a soft patch of sea far less).
 6. **One box per vessel.** Parts are linked pairwise (single linkage on their own boxes): boxes
@@ -132,6 +133,8 @@ class ClassicalSettings:
     n_mean_dark: int = 12  # … over ≥ this many work px …
     weber_mean_dark: float = 0.3  # … with a Weber contrast ≥ this (a big dark hull in sun glitter) …
     aspect_mean_dark: float = 4.0  # … and a width ≤ this × its height
+    weber_band_dark: float = 0.4  # … or of any shape, with a Weber contrast ≥ this …
+    plateau_band_dark: float = 0.6  # … and a mean |r| ≥ this × its peak |r| (a flat-toned hull)
     k_low_wide: float = 3.0  # pass 1, wide channel: region …
     k_high_wide: float = 5.0  # … and seed thresholds
     rel_peak: float = 0.25  # a component keeps its pixels with ≥ this share of its peak contrast
@@ -478,11 +481,14 @@ class ClassicalDetector:
         strong = np.where(is_dark, f_c["z_min"] <= -s.k_high * e_c, f_c["z_max"] >= s.k_high_bright * e_c)
         # … but the roughness factor is for single pixels' heavy tails: a big dark hull in glitter
         # (σ 12 grey levels, z −13 at its darkest, Weber 0.8) is strong by its mean; a trough of
-        # rough sea can be as dark, but is a band (wider than ``aspect_mean_dark`` × its height)
+        # rough sea can be as dark, but is a band (wider than ``aspect_mean_dark`` × its height) —
+        # not 40 % darker than the sea around it, as a long low hull near the camera is
         strong |= (is_dark & (s.k_mean_dark > 0) & (f_c["n"] >= s.n_mean_dark)
                    & (f_c["mean_abs_r"] >= s.k_mean_dark * f_c["sigma"])
                    & (f_c["mean_abs_r"] >= s.weber_mean_dark * np.maximum(f_c["bg"], 1.0))
-                   & (stats[cand, 2] <= s.aspect_mean_dark * stats[cand, 3]))
+                   & ((stats[cand, 2] <= s.aspect_mean_dark * stats[cand, 3])
+                      | ((s.weber_band_dark > 0) & (f_c["mean_abs_r"] >= s.weber_band_dark * np.maximum(f_c["bg"], 1.0))
+                         & (f_c["mean_abs_r"] >= -s.plateau_band_dark * f_c["z_min"] * f_c["sigma"]))))
         coherent = np.abs(f_c["mean_r"]) >= s.k_coherent * f_c["sigma_c"]
         sharp_ok = f_c["sharp"] >= s.min_sharpness
         comp_ok = strong & coherent & sharp_ok
@@ -490,7 +496,7 @@ class ClassicalDetector:
             self.last_debug["components"] = [
                 dict(box=_box_of(stats[k]), dark=bool(is_dark[i]), strong=bool(strong[i]), coherent=bool(coherent[i]),
                      sharp=float(f_c["sharp"][i]), z_min=float(f_c["z_min"][i]), z_max=float(f_c["z_max"][i]),
-                     sigma=float(f_c["sigma"][i]))
+                     sigma=float(f_c["sigma"][i]), mar=float(f_c["mean_abs_r"][i]), bg=float(f_c["bg"][i]), n=float(f_c["n"][i]))
                 for i, k in enumerate(cand)]
         cand = cand[comp_ok]
         if cand.size == 0:
