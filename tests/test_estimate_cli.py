@@ -284,17 +284,25 @@ def test_sigterm_ends_the_run_with_the_frames_so_far_written(sd, tmp_path, monke
 
 
 def test_bad_arguments(sd, tmp_path, capsys):
+    """Bad arguments exit 2 (INTERFACES.md), before anything is read or written; a model that
+    cannot be read is a failed job (1)."""
     out, truth = sd
     cam = tmp_path / "cam.json"
     cam.write_text(json.dumps(truth["camera"]))
-    assert main(["estimate", "--camera", str(cam), str(out), "-o", str(tmp_path / "d.jsonl"),
-                 "--detector", "yolo"]) == 1
-    assert "unknown detector" in capsys.readouterr().err
-    assert main(["estimate", "--camera", str(cam), str(out), "-o", str(tmp_path / "d.jsonl"),
-                 "--detector", f"onnx:{tmp_path / 'missing.onnx'}"]) == 1
+    base = ["estimate", "--camera", str(cam), str(out), "-o", str(tmp_path / "d.jsonl")]
+    for extra, message in ((["--detector", "yolo"], "unknown detector"),
+                           (["--detector", "onnx:"], "needs a model file"),
+                           (["--nmea-udp", "nohost"], "expected HOST:PORT"),
+                           (["--nmea-udp", "127.0.0.1:70000"], "port must be an integer"),
+                           (["--start-time", "yesterday"], "--start-time"),
+                           (["--fps", "0"], "--fps"),
+                           (["--fps", "nan"], "--fps")):
+        with pytest.raises(SystemExit) as e:
+            main(base + extra)
+        assert e.value.code == 2, extra
+        assert message in capsys.readouterr().err, extra
+    assert main(base + ["--detector", f"onnx:{tmp_path / 'missing.onnx'}"]) == 1
     assert "missing.onnx" in capsys.readouterr().err
-    assert main(["estimate", "--camera", str(cam), str(out), "-o", str(tmp_path / "d.jsonl"),
-                 "--detector", "classical", "--nmea-udp", "nohost"]) == 1
     assert not (tmp_path / "d.jsonl").exists()
     with pytest.raises(SystemExit) as e:
         main(["estimate", str(out), "-o", "x.jsonl"])  # --camera missing
@@ -355,6 +363,6 @@ def test_bad_detector_options_are_refused_before_any_frame(sd, tmp_path, capsys,
     det = tmp_path / "d.jsonl"
     opts = [x for o in ([option] if isinstance(option, str) else option) for x in ("--detector-option", o)]
     assert main(["estimate", "--camera", str(cam), str(out), "-o", str(det), "--detector", spec, *opts,
-                 "--no-progress"]) == 1
+                 "--no-progress"]) == 2
     assert message in capsys.readouterr().err
     assert not det.exists()

@@ -29,3 +29,16 @@ def number_in(lo: float, hi: float):
             raise argparse.ArgumentTypeError(f"expected a number in [{lo:g}, {hi:g}], got {text}")
         return x
     return parse
+
+
+def number_above(lo: float):
+    """A finite number > ``lo``."""
+    def parse(text: str) -> float:
+        try:
+            x = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not (x > lo and x < float("inf")):
+            raise argparse.ArgumentTypeError(f"expected a finite number > {lo:g}, got {text}")
+        return x
+    return parse

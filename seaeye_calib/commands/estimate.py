@@ -38,6 +38,7 @@ import argparse
 import signal
 import sys
 
+from seaeye_calib.commands.argtypes import number_above
 from seaeye_calib.errors import SeaeyeError
 
 HELP = "detector runner: vessels → waterline → range and bearing per frame (detections.jsonl)"
@@ -48,7 +49,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--camera", required=True, metavar="CAM.json",
                    help="calibrated camera (seaeye-camera/1; an INIT with hfov_deg is accepted as a first guess)")
     p.add_argument("-o", "--output", required=True, metavar="D.jsonl", help="detections (JSON lines); - for stdout")
-    p.add_argument("--detector", default="classical", metavar="classical|onnx:PATH",
+    p.add_argument("--detector", type=_detector_spec, default="classical", metavar="classical|onnx:PATH",
                    help="vessel detector (default: classical)")
     p.add_argument("--detector-option", action="append", default=[], metavar="NAME=VALUE",
                    help="a detector setting, repeatable. classical: a ClassicalSettings field, e.g. "
@@ -58,13 +59,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--classes", type=_classes, default=("boat",), metavar="NAMES",
                    help="with onnx: comma-separated class names to keep (default: boat; 'all' keeps every class)")
     p.add_argument("--annotate", metavar="DIR", help="write annotated frames (PNG) into DIR")
-    p.add_argument("--nmea-udp", metavar="HOST:PORT", help="send NMEA 0183 TTM target sentences over UDP")
+    p.add_argument("--nmea-udp", type=_udp_target, metavar="HOST:PORT", help="send NMEA 0183 TTM target sentences over UDP")
     p.add_argument("--no-horizon-correction", action="store_true",
                    help="use the calibrated nominal attitude instead of each frame's horizon")
     p.add_argument("--no-tracking", action="store_true",
                    help="no frame-to-frame tracks (no track* keys; TTM numbers are per frame)")
-    p.add_argument("--start-time", metavar="ISO", help="UTC time of a video's first frame, e.g. 2020-06-01T10:00:00Z")
-    p.add_argument("--fps", type=float, help="video frame rate when the container has none")
+    p.add_argument("--start-time", type=_iso_time, metavar="ISO", help="UTC time of a video's first frame, e.g. 2020-06-01T10:00:00Z")
+    p.add_argument("--fps", type=number_above(0.0), help="video frame rate when the container has none")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -78,6 +79,36 @@ def _classes(text: str):
     return names
 
 
+def _detector_spec(text: str) -> str:
+    """--detector: its syntax checked here (a bad one is a bad argument); the model is read later."""
+    from seaeye_calib.vision.detector_onnx import split_detector_spec
+    try:
+        split_detector_spec(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
+def _udp_target(text: str) -> str:
+    """--nmea-udp: HOST:PORT syntax checked here; HOST is resolved when the run starts."""
+    from seaeye_calib.nav.ttm import parse_udp_target
+    try:
+        parse_udp_target(text)
+    except SeaeyeError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
+def _iso_time(text: str) -> str:
+    """--start-time: an ISO 8601 UTC time."""
+    from seaeye_calib.nav.timeutil import parse_iso_utc
+    try:
+        parse_iso_utc(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
 def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
@@ -86,13 +117,17 @@ def run(args) -> int:
     from seaeye_calib.camera_file import read_init
     from seaeye_calib.estimate.job import make_detector, run_estimate
     from seaeye_calib.estimate.runner import RunnerSettings
+    from seaeye_calib.vision.detector_onnx import DetectorSpecError
 
+    try:  # a bad --detector-option is a bad argument (exit 2); an unreadable model a failed job (1)
+        detector = make_detector(args.detector, classes=args.classes, options=args.detector_option)
+    except DetectorSpecError as e:
+        print(f"seaeye estimate: error: {e}", file=sys.stderr)
+        return 2
     cf = read_init(args.camera)  # a datasheet INIT (hfov_deg) is accepted: ranges are then a first guess
     if cf.covariance is None:
         print(f"seaeye estimate: note: {args.camera} has no covariance (not from calibrate): "
               "range σ covers only the waterline and attitude", file=sys.stderr)
-    classes = args.classes
-    detector = make_detector(args.detector, classes=classes, options=args.detector_option)
     settings = RunnerSettings(horizon_correction=not args.no_horizon_correction, tracking=not args.no_tracking)
     # SIGTERM (a service manager stopping a day's run) ends the run as Ctrl-C does: the frames so
     # far are written
