@@ -42,3 +42,15 @@ def number_above(lo: float):
             raise argparse.ArgumentTypeError(f"expected a finite number > {lo:g}, got {text}")
         return x
     return parse
+
+
+def checked_by(check, errors=(ValueError,)):
+    """The text itself, once ``check(text)`` has not raised one of ``errors`` (its message becomes
+    the argument error): for values whose syntax is checked now and which are used later."""
+    def parse(text: str) -> str:
+        try:
+            check(text)
+        except errors as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+        return text
+    return parse

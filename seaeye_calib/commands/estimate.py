@@ -38,8 +38,11 @@ import argparse
 import signal
 import sys
 
-from seaeye_calib.commands.argtypes import number_above
+from seaeye_calib.commands.argtypes import checked_by, number_above
 from seaeye_calib.errors import SeaeyeError
+from seaeye_calib.nav.timeutil import parse_iso_utc
+from seaeye_calib.nav.ttm import parse_udp_target
+from seaeye_calib.vision.detector_onnx import split_detector_spec
 
 HELP = "detector runner: vessels → waterline → range and bearing per frame (detections.jsonl)"
 
@@ -49,7 +52,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--camera", required=True, metavar="CAM.json",
                    help="calibrated camera (seaeye-camera/1; an INIT with hfov_deg is accepted as a first guess)")
     p.add_argument("-o", "--output", required=True, metavar="D.jsonl", help="detections (JSON lines); - for stdout")
-    p.add_argument("--detector", type=_detector_spec, default="classical", metavar="classical|onnx:PATH",
+    p.add_argument("--detector", type=checked_by(split_detector_spec), default="classical", metavar="classical|onnx:PATH",
                    help="vessel detector (default: classical)")
     p.add_argument("--detector-option", action="append", default=[], metavar="NAME=VALUE",
                    help="a detector setting, repeatable. classical: a ClassicalSettings field, e.g. "
@@ -59,12 +62,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--classes", type=_classes, default=("boat",), metavar="NAMES",
                    help="with onnx: comma-separated class names to keep (default: boat; 'all' keeps every class)")
     p.add_argument("--annotate", metavar="DIR", help="write annotated frames (PNG) into DIR")
-    p.add_argument("--nmea-udp", type=_udp_target, metavar="HOST:PORT", help="send NMEA 0183 TTM target sentences over UDP")
+    p.add_argument("--nmea-udp", type=checked_by(parse_udp_target, SeaeyeError), metavar="HOST:PORT", help="send NMEA 0183 TTM target sentences over UDP")
     p.add_argument("--no-horizon-correction", action="store_true",
                    help="use the calibrated nominal attitude instead of each frame's horizon")
     p.add_argument("--no-tracking", action="store_true",
                    help="no frame-to-frame tracks (no track* keys; TTM numbers are per frame)")
-    p.add_argument("--start-time", type=_iso_time, metavar="ISO", help="UTC time of a video's first frame, e.g. 2020-06-01T10:00:00Z")
+    p.add_argument("--start-time", type=checked_by(parse_iso_utc), metavar="ISO", help="UTC time of a video's first frame, e.g. 2020-06-01T10:00:00Z")
     p.add_argument("--fps", type=number_above(0.0), help="video frame rate when the container has none")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -77,36 +80,6 @@ def _classes(text: str):
     if not names:
         raise argparse.ArgumentTypeError(f"{text!r} names no class; give names (e.g. boat) or all")
     return names
-
-
-def _detector_spec(text: str) -> str:
-    """--detector: its syntax checked here (a bad one is a bad argument); the model is read later."""
-    from seaeye_calib.vision.detector_onnx import split_detector_spec
-    try:
-        split_detector_spec(text)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-    return text
-
-
-def _udp_target(text: str) -> str:
-    """--nmea-udp: HOST:PORT syntax checked here; HOST is resolved when the run starts."""
-    from seaeye_calib.nav.ttm import parse_udp_target
-    try:
-        parse_udp_target(text)
-    except SeaeyeError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-    return text
-
-
-def _iso_time(text: str) -> str:
-    """--start-time: an ISO 8601 UTC time."""
-    from seaeye_calib.nav.timeutil import parse_iso_utc
-    try:
-        parse_iso_utc(text)
-    except ValueError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-    return text
 
 
 def _interrupt(signum, frame):
