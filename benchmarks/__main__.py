@@ -4,7 +4,8 @@ Each ``benchmarks/bench_*.py`` module exposes ``run() -> list[dict]``; a row has
 ``figure`` (what was measured), ``value`` and ``unit``, ``goal`` (text, e.g. "< 50 ms"),
 ``peer`` (what it is compared against, measured in the same run), ``peer_value`` and ``ratio``
 (peer / value for times, value / peer for rates: > 1 means we are better), and ``ok`` (goal met,
-or None when the row has no goal). ``python -m benchmarks [NAME…]`` runs a subset.
+or None when the row has no goal). ``python -m benchmarks [NAME…]`` runs a subset (NAME: calibrate, detector, …, the module's
+name without ``bench_``).
 """
 
 from __future__ import annotations
@@ -34,8 +35,20 @@ def _fmt(x, unit=""):
 def main(argv: list[str]) -> int:
     here = Path(__file__).parent
     names = sorted(m.name for m in pkgutil.iter_modules([str(here)]) if m.name.startswith("bench_"))
+    short = [n.removeprefix("bench_") for n in names]
+    if any(a in ("-h", "--help") for a in argv):
+        print(f"usage: python -m benchmarks [NAME ...]   (from the repository root)\n"
+              f"runs the named benchmarks, or all; NAME is one of: {', '.join(short)}\n"
+              f"SEAEYE_BENCH_ROUNDS (default 4): repeats of the detector's and the runner's timed loops; "
+              f"SEAEYE_BENCH_VIDEO_FRAMES (default 10000, >= 3500): the runner's memory run")
+        return 0
+    unknown = [a for a in argv if a not in short]
+    if unknown:
+        print(f"python -m benchmarks: unknown benchmark {', '.join(map(repr, unknown))}; "
+              f"expected one of: {', '.join(short)}", file=sys.stderr)
+        return 2
     if argv:
-        names = [n for n in names if any(a in n for a in argv)]
+        names = [n for n in names if n.removeprefix("bench_") in argv]
     rows, failed = [], []
     for name in names:
         t0 = time.perf_counter()

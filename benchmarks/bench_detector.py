@@ -15,14 +15,13 @@ detector's box bottom without refinement on the same hulls.
 from __future__ import annotations
 
 import json
-import os
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks import bench_rounds
+from benchmarks import bench_rounds, one_thread
 
 
 def _frames(ds: Path):
@@ -88,14 +87,11 @@ def _score(det, frames):
 
 
 def run() -> list[dict]:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import cv2
-    cv2.setNumThreads(1)
-    try:
-        from threadpoolctl import threadpool_limits
-        limit = threadpool_limits(1)
-    except ImportError:
-        limit = None
+    with one_thread():
+        return _rows()
+
+
+def _rows() -> list[dict]:
     from seaeye_calib.sim import simulate_dataset
     from seaeye_calib.vision.detector_classical import ClassicalDetector
 
@@ -133,8 +129,6 @@ def run() -> list[dict]:
                              ratio=(r["box_median"] / r["wl_median"]) if r["wl_median"] > 0 else None))
             rows.append(dict(figure=f"waterline refinement time per hull, {preset} (warm, one box per call)", value=r["ms_wl"], unit="ms",
                              goal=None, ok=None))
-    if limit is not None and hasattr(limit, "unregister"):
-        limit.unregister()
     return rows
 
 

@@ -28,7 +28,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from benchmarks import bench_rounds
+from benchmarks import bench_rounds, one_thread
 
 
 def _rss_mb() -> float:
@@ -102,6 +102,9 @@ def _memory_rows():
     from seaeye_calib.vision.detector_classical import ClassicalDetector
 
     n = int(os.environ.get("SEAEYE_BENCH_VIDEO_FRAMES", "10000"))
+    if n < 3500:  # growth after frame 1000 needs samples (every 500 frames) to compare
+        raise ValueError(f"SEAEYE_BENCH_VIDEO_FRAMES={n}: the memory check needs ≥ 3500 frames "
+                         "(samples every 500 after the first 1000)")
     frames, sc = _frames("thesis-sd", 4, 5)
     cam = sc.camera
     # half-size camera: intrinsics scale with the image (pixel centres at integers: c' = (c + 0.5)/2 − 0.5)
@@ -134,13 +137,20 @@ def _memory_rows():
         runner = Runner(CameraFile(small), ClassicalDetector())
         s_run, t_run = loop(lambda img: runner.process(img))
         s_dec, t_dec = loop(lambda img: None)
-    after = [m for k, m in s_run if k >= 1000]
-    growth = max(after) - after[0] if after else float("nan")
+    def growth(samples):
+        after = [m for k, m in samples if k >= 1000]
+        return max(after) - after[0]
+
+    # the slope over the later samples says whether it still grows (a leak) or has settled
+    ks, ms = np.array([(k, m) for k, m in s_run if k >= 1000], float).T
+    slope = float(np.polyfit(ks / 1000.0, ms, 1)[0])
+    g_run = growth(s_run)
     peak = max(m for _, m in s_run)
     return [
-        {"figure": f"memory growth over {n} video frames (after the first 1000)", "value": growth, "unit": "MB",
-         "goal": "< 20 MB (flat)", "ok": growth < 20.0, "peer": "resident memory at frame 1000",
-         "peer_value": after[0] if after else None, "peer_unit": "MB"},
+        {"figure": f"memory growth over {n} video frames (after the first 1000; slope {slope:+.2f} MB per 1000 "
+                   f"frames)", "value": g_run, "unit": "MB",
+         "goal": "< 20 MB (flat)", "ok": g_run < 20.0, "peer": "decoding the video alone",
+         "peer_value": growth(s_dec), "peer_unit": "MB"},
         {"figure": f"runner on a 352×288 video ({n} frames)", "value": n / t_run, "unit": "frames/s",
          "goal": None, "ok": None, "peer": "decoding the video alone", "peer_value": n / t_dec,
          "peer_unit": "frames/s"},
@@ -149,8 +159,8 @@ def _memory_rows():
 
 
 def run() -> list[dict]:
-    cv2.setNumThreads(1)
-    return _stage_rows() + _memory_rows()
+    with one_thread():
+        return _stage_rows() + _memory_rows()
 
 
 if __name__ == "__main__":

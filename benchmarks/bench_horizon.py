@@ -9,17 +9,18 @@ Accuracy = median |Δv| of each method's horizon against the exact one at 64 col
 at its own points; a refused frame counts as a miss, listed separately).
 
 Speed is given twice: as throughput (frames per second of wall time, the frames in turn) and as the
-best of 7 runs per frame (thread CPU time; on a shared machine other processes slow the first down),
+best of 7 runs per frame (process CPU time; on a shared machine other processes slow the first down),
 and, for the detector, with ``prior=`` (the previous frame's result, as a video runner calls it).
 """
 
 from __future__ import annotations
 
-import os
 import time
 
 import cv2
 import numpy as np
+
+from benchmarks import one_thread
 
 STYLES = ("clear", "clouds", "glitter", "boats", "occluded")
 
@@ -51,7 +52,7 @@ def _time(fn, frames, min_s=1.5, min_n=10):
 
 
 def _time_best(fn, frames, reps=7):
-    """1 / mean over the frames of each frame's best time of ``reps`` runs (thread CPU time): on a
+    """1 / mean over the frames of each frame's best time of ``reps`` runs (process CPU time): on a
     shared machine the best of several runs is the cost of the work, the mean adds the neighbours'."""
     for f in frames:
         fn(f)  # warm-up
@@ -60,9 +61,11 @@ def _time_best(fn, frames, reps=7):
 
 
 def _cpu(fn, f):
-    t0 = time.thread_time()
+    # process CPU time: the jitted edge fit runs on XLA's own threads, which thread time misses
+    # (12–20 % of a frame); OpenCV is on one thread here, so this is the frame's cost on one core
+    t0 = time.process_time()
     fn(f)
-    return time.thread_time() - t0
+    return time.process_time() - t0
 
 
 def _errors(frames, truths, detect):
@@ -88,13 +91,11 @@ def _errors(frames, truths, detect):
 
 
 def run() -> list[dict]:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    cv2.setNumThreads(1)
-    try:
-        from threadpoolctl import threadpool_limits
-        limit = threadpool_limits(1)
-    except ImportError:  # numpy's BLAS may then use more threads on the small batched solves
-        limit = None
+    with one_thread():
+        return _rows()
+
+
+def _rows() -> list[dict]:
     from seaeye_calib.vision import detect_horizon
     from seaeye_calib.vision.horizon_scenes import render_scene
 
@@ -140,8 +141,6 @@ def run() -> list[dict]:
         rows.append(dict(figure=f"horizon median |dv|, {label} ({len(frames)} frames; refused {miss}, baseline misses {miss_b})",
                          value=e, unit="px", goal="≤ 0.3 px", ok=bool(e <= 0.3), peer="Canny+Hough (thesis-era)",
                          peer_value=e_b, ratio=(e_b / e) if e > 0 else None))
-    if limit is not None:
-        limit.unregister() if hasattr(limit, "unregister") else None
     return rows
 
 

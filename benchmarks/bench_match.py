@@ -1,4 +1,5 @@
-"""match: decode + interpolate + geolocate throughput on a 20-minute, 50-vessel log (issue 6).
+"""match: decode + interpolate + geolocate throughput on a 20-minute, 50-vessel log (issue 6:
+"sentences per second for decode + interpolate + geolocate … goal ≥ 20 000/s").
 
 The log is generated (``seaeye_calib.nav.synth``): 50 vessels (10 at anchor, 10 class B, 30 class A
 at 4–26 kn) within 15 km of an own ship at 12 kn; AIS at the ITU rates, static data every 6
