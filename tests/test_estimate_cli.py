@@ -283,6 +283,27 @@ def test_sigterm_ends_the_run_with_the_frames_so_far_written(sd, tmp_path, monke
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL   # (the handler was the run's only)
 
 
+def test_ttm_sentences_that_cannot_be_sent_are_reported_once(sd, tmp_path, capsys, monkeypatch):
+    """A network that is down (every datagram refused, ENETUNREACH) does not stop the run, and the
+    run says so once, with the count (it was silent: the sender counted the errors, nobody read them)."""
+    import errno
+    from seaeye_calib.nav import ttm
+
+    class Unreachable(socket.socket):
+        def sendto(self, *a):
+            raise OSError(errno.ENETUNREACH, "Network is unreachable")
+    monkeypatch.setattr(ttm.socket, "socket", Unreachable)
+    out, truth = sd
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(truth["camera"]))
+    det = tmp_path / "d.jsonl"
+    assert main(["estimate", "--camera", str(cam), str(out), "-o", str(det), "--nmea-udp", "127.0.0.1:10110",
+                 "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("TTM sentences could not be sent") == 1 and "unreachable" in err
+    assert det.read_text().strip()
+
+
 def test_bad_arguments(sd, tmp_path, capsys):
     """Bad arguments exit 2 (INTERFACES.md), before anything is read or written; a model that
     cannot be read is a failed job (1)."""

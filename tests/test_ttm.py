@@ -149,7 +149,8 @@ def test_udp_target_ok(spec, expected):
 
 
 @pytest.mark.parametrize("spec", ["", "127.0.0.1", ":10110", "127.0.0.1:", "127.0.0.1:0", "127.0.0.1:65536",
-                                  "127.0.0.1:port", "host:-1", "::1:10110", "my host:10110", "[]:10110"])
+                                  "127.0.0.1:port", "host:-1", "::1:10110", "my host:10110", "[]:10110",
+                                  "127.0.0.1:²", "127.0.0.1:\u0663"])  # (Unicode digits: int() takes one, not the other)
 def test_udp_target_bad(spec):
     with pytest.raises(SeaeyeError):
         parse_udp_target(spec)

@@ -218,7 +218,11 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                         t_unix = None
                 elif id(fr.ref) in vtimes:
                     t_unix = vtimes[id(fr.ref)]
-                    t_utc = format_iso_utc(t_unix)
+                    try:
+                        t_utc = format_iso_utc(t_unix)
+                    except (OverflowError, ValueError):   # past year 9999 (--start-time + index / --fps)
+                        problems.append((name, f"frame time {t_unix:.6g} s is out of range for a UTC date"))
+                        continue
                 if fr.ref.clip != last_clip and last_clip is not None:
                     runner.new_sequence()   # another video or folder: nothing carries over
                 last_clip = fr.ref.clip
@@ -232,8 +236,8 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                     if not failures:
                         failures.append(traceback.format_exc())
                     continue
-                for rec in res.records:
-                    out.write(jsonl_line(rec))
+                # one write per frame: an interrupt between two records leaves no half a frame
+                out.write("".join(jsonl_line(rec) for rec in res.records))
                 if to_stdout:
                     out.flush()
                 n_det += len(res.records)
@@ -271,6 +275,9 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
     finally:
         if sender is not None:
             sender.close()
+            if sender.errors:
+                notes.append((f"--nmea-udp {nmea_udp}", f"{sender.errors} of {sender.errors + sender.sent} TTM "
+                              f"sentences could not be sent ({sender.last_error})"))
     for name, problem in problems:
         print(f"  {name}: skipped: {problem}", file=log or sys.stderr)
     for name, note in notes:

@@ -168,7 +168,7 @@ def parse_udp_target(spec: str) -> tuple[str, int]:
         raise SeaeyeError(f"UDP target {spec!r}: write an IPv6 address in brackets, e.g. [::1]:10110")
     if not host or any(ch.isspace() for ch in host):
         raise SeaeyeError(f"UDP target {spec!r}: bad host {host!r}")
-    if not port_text.isdigit() or not 1 <= int(port_text) <= 65535:
+    if not (port_text.isascii() and port_text.isdigit()) or not 1 <= int(port_text) <= 65535:
         raise SeaeyeError(f"UDP target {spec!r}: port must be an integer 1–65535, got {port_text!r}")
     return host, int(port_text)
 
