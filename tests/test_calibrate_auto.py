@@ -82,6 +82,7 @@ def test_unreadable_frames_or_no_log_are_refused_not_fitted_from_an_earlier_run(
     assert main(["calibrate", str(bad), "--init", str(ds / "init.json"), "-o", str(out), "-q"]) == 1
     err = capsys.readouterr().err
     assert "no nmea.log" in err and "seaeye match" in err and not out.exists()
+    assert not (tmp_path / "c.auto").exists()   # refused up front: not even its work folder
 
 
 def test_box_bottom_waterlines_are_fitted_by_their_column_only(tmp_path):

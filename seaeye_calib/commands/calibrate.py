@@ -13,7 +13,7 @@ parameters, a rank-deficient Jacobian) is refused with the reason, and nothing i
 With only DATASET (no --matches, no --horizon) it runs the chain itself: horizon points of every
 frame, vessel detections (DATASET/detections.jsonl, or the built-in classical detector with the
 INIT camera), match AIS with INIT, fit, re-match with the fitted camera, refit — until the matches
-stop changing. Its intermediate files are kept in --work (default OUTPUT.auto/).
+stop changing. Its intermediate files are kept in --work (default: OUTPUT's stem + .auto, e.g. camera.auto/).
 
 Examples:
     seaeye calibrate DATASET --init DATASET/camera_init.json -o camera.json
@@ -81,15 +81,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="chessboard calibration: priors on fx/f, cy, cx and distortion from its lens")
     p.add_argument("--prior-intrinsics-sigma-px", type=float, default=1.0,
                    help="σ of the --prior-intrinsics focal length and principal point (default 1 px)")
-    p.add_argument("--horizon-sigma-px", type=float, default=0.3, help="σ of a horizon point of weight 1 (px)")
+    p.add_argument("--horizon-sigma-px", type=float, default=0.3, help="σ of a horizon point of weight 1 (px; default 0.3)")
     p.add_argument("--horizon-bias-sigma-px", type=float, default=0.0,
                    help="fit the horizon detector's bias with this prior σ (px; needs ≥ 20 AIS points; default "
                         "0: not fitted). In haze the sea-sky edge is found ~0.1-0.2 px below the true horizon; "
                         "fitting it makes the AIS waterlines set the pitch, so use it only when they are exact "
                         "(hand-labelled), not with detector waterlines")
-    p.add_argument("--detection-sigma-px", type=float, default=0.5, help="σ of a detected waterline pixel (px)")
+    p.add_argument("--detection-sigma-px", type=float, default=0.5, help="σ of a detected waterline pixel (px; default 0.5)")
     p.add_argument("--vessel-offset-sigma-m", type=float, default=10.0,
-                   help="prior σ of each AIS vessel's constant position offset (m; 0: no offsets)")
+                   help="prior σ of each AIS vessel's constant position offset (m; default 10; 0: no offsets)")
     p.add_argument("--robust-scale", type=float, default=3.0, help="Cauchy loss scale, in σ (default 3)")
     p.add_argument("--no-frame-attitude", action="store_true",
                    help="do not fit a ship attitude per frame (a fixed shore camera)")
@@ -154,9 +154,10 @@ def run(args) -> int:
         init_cf = dataclasses.replace(init_cf, camera=init)
         say(f"lens from {args.prior_intrinsics}: every intrinsic starts there; priors on {', '.join(ip) or 'none'}")
     elif init_cf.aspect_from == "fovs" and not {"fx", "fy"} & set(args.free):
-        say(f"note: INIT's pixel aspect fx/fy comes from hfov_deg and vfov_deg, and it stays fixed unless fx,fy "
-            "are free: a datasheet's rounded fields of view can be off by several %, which biases height and pitch "
-            "(docs/model.md); free fx,fy instead, give pixel_aspect, or a lens calibration (--prior-intrinsics)")
+        say(f"note: INIT's pixel aspect fy/fx comes from hfov_deg and vfov_deg, and it stays fixed under f: for a "
+            "distorted lens two datasheet FOVs give an aspect 6-12 % off, and the height then comes out metres "
+            "off, with a small sigma (docs/model.md). Give pixel_aspect (the sensor's fy/fx) in the INIT, or a lens "
+            "calibration (--prior-intrinsics); fx,fy free need a prior on fy (--prior fy=VALUE±SIGMA, SIGMA ~10 % of it)")
     fixed = [n for n in dict(args.prior) if n not in args.free]
     if fixed:
         # a measured value of a parameter the fit keeps fixed is its value (it was ignored: a measured

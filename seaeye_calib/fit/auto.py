@@ -73,7 +73,8 @@ def _fit_matches(mcsv: Path, out: Path, say, min_kept: int = 20) -> Path:
     if not fb:
         return mcsv
     if len(rows) - len(fb) >= min_kept:
-        say(f"auto: {len(fb)} of {len(rows)} matches have no hull–sea edge (box-bottom waterline): "
+        say(f"auto: {len(fb)} of {len(rows)} matches have no hull–sea edge (box-bottom or "
+            f"box-offset waterline): "
             f"their column is fitted, not their row")
         return mcsv
     for r in fb:
@@ -82,7 +83,8 @@ def _fit_matches(mcsv: Path, out: Path, say, min_kept: int = 20) -> Path:
         w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
         w.writerows(rows)
-    say(f"auto: {len(fb)} of {len(rows)} matches have no hull–sea edge (box-bottom waterline), too many to "
+    say(f"auto: {len(fb)} of {len(rows)} matches have no hull–sea edge (box-bottom or "
+        f"box-offset waterline), too many to "
         f"leave their rows out: fitted fully → {out.name}")
     return out
 
@@ -101,7 +103,6 @@ def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Pa
     """
     from seaeye_calib.nav.job import run_match_job
 
-    work.mkdir(parents=True, exist_ok=True)
     if not (dataset / "frames.csv").exists():
         raise RefusedError(f"{dataset}: no frames.csv — the automatic chain needs the DATASET's frames; "
                            "give --matches (and --horizon) to fit from files alone")
@@ -110,6 +111,7 @@ def auto_calibrate(dataset: Path, init_path: Path, init_cf: CameraFile, work: Pa
         raise RefusedError(f"{dataset}: no nmea.log — the automatic chain matches AIS from the DATASET's log; "
                            "for logs elsewhere run `seaeye match DATASET --nmea … --ais-csv …` and give "
                            "calibrate --matches (and --horizon)")
+    work.mkdir(parents=True, exist_ok=True)  # (after the refusals up front: a refused run leaves nothing)
     hcsv = work / "horizon.csv"
     n_h, n_f = detect_horizons(dataset, hcsv, progress=progress)
     say(f"auto: horizon found in {n_h} of {n_f} frames → {hcsv}")

@@ -264,7 +264,9 @@ def camera_init(scn: Scenario) -> dict:
 
     Height ±2 m, pitch ±1°, roll ±0.5°, FOV ±3 % (both axes by the same factor, as a datasheet is
     wrong by its lens), yaw 0 (the drawings' intent); all uniform, from the seed; rounded as written
-    by hand (0.1 m, 0.1°).
+    by hand (0.1 m, 0.1°). The sensor's pixel aspect fy/fx is written too (4 decimals), as its
+    datasheet gives it: the aspect the two FOVs imply through a pinhole is 6–12 % off for these
+    distorted lenses, and with it fixed the fitted height came out 10–15 σ off (docs/model.md).
     """
     rng = rng_for(scn.options.seed, S_INIT)
     cam = scn.camera
@@ -281,6 +283,7 @@ def camera_init(scn: Scenario) -> dict:
         "lensmodel": cam.lensmodel,
         "hfov_deg": round(hfov * fov_err, 1),
         "vfov_deg": round(vfov * fov_err, 1),
+        "pixel_aspect": round(fy / fx, 4),
         "mount": {"height_m": round(m["height_m"] + rng.uniform(-2.0, 2.0), 1),
                   "pitch_deg": round(m["pitch_deg"] + rng.uniform(-1.0, 1.0), 1),
                   "roll_deg": round(m["roll_deg"] + rng.uniform(-0.5, 0.5), 1),
