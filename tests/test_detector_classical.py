@@ -236,19 +236,31 @@ def test_drawn_scene_boats_found_once_each():
     assert all(0.0 <= d.score <= 1.0 for d in dets)
 
 
+def _rough_sea_counts(seeds, *settings):
+    """Detections in the drawn rough near sea without a vessel, per seed, for each settings dict."""
+    out = []
+    for seed in seeds:
+        img, scene, _ = _drawn_frame(seed=seed, boats=(), rough=4.0)
+        out.append([len(ClassicalDetector(ClassicalSettings(**kw)).detect(img, scene)) for kw in settings])
+    return out
+
+
+def _rule_finds_the_hull(hull, off: dict) -> bool:
+    """The drawn hull (rough near sea, seed 3) is found (IoU ≥ 0.5) by default and missed (< 0.3)
+    with the settings ``off``."""
+    img, scene, truth = _drawn_frame(seed=3, boats=hull, rough=4.0)
+    iou = lambda dets: max((box_iou(d.box, truth[0]) for d in dets), default=0.0)
+    return (iou(ClassicalDetector().detect(img, scene)) >= 0.5
+            and iou(ClassicalDetector(ClassicalSettings(**off)).detect(img, scene)) < 0.3)
+
+
 def test_a_big_dark_hull_in_rough_sea_is_strong_by_its_mean():
     """A 60 × 30 px dark hull in a rough near sea (σ ≈ 11 grey levels there, its darkest pixel
     z ≈ −13: below the roughness-scaled seed threshold) is found by its mean |z| (``k_mean_dark``)
     and missed without that rule; the same rough sea without the hull gets no detection from it
     (its troughs are as dark, but bands: ``aspect_mean_dark``)."""
-    hull = [(300.0, 225.0, 60.0, 30.0, 40.0, None)]
-    img, scene, truth = _drawn_frame(seed=3, boats=hull, rough=4.0)
-    iou = lambda dets: max((box_iou(d.box, truth[0]) for d in dets), default=0.0)
-    assert iou(ClassicalDetector().detect(img, scene)) >= 0.5
-    assert iou(ClassicalDetector(ClassicalSettings(k_mean_dark=0.0)).detect(img, scene)) < 0.3
-    for seed in range(6):
-        img, scene, _ = _drawn_frame(seed=seed, boats=(), rough=4.0)
-        n = [len(ClassicalDetector(ClassicalSettings(**kw)).detect(img, scene)) for kw in ({}, {"k_mean_dark": 0.0})]
+    assert _rule_finds_the_hull([(300.0, 225.0, 60.0, 30.0, 40.0, None)], {"k_mean_dark": 0.0})
+    for seed, n in enumerate(_rough_sea_counts(range(6), {}, {"k_mean_dark": 0.0})):
         assert n[0] == n[1], (seed, n)
 
 
@@ -260,18 +272,11 @@ def test_a_long_low_hull_in_rough_sea_is_strong_by_its_flat_dark_tone(height_px)
     for ``aspect_mean_dark`` and its darkest pixel under the roughness-scaled seed threshold. The
     rough sea alone gets no detection from it: its troughs reach that contrast (Weber 0.44 over
     103 × 14 px on seed 2) but peak in their middle."""
-    hull = [(280.0, 240.0, 84.0, height_px, 40.0, None)]
-    img, scene, truth = _drawn_frame(seed=3, boats=hull, rough=4.0)
-    iou = lambda dets: max((box_iou(d.box, truth[0]) for d in dets), default=0.0)
-    assert iou(ClassicalDetector().detect(img, scene)) >= 0.5
-    assert iou(ClassicalDetector(ClassicalSettings(weber_band_dark=0.0)).detect(img, scene)) < 0.3
-    for seed in range(8):
-        img, scene, _ = _drawn_frame(seed=seed, boats=(), rough=4.0)
-        n = [len(ClassicalDetector(ClassicalSettings(**kw)).detect(img, scene))
-             for kw in ({}, {"weber_band_dark": 0.0}, {"plateau_band_dark": 0.0})]
+    assert _rule_finds_the_hull([(280.0, 240.0, 84.0, height_px, 40.0, None)], {"weber_band_dark": 0.0})
+    counts = _rough_sea_counts(range(8), {}, {"weber_band_dark": 0.0}, {"plateau_band_dark": 0.0})
+    for seed, n in enumerate(counts):
         assert n[0] == n[1], (seed, n)
-        if seed == 2:
-            assert n[2] > n[0], "the trough that the flat-tone test is there for is gone from the drawn sea"
+    assert counts[2][2] > counts[2][0], "the trough that the flat-tone test is there for is gone from the drawn sea"
 
 
 def test_a_near_small_boat_with_a_dark_hull_and_a_bright_cabin_is_not_faint():

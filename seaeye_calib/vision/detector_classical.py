@@ -485,10 +485,10 @@ class ClassicalDetector:
         # not 40 % darker than the sea around it, as a long low hull near the camera is
         strong |= (is_dark & (s.k_mean_dark > 0) & (f_c["n"] >= s.n_mean_dark)
                    & (f_c["mean_abs_r"] >= s.k_mean_dark * f_c["sigma"])
-                   & (f_c["mean_abs_r"] >= s.weber_mean_dark * np.maximum(f_c["bg"], 1.0))
+                   & (f_c["weber"] >= s.weber_mean_dark)
                    & ((stats[cand, 2] <= s.aspect_mean_dark * stats[cand, 3])
-                      | ((s.weber_band_dark > 0) & (f_c["mean_abs_r"] >= s.weber_band_dark * np.maximum(f_c["bg"], 1.0))
-                         & (f_c["mean_abs_r"] >= -s.plateau_band_dark * f_c["z_min"] * f_c["sigma"]))))
+                      | ((s.weber_band_dark > 0) & (f_c["weber"] >= s.weber_band_dark)
+                         & (f_c["mean_abs_r"] >= s.plateau_band_dark * f_c["peak_abs_r"]))))
         coherent = np.abs(f_c["mean_r"]) >= s.k_coherent * f_c["sigma_c"]
         sharp_ok = f_c["sharp"] >= s.min_sharpness
         comp_ok = strong & coherent & sharp_ok
@@ -496,7 +496,8 @@ class ClassicalDetector:
             self.last_debug["components"] = [
                 dict(box=_box_of(stats[k]), dark=bool(is_dark[i]), strong=bool(strong[i]), coherent=bool(coherent[i]),
                      sharp=float(f_c["sharp"][i]), z_min=float(f_c["z_min"][i]), z_max=float(f_c["z_max"][i]),
-                     sigma=float(f_c["sigma"][i]), mar=float(f_c["mean_abs_r"][i]), bg=float(f_c["bg"][i]), n=float(f_c["n"][i]))
+                     sigma=float(f_c["sigma"][i]), mean_abs_r=float(f_c["mean_abs_r"][i]),
+                     peak_abs_r=float(f_c["peak_abs_r"][i]), weber=float(f_c["weber"][i]), n=float(f_c["n"][i]))
                 for i, k in enumerate(cand)]
         cand = cand[comp_ok]
         if cand.size == 0:
@@ -552,7 +553,6 @@ class ClassicalDetector:
                 # near the camera there is no haze to speak of: a vessel there stands out clearly
                 # (Weber contrast of its mean |residual|); swell bands and cloud reflections do not
                 rng = np.asarray(scene.range_m(uc, vq), float)
-                weber = f_g["mean_abs_r"] / np.maximum(f_g["bg"], 1.0)
                 # … unless its peak stands out by far more than any sea clutter does (a big hull
                 # mostly as bright as the sea, a small boat: their darkest or brightest part is
                 # clear; a wave trough or cloud reflection is faint all over)
@@ -561,7 +561,7 @@ class ClassicalDetector:
                 # … or it has both a clearly dark and a clearly bright part (a small boat's hull and
                 # its sunlit cabin, Weber 0.03–0.06 as a whole; sea clutter is one or the other)
                 bipolar = (s.near_bipolar_z > 0) & (np.minimum(-f_g["z_min"], f_g["z_max"]) / e_n >= s.near_bipolar_z)
-                faint = (ok & (rng < s.near_range_m) & (weber < s.near_min_contrast) & (peak_z < s.near_peak_z)
+                faint = (ok & (rng < s.near_range_m) & (f_g["weber"] < s.near_min_contrast) & (peak_z < s.near_peak_z)
                          & ~bipolar)
                 reason[faint] = "faint near"
                 ok &= ~faint
@@ -705,6 +705,7 @@ def _features(index: np.ndarray, lab: np.ndarray, r, z, sig, sig_c, grad, bg) ->
 
     z_min, z_max: extreme z; mean_r: mean residual; sigma, sigma_c: mean pixel and coherent noise;
     bg: mean background;
+    mean_abs_r, peak_abs_r: mean and largest |r|; weber: mean |r| / background (Weber contrast);
     snr: Σ|r| / (σ √n) (a matched filter's signal-to-noise); sharp: median of |∇I| / |r| over the
     outline pixels (≈ 1/blur for a step edge; small for a soft patch of sea); n: pixel count.
     """
@@ -732,7 +733,10 @@ def _features_(index, lab, r, z, sig, sig_c, grad, bg) -> dict:
         bg=np.asarray(ndimage.mean(bg[vv, uu], li, index)),
         n=n,
     )
-    out["mean_abs_r"] = np.asarray(ndimage.sum(np.abs(rr), li, index)) / np.maximum(n, 1)
+    ar = np.abs(rr)
+    out["mean_abs_r"] = np.asarray(ndimage.sum(ar, li, index)) / np.maximum(n, 1)
+    out["peak_abs_r"] = np.asarray(ndimage.maximum(ar, li, index))
+    out["weber"] = out["mean_abs_r"] / np.maximum(out["bg"], 1.0)  # the background floored at 1 grey level
     out["snr"] = out["mean_abs_r"] * np.sqrt(np.maximum(n, 1)) / out["sigma"]
     inner = cv2.erode(m.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     bnd = m & ~inner
