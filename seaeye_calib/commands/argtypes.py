@@ -3,45 +3,35 @@
 from __future__ import annotations
 
 import argparse
+import math
+
+
+def _checked(conv, what: str, ok, expected: str):
+    """``conv(text)`` (else "expected ``what``"), refused unless ``ok`` of it (else "expected ``expected``")."""
+    def parse(text: str):
+        try:
+            x = conv(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if not ok(x):
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text.strip()}")
+        return x
+    return parse
 
 
 def int_at_least(lo: int):
     """An integer ≥ ``lo``."""
-    def parse(text: str) -> int:
-        try:
-            x = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if x < lo:
-            raise argparse.ArgumentTypeError(f"expected an integer >= {lo}, got {x}")
-        return x
-    return parse
+    return _checked(int, "an integer", lambda x: x >= lo, f"an integer >= {lo}")
 
 
 def number_in(lo: float, hi: float):
     """A number in [``lo``, ``hi``]."""
-    def parse(text: str) -> float:
-        try:
-            x = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not lo <= x <= hi:
-            raise argparse.ArgumentTypeError(f"expected a number in [{lo:g}, {hi:g}], got {text}")
-        return x
-    return parse
+    return _checked(float, "a number", lambda x: lo <= x <= hi, f"a number in [{lo:g}, {hi:g}]")
 
 
 def number_above(lo: float):
     """A finite number > ``lo``."""
-    def parse(text: str) -> float:
-        try:
-            x = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not (x > lo and x < float("inf")):
-            raise argparse.ArgumentTypeError(f"expected a finite number > {lo:g}, got {text}")
-        return x
-    return parse
+    return _checked(float, "a number", lambda x: lo < x < math.inf, f"a finite number > {lo:g}")
 
 
 def checked_by(check, errors=(ValueError,)):
