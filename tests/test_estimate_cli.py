@@ -304,6 +304,31 @@ def test_ttm_sentences_that_cannot_be_sent_are_reported_once(sd, tmp_path, capsy
     assert det.read_text().strip()
 
 
+def test_video_frame_times_past_year_9999_are_refused_before_any_frame(sd, tmp_path, capsys):
+    """--start-time + index / --fps beyond what a UTC date can hold is refused up front (exit 1,
+    nothing written); it ended the run with a traceback at that frame, losing the frames before."""
+    import cv2
+    out, truth = sd
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(truth["camera"]))
+    vid = tmp_path / "v.avi"
+    wr = cv2.VideoWriter(str(vid), cv2.VideoWriter_fourcc(*"MJPG"), 5, tuple(truth["camera"]["imagersize"]))
+    if not wr.isOpened():
+        pytest.skip("no video writer in this OpenCV build")
+    img = cv2.imread(str(out / truth["frames"][0]["file"]))
+    for _ in range(3):
+        wr.write(img)
+    wr.release()
+    det = tmp_path / "d.jsonl"
+    for extra in (["--start-time", "9999-12-31T23:59:59Z", "--fps", "0.5"], ["--start-time", "2020-06-01T10:00:00Z",
+                                                                             "--fps", "1e-300"]):
+        assert main(["estimate", "--camera", str(cam), str(vid), "-o", str(det), "--no-progress", *extra]) == 1
+        assert "past year 9999" in capsys.readouterr().err and not det.exists()
+    assert main(["estimate", "--camera", str(cam), str(vid), "-o", str(det), "--no-progress",
+                 "--start-time", "9999-12-31T23:59:50Z", "--fps", "0.5"]) == 0   # the last frame at …:59:54
+    assert [json.loads(x)["time_utc"] for x in det.read_text().splitlines()][-1].startswith("9999-12-31T23:59:54")
+
+
 def test_bad_arguments(sd, tmp_path, capsys):
     """Bad arguments exit 2 (INTERFACES.md), before anything is read or written; a model that
     cannot be read is a failed job (1)."""

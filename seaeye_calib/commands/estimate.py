@@ -42,7 +42,7 @@ from seaeye_calib.commands.argtypes import checked_by, number_above
 from seaeye_calib.errors import SeaeyeError
 from seaeye_calib.nav.timeutil import parse_iso_utc
 from seaeye_calib.nav.ttm import parse_udp_target
-from seaeye_calib.vision.detector_onnx import split_detector_spec
+from seaeye_calib.vision.detector_onnx import DetectorSpecError, split_detector_spec
 
 HELP = "detector runner: vessels → waterline → range and bearing per frame (detections.jsonl)"
 
@@ -90,7 +90,6 @@ def run(args) -> int:
     from seaeye_calib.camera_file import read_init
     from seaeye_calib.estimate.job import make_detector, run_estimate
     from seaeye_calib.estimate.runner import RunnerSettings
-    from seaeye_calib.vision.detector_onnx import DetectorSpecError
 
     try:  # a bad --detector-option is a bad argument (exit 2); an unreadable model a failed job (1)
         detector = make_detector(args.detector, classes=args.classes, options=args.detector_option)

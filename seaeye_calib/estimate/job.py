@@ -131,6 +131,15 @@ def _video_times(refs, start_time: str | None, fps: float | None):
             rel[id(r)] = r.index / rates[r.video]
             if t0 is not None:
                 out[id(r)] = t0 + rel[id(r)]
+    if out:
+        # the frame times only grow with the index: checked once here, the last (per video) is the
+        # largest (--fps 1e-300 or a start near 9999-12-31 would end the run at that frame)
+        last = max(out.values())
+        try:
+            format_iso_utc(last)
+        except (OverflowError, ValueError):
+            raise SeaeyeError(f"--start-time + frame index / frame rate reaches {last:.6g} s, past year 9999: "
+                              "check --start-time and --fps") from None
     return out, rel
 
 
@@ -218,11 +227,7 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                         t_unix = None
                 elif id(fr.ref) in vtimes:
                     t_unix = vtimes[id(fr.ref)]
-                    try:
-                        t_utc = format_iso_utc(t_unix)
-                    except (OverflowError, ValueError):   # past year 9999 (--start-time + index / --fps)
-                        problems.append((name, f"frame time {t_unix:.6g} s is out of range for a UTC date"))
-                        continue
+                    t_utc = format_iso_utc(t_unix)
                 if fr.ref.clip != last_clip and last_clip is not None:
                     runner.new_sequence()   # another video or folder: nothing carries over
                 last_clip = fr.ref.clip
