@@ -15,9 +15,9 @@ For each preset (thesis-sd, fullhd):
 Each step is the ``seaeye`` command a user would run (printed as it runs), so OUT holds exactly what
 a commissioning engineer would have: datasets, CSVs, camera.json, report, products and plots.
 
-The INIT handed to calibrate is the simulator's datasheet INIT plus the sensor's pixel aspect
-(fy/fx), which a datasheet states (square pixels, or PAL's digitisation aspect): two datasheet FOVs
-of a strongly distorted lens give a wrong aspect, and fy trades against the height (DESIGN §5).
+The INIT handed to calibrate is the simulator's datasheet INIT as written, with the sensor's pixel
+aspect (fy/fx), which a datasheet states (square pixels, or PAL's digitisation aspect): two datasheet
+FOVs of a strongly distorted lens give a wrong aspect, and fy trades against the height (DESIGN §5).
 """
 
 from __future__ import annotations
@@ -117,17 +117,13 @@ def run_preset(out: Path, preset: str, *, frames: int, targets: int, seed: int, 
     out.mkdir(parents=True, exist_ok=True)
     data = out / "dataset"
     quiet = [] if progress else ["--no-progress"]
-    if not (data / "truth.json").exists():
+    init_path = data / "camera_init.json"
+    # (a dataset kept from before simulate wrote the sensor's pixel_aspect is made again)
+    if not (data / "truth.json").exists() or "pixel_aspect" not in json.loads(init_path.read_text()):
         _run(["simulate", str(data), "--preset", preset, "--frames", str(frames), "--targets", str(targets),
               "--seed", str(seed), "--force"], log)
     truth = json.loads((data / "truth.json").read_text())
-    init = json.loads((data / "camera_init.json").read_text())
     tc = truth["camera"]
-    init["pixel_aspect"] = round(tc["intrinsics"][1] / tc["intrinsics"][0], 4)
-    init["note"] = (init.get("note", "") + "; pixel_aspect: the sensor's fy/fx from its datasheet").lstrip("; ")
-    init_path = out / "init.json"
-    with atomic_open(init_path, "w") as f:
-        json.dump(init, f, indent=1)
 
     # the automatic chain: horizon → detect (INIT) → match → bootstrap fit → re-match → fit … (fit/auto.py)
     _run(["calibrate", str(data), "--init", str(init_path), "-o", str(out / "camera.json"),

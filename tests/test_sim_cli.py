@@ -23,6 +23,11 @@ def test_simulate_writes_a_dataset_the_other_commands_can_read(capsys):
     t = json.loads((out / "truth.json").read_text())
     cam = camera_from_dict(t["camera"]).camera
     assert float(cam.refraction_k) == 0.16 and float(init.camera.refraction_k) == 0.13
+    # the sensor's pixel aspect, as a datasheet states it, sets INIT's fy/fx (not the two FOVs,
+    # 6–12 % off through a pinhole for these lenses)
+    fx, fy = t["camera"]["intrinsics"][:2]
+    ix, iy = np.asarray(init.camera.intrinsics)[:2]
+    assert init.aspect_from == "pixel_aspect" and abs(iy / ix - fy / fx) < 1e-4
     assert t["frames"][0]["visibility_m"] == 35000.0
     assert t["simulation"]["options"]["fog"] == "haze"
 
