@@ -64,3 +64,19 @@ def test_a_numeric_frame_is_the_row_of_frames_csv_not_of_the_frames_with_a_time(
     d = read_detections_jsonl(p, frames)
     assert d.of(0).tolist() == [[10.0, 20.0]] and d.of(1).tolist() == [[11.0, 21.0]]
     assert d.report.problems == {"bad_value": 1}
+
+
+def test_a_base_name_two_frames_share_pairs_neither(tmp_path):
+    """``"frame": "f1.png"`` with frames camA/f1.png and camB/f1.png is not a frame (it was taken as
+    the first, silently); a Windows spelling of a unique base name pairs (seaeye_calib.frame_names,
+    the rule evaluate and calibrate use too)."""
+    frames_csv = tmp_path / "frames.csv"
+    frames_csv.write_text("file,time_utc\ncamA/f1.png,2020-06-01T10:00:00Z\ncamB/f1.png,2020-06-01T10:00:01Z\n"
+                          "camB/f2.png,2020-06-01T10:00:02Z\n")
+    frames, _ = read_frames_csv(frames_csv)
+    p = tmp_path / "d.jsonl"
+    p.write_text("\n".join(json.dumps(x) for x in ({"frame": "f1.png", "u": 1, "v": 2},
+                                                   {"frame": "D:\\rec\\camB\\f2.png", "u": 3, "v": 4})) + "\n")
+    d = read_detections_jsonl(p, frames)
+    assert d.of(0).size == 0 and d.of(1).size == 0 and d.of(2).tolist() == [[3.0, 4.0]]
+    assert d.report.problems == {"bad_value": 1}

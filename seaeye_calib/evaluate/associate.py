@@ -23,14 +23,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from dataclasses import dataclass
-from pathlib import PurePosixPath
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from seaeye_calib.evaluate.readers import Detection, TruthFrame, TruthPoint
+from seaeye_calib.frame_names import base_name, norm, unique_by_base
 
 MATCHED = "matched"
 UNMATCHED_DETECTION = "unmatched_detection"
@@ -121,11 +120,6 @@ def _hidden_point(t: TruthPoint) -> TruthPoint | None:
     return dataclasses.replace(t, u=0.5 * (t.box[0] + t.box[2]), v=float(t.box[3]))
 
 
-def _norm(p: str) -> str:
-    p = os.path.normpath(p.replace("\\", "/")).replace("\\", "/")
-    return p[2:] if p.startswith("./") else p
-
-
 class FrameIndex:
     """Finds the truth frame of a detection (module docstring)."""
 
@@ -135,11 +129,8 @@ class FrameIndex:
         self.by_file = {}
         for k, fr in enumerate(frames):
             self.by_file.setdefault(fr.file, k)
-            self.by_file.setdefault(_norm(fr.file), k)
-        base: dict[str, list[int]] = {}
-        for k, fr in enumerate(frames):
-            base.setdefault(PurePosixPath(_norm(fr.file)).name, []).append(k)
-        self.by_base = {b: ks[0] for b, ks in base.items() if len(ks) == 1}
+            self.by_file.setdefault(norm(fr.file), k)
+        self.by_base = unique_by_base(range(len(frames)), lambda k: frames[k].file)
         times = []
         for k, fr in enumerate(frames):
             try:
@@ -152,14 +143,14 @@ class FrameIndex:
         fr = det.frame
         if isinstance(fr, str):
             fr = fr.strip()
-            for key in (fr, _norm(fr)):
+            for key in (fr, norm(fr)):
                 if key in self.by_file:
                     return self.by_file[key]
-            n = _norm(fr)
+            n = norm(fr)
             for k, f in enumerate(self.frames):
-                if n.endswith("/" + _norm(f.file)):
+                if n.endswith("/" + norm(f.file)):
                     return k
-            b = PurePosixPath(n).name
+            b = base_name(n)
             if b in self.by_base:
                 return self.by_base[b]
             if fr.isascii() and fr.isdigit():   # ("²" is a digit to str.isdigit, not to int)

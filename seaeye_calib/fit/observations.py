@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import math
 import os
-from pathlib import PurePosixPath
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from seaeye_calib.csvio import csv_rows
 from seaeye_calib.errors import InputFileError
+from seaeye_calib.frame_names import base_name, unique_by_base
 
 FALLBACK_WATERLINES = frozenset({"box-bottom", "box-offset"})
 # a fallback waterline is not the hull–sea edge: on the simulated thesis-sd demo it lies +1.6 px
@@ -142,16 +142,8 @@ def read_matches_csv(path: str | os.PathLike):
 def _spelling_of(ref: list[str]):
     """A function: a frame name, or the one name of ``ref`` with its base name when the name itself
     is not in ``ref`` (another spelling of one frame)."""
-    names, by_base = set(ref), {}
-    for r in ref:
-        by_base.setdefault(PurePosixPath(r.replace("\\", "/")).name, []).append(r)
-
-    def spelling(name: str) -> str:
-        if name in names:
-            return name
-        hit = by_base.get(PurePosixPath(name.replace("\\", "/")).name, [])
-        return hit[0] if len(hit) == 1 else name
-    return spelling
+    names, by_base = set(ref), unique_by_base(ref)
+    return lambda name: name if name in names else by_base.get(base_name(name), name)
 
 
 def observations_from_files(horizon_csv=None, matches_csv=None, *, frame_order: list[str] | None = None,

@@ -17,12 +17,12 @@ import json
 import math
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from seaeye_calib.csvio import csv_rows
 from seaeye_calib.errors import InputFileError
+from seaeye_calib.frame_names import base_name, unique_by_base
 from seaeye_calib.nav.linereport import LineReport
 from seaeye_calib.nav.timeutil import parse_iso_utc, plausible
 
@@ -77,9 +77,8 @@ def read_detections_jsonl(path: str | os.PathLike, frames: list[Frame]) -> Detec
     rep = LineReport(path)
     by_file = {fr.file: fr.index for fr in frames}
     by_row = {(fr.row if fr.row >= 0 else fr.index): fr.index for fr in frames}
-    by_base = {}
-    for fr in frames:
-        by_base.setdefault(Path(fr.file).name, fr.index)
+    # a base name two frames share pairs neither (it kept the first: a/f1.jpg for b/f1.jpg)
+    by_base = {b: fr.index for b, fr in unique_by_base(frames, lambda fr: fr.file).items()}
     times = np.array([fr.time_s for fr in frames])
     order = np.argsort(times)
     out = Detections(report=rep)
@@ -130,8 +129,8 @@ def _frame_index(d, by_file, by_base, by_row, times, order):
     if isinstance(fr, str):
         if fr in by_file:
             return by_file[fr]
-        if Path(fr).name in by_base:
-            return by_base[Path(fr).name]
+        if base_name(fr) in by_base:
+            return by_base[base_name(fr)]
         if fr.isascii() and fr.isdigit():   # ("²" is a digit to str.isdigit, not to int)
             fr = int(fr)
     if isinstance(fr, int) and not isinstance(fr, bool) and fr in by_row:
