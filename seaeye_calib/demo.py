@@ -123,6 +123,7 @@ def run_preset(out: Path, preset: str, *, frames: int, targets: int, seed: int, 
         _run(["simulate", str(data), "--preset", preset, "--frames", str(frames), "--targets", str(targets),
               "--seed", str(seed), "--force"], log)
     truth = json.loads((data / "truth.json").read_text())
+    init = json.loads(init_path.read_text())
     tc = truth["camera"]
 
     # the automatic chain: horizon → detect (INIT) → match → bootstrap fit → re-match → fit … (fit/auto.py)

@@ -11,7 +11,8 @@ OUT (default demo_out/) keeps everything for a person to open: per preset the da
 calibrate/ (horizon.csv, detections, matches per round), camera.json, report/report.html, products/ (range.npz, TIFFs, range_rings.png),
 annotated/ frames, evaluation/ and evaluation_thesis/ (metrics.json and plots), evaluation_tracked/
 (metrics.json of the frame-to-frame tracks' ranges), summary.txt.
-A dataset already in OUT is reused (delete OUT to start afresh).
+A dataset already in OUT is reused (made again when its INIT has no pixel_aspect; delete OUT to
+start afresh).
 """
 
 from __future__ import annotations
