@@ -21,6 +21,12 @@ is given), and zero distortion. ``lensmodel`` then defaults to
 
 Covariance units are those of the parameters as written in the file (geometry/parameters.py):
 pixels for intrinsics, metres for height, degrees for angles, none for refraction.
+
+Unknown keys: a top-level key not in ``OWNED_KEYS`` (e.g. ``"vessel"``, ``"camera_serial"``) is
+read into ``CameraFile.extra`` and written back unchanged, after seaeye's keys. A key in
+``OWNED_KEYS`` is only ever written from the ``CameraFile``'s fields, so a rewrite never carries a
+stale copy of one. ``mount``, ``earth``, ``covariance`` and ``fit`` are seaeye's objects and are
+rewritten whole: unknown keys inside them are not kept.
 """
 
 from __future__ import annotations
@@ -42,6 +48,13 @@ from seaeye_calib.geometry.lens import LENSMODEL_NPARAMS
 
 FORMAT = "seaeye-camera/1"
 
+# Every top-level key seaeye reads or writes. These are replaced on a rewrite, never copied from the
+# old file: the INIT-only hfov_deg/vfov_deg/pixel_aspect because they became ``intrinsics`` (a second,
+# stale lens beside them otherwise), the rest because the writer knows their new values (a refit's
+# covariance and fit describe the new camera, not the old one).
+OWNED_KEYS = frozenset({"format", "imagersize", "lensmodel", "intrinsics", "hfov_deg", "vfov_deg", "pixel_aspect",
+                        "mount", "earth", "covariance", "fit", "valid_intrinsics_region"})
+
 
 @dataclass
 class CameraFile:
@@ -51,7 +64,7 @@ class CameraFile:
     covariance: dict | None = None  # {"parameters": [names], "matrix": [[...]]}
     fit: dict | None = None
     valid_intrinsics_region: list | None = None  # mrcal's polygon (u, v) where the lens is trusted
-    extra: dict = field(default_factory=dict)  # unknown top-level keys, kept on rewrite
+    extra: dict = field(default_factory=dict)  # unknown top-level keys (not in OWNED_KEYS), kept on rewrite
     aspect_from: str = "intrinsics"  # INIT: what gave fy/fx ("intrinsics", "pixel_aspect", "fovs", "square")
 
 
@@ -180,6 +193,12 @@ def _covariance(path, d):
     return {"parameters": list(names), "matrix": m.tolist()}
 
 
+def unknown_keys(d: dict) -> dict:
+    """The top-level items of a camera.json / INIT object that seaeye does not own (``OWNED_KEYS``),
+    in the file's order, values untouched."""
+    return {k: v for k, v in d.items() if k not in OWNED_KEYS}
+
+
 def _parse(path, d, *, init: bool) -> CameraFile:
     fmt = d.get("format")
     if fmt is not None and fmt != FORMAT:
@@ -201,8 +220,6 @@ def _parse(path, d, *, init: bool) -> CameraFile:
         cam = Camera.make(lensmodel, intrinsics, imagersize, **mount, **earth)
     except ValueError as e:
         raise CameraFileError(path, str(e)) from None
-    known = {"format", "imagersize", "lensmodel", "intrinsics", "hfov_deg", "vfov_deg", "pixel_aspect", "mount", "earth",
-             "covariance", "fit", "valid_intrinsics_region"}
     fit = d.get("fit")
     if fit is not None and not isinstance(fit, dict):
         raise CameraFileError(path, f"expected an object, got {fit!r}", key="fit")
@@ -210,7 +227,7 @@ def _parse(path, d, *, init: bool) -> CameraFile:
                    else "fovs" if "vfov_deg" in d else "square")
     return CameraFile(camera=cam, covariance=_covariance(path, d), fit=fit,
                       valid_intrinsics_region=d.get("valid_intrinsics_region"),
-                      extra={k: v for k, v in d.items() if k not in known}, aspect_from=aspect_from)
+                      extra=unknown_keys(d), aspect_from=aspect_from)
 
 
 def read_camera(path: str | os.PathLike) -> CameraFile:
@@ -243,7 +260,10 @@ def camera_from_dict(d: dict, *, init: bool = False, source: str = "<dict>") -> 
 # ----------------------------------------------------------------------------------------- writing
 
 def camera_to_dict(cf: CameraFile | Camera) -> dict[str, Any]:
-    """The camera.json object of a camera (plain Python floats; angles in degrees)."""
+    """The camera.json object of a camera (plain Python floats; angles in degrees).
+
+    seaeye's keys come from the fields only; ``cf.extra`` adds the unknown keys after them, and an
+    owned key found in ``extra`` is ignored rather than written over (or in place of) the camera's."""
     if isinstance(cf, Camera):
         cf = CameraFile(camera=cf)
     c = cf.camera
@@ -263,7 +283,7 @@ def camera_to_dict(cf: CameraFile | Camera) -> dict[str, Any]:
                            "matrix": np.asarray(cf.covariance["matrix"], float).tolist()}
     if cf.fit is not None:
         d["fit"] = cf.fit
-    d.update(cf.extra)
+    d.update(unknown_keys(cf.extra))
     return d
 
 

@@ -200,3 +200,31 @@ def test_report_residual_arrows_point_from_the_detection_to_the_projection(monke
     _residual_plots(res, res.obs, res.camera)
     good = ~res.ais_outlier
     assert np.array_equal(seen["uv"][1], res.ais_residual_px[good, 1])
+
+
+def test_calibrate_keeps_the_inputs_unknown_keys_and_replaces_its_own(tmp_path):
+    """docs/formats.md: unknown top-level keys of the INIT (a vessel, a serial) are in camera.json,
+    and again after camera.json is recalibrated; seaeye's keys are the new fit's — the datasheet
+    hfov_deg is gone, the old covariance and fit are replaced, not kept beside the new ones (they
+    dropped every unknown key)."""
+    user = {"vessel": "MV Example", "camera_serial": "X123", "site": {"port": "Kiel", "deck": 3}}
+    scene = make_scene(frames=10, ais_points=60, seed=6)
+    ds = _write_inputs(tmp_path, scene)
+    init = json.loads((tmp_path / "init.json").read_text())
+    init["mount"]["installer_note"] = "tape measure"  # inside seaeye's mount object: not kept
+    (tmp_path / "init.json").write_text(json.dumps({**init, **user}))
+    fit_args = ["--horizon", str(tmp_path / "horizon.csv"), "--matches", str(tmp_path / "matches.csv"), "-q"]
+    assert main(["calibrate", str(ds), "--init", str(tmp_path / "init.json"), "-o", str(tmp_path / "first.json"),
+                 *fit_args]) == 0
+    first = json.loads((tmp_path / "first.json").read_text())
+    assert {k: first[k] for k in user} == user
+    assert "hfov_deg" not in first and "installer_note" not in first["mount"]
+    # recalibrate the written camera with fewer free parameters: the covariance and fit are the
+    # second fit's only, the user's keys still there
+    assert main(["calibrate", str(ds), "--init", str(tmp_path / "first.json"), "-o", str(tmp_path / "second.json"),
+                 "--free", "pitch,roll,yaw", *fit_args]) == 0
+    second = json.loads((tmp_path / "second.json").read_text())
+    assert {k: second[k] for k in user} == user
+    assert second["covariance"]["parameters"] == ["pitch", "roll", "yaw"]
+    assert [p["name"] for p in second["fit"]["parameters"]] == ["pitch", "roll", "yaw"]
+    assert set(second) == set(first)

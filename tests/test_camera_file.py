@@ -181,3 +181,58 @@ def test_read_camera_refuses_a_lens_without_a_mount_read_cameramodel_reads_it(tm
     with pytest.raises(CameraFileError, match="no mount"):
         read_camera(tmp_path / "lab.cameramodel")
     assert read_cameramodel(tmp_path / "lab.cameramodel").extra["mount_from"] == "placeholder"
+
+
+# unknown keys: what a rewrite keeps (docs/formats.md, "Unknown top-level keys")
+
+_USER_KEYS = {"vessel": "MV Example", "camera_serial": "X123", "site": {"port": "Kiel", "deck": 3},
+              "notes": ["mast camera", 2020]}
+
+
+def test_unknown_top_level_keys_survive_a_rewrite_unchanged(tmp_path):
+    """Keys seaeye does not know (a vessel name, a serial, nested notes) come back as they were."""
+    (tmp_path / "in.json").write_text(json.dumps({**_example(), **_USER_KEYS}))
+    cf = read_camera(tmp_path / "in.json")
+    assert cf.extra == _USER_KEYS
+    write_camera(tmp_path / "out.json", cf)
+    out = json.loads((tmp_path / "out.json").read_text())
+    assert {k: out[k] for k in _USER_KEYS} == _USER_KEYS
+    assert read_camera(tmp_path / "out.json").extra == _USER_KEYS
+
+
+def test_an_init_keeps_unknown_keys_but_not_its_datasheet_lens_keys(tmp_path):
+    """hfov_deg, vfov_deg and pixel_aspect are seaeye's (they became `intrinsics`): written again
+    beside the intrinsics they would be a second, stale lens; the user's keys stay."""
+    d = {"imagersize": [704, 576], "hfov_deg": 82.0, "vfov_deg": 60.0, "pixel_aspect": 1.2,
+         "mount": {"height_m": 30.0, "pitch_deg": -15.0}, **_USER_KEYS}
+    (tmp_path / "init.json").write_text(json.dumps(d))
+    out = camera_to_dict(read_init(tmp_path / "init.json"))
+    assert not {"hfov_deg", "vfov_deg", "pixel_aspect"} & set(out)
+    assert {k: out[k] for k in _USER_KEYS} == _USER_KEYS and out["format"] == "seaeye-camera/1"
+
+
+def test_an_owned_key_in_extra_never_overrides_the_camera(tmp_path):
+    """`extra` holds only what seaeye does not own: a stale covariance, fit or mount put there (a
+    CameraFile built from an old file's dict) is not written over — or instead of — the new ones."""
+    import dataclasses
+    old = read_camera(REPO / "examples" / "thesis_camera.json")
+    stale = {"covariance": old.covariance, "fit": {"old": True}, "mount": {"height_m": 1.0, "pitch_deg": 0.0},
+             "hfov_deg": 50.0, "format": "seaeye-camera/0"}
+    cf = dataclasses.replace(old, covariance=None, fit=None, extra={**stale, **_USER_KEYS})
+    out = camera_to_dict(cf)
+    assert "covariance" not in out and "fit" not in out and "hfov_deg" not in out
+    assert out["mount"]["height_m"] == 30.0 and out["format"] == "seaeye-camera/1"
+    assert {k: out[k] for k in _USER_KEYS} == _USER_KEYS
+
+
+def test_unknown_keys_inside_seaeye_objects_are_not_kept(tmp_path):
+    """mount, earth, covariance and fit are seaeye's objects, rewritten whole from the camera: an
+    unknown key inside one (it may describe the old values: a σ of the old height) is dropped."""
+    d = _example()
+    d["mount"]["height_note"] = "from the drawings"
+    d["earth"]["source"] = "WGS84 mean"
+    (tmp_path / "in.json").write_text(json.dumps(d))
+    out = camera_to_dict(read_camera(tmp_path / "in.json"))
+    assert set(out["mount"]) == {"height_m", "pitch_deg", "roll_deg", "yaw_deg"}
+    assert set(out["earth"]) == {"radius_m", "refraction_k"}
+    assert "height_note" not in out and "source" not in out  # not promoted to the top level either

@@ -183,9 +183,12 @@ def run(args) -> int:
                              fit_frames=False if args.no_frame_attitude else None, progress=say)
         except ValueError as e:
             raise RefusedError(str(e)) from None
+        # the INIT's unknown top-level keys (a vessel, a serial) go on into camera.json
+        # (docs/formats.md); seaeye's keys are the fit's, so an old covariance or fit is not kept
         return res, CameraFile(camera=res.camera, covariance=covariance_block(res),
                                fit=fit_block(res, init, res.obs, priors=priors),
-                               valid_intrinsics_region=init_cf.valid_intrinsics_region)
+                               valid_intrinsics_region=init_cf.valid_intrinsics_region,
+                               extra=dict(init_cf.extra))
 
     auto_info = None
     if not args.matches and not args.horizon:
