@@ -8,9 +8,25 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import tempfile
+import threading
 from pathlib import Path
 from typing import Iterator, IO
+
+
+def temp_beside(path: str | os.PathLike) -> Path:
+    """A new, empty temporary file in ``path``'s folder (made if missing), for one that will replace
+    ``path``: hidden, named after it, with its suffix (some writers choose the format by it), and
+    with the permissions a plain ``open()`` would give (mkstemp makes files private, 0600)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix or ".tmp", dir=path.parent)
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+    return Path(tmp)
 
 
 @contextlib.contextmanager
@@ -19,16 +35,11 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 
     For writers that want a file name rather than a file object (``np.savez``, ``tifffile``, mrcal).
     The temporary name keeps the destination's suffix, because some writers choose the format by it.
+    Any exception, KeyboardInterrupt included, leaves nothing: the job did not finish. (A writer
+    whose partial output is worth keeping has its own: estimate/outputs.py's ``JsonlOutput``.)
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix or ".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp)
-    # mkstemp makes the file private (0600); give it the permissions a plain open() would
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
+    tmp = temp_beside(path)
     try:
         yield tmp
         os.replace(tmp, path)
@@ -36,6 +47,31 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
         raise
+
+
+@contextlib.contextmanager
+def signals_deferred(signums=(signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
+    """Hold the signals ``signums`` (default SIGINT and SIGTERM) that arrive inside the block, and
+    deliver them as they came (``signal.raise_signal``, to the handlers in place before) when it ends.
+
+    For the few steps that must not be cut in two, e.g. closing a file and moving it into place: a
+    KeyboardInterrupt there would leave neither the old file nor the new one. A no-op outside the
+    main thread (Python runs signal handlers only there, and only there may they be changed).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+    old = {}
+    try:
+        for s in signums:
+            old[s] = signal.signal(s, lambda signum, frame: held.append(signum))
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        for s in dict.fromkeys(held):
+            signal.raise_signal(s)
 
 
 @contextlib.contextmanager

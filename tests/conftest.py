@@ -54,6 +54,20 @@ def fullhd_camera():
                        (1920, 1080), height_m=30.0, pitch_deg=-4.0, roll_deg=0.3, yaw_deg=2.0)
 
 
+def write_mjpg(path, image, n: int, fps: float = 5.0) -> Path:
+    """An MJPG AVI of ``n`` copies of ``image`` (BGR) at ``path``; the test is skipped when this
+    OpenCV build has no video writer."""
+    import cv2
+    h, w = image.shape[:2]
+    wr = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (w, h))
+    if not wr.isOpened():
+        pytest.skip("no video writer in this OpenCV build")
+    for _ in range(n):
+        wr.write(image)
+    wr.release()
+    return Path(path)
+
+
 def field_pixels(imagersize, n, seed=0, margin=0.0):
     """n random pixels spanning the whole image (centres of edge pixels included)."""
     w, h = imagersize

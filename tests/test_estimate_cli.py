@@ -18,6 +18,7 @@ import pytest
 pytest.importorskip("onnx")
 pynmea2 = pytest.importorskip("pynmea2")
 
+from conftest import write_mjpg  # noqa: E402
 from seaeye_calib.cli import main  # noqa: E402
 from test_detector_onnx import BOAT, make_model, v8_output  # noqa: E402
 
@@ -311,14 +312,7 @@ def test_video_frame_times_past_year_9999_are_refused_before_any_frame(sd, tmp_p
     out, truth = sd
     cam = tmp_path / "cam.json"
     cam.write_text(json.dumps(truth["camera"]))
-    vid = tmp_path / "v.avi"
-    wr = cv2.VideoWriter(str(vid), cv2.VideoWriter_fourcc(*"MJPG"), 5, tuple(truth["camera"]["imagersize"]))
-    if not wr.isOpened():
-        pytest.skip("no video writer in this OpenCV build")
-    img = cv2.imread(str(out / truth["frames"][0]["file"]))
-    for _ in range(3):
-        wr.write(img)
-    wr.release()
+    vid = write_mjpg(tmp_path / "v.avi", cv2.imread(str(out / truth["frames"][0]["file"])), 3)
     det = tmp_path / "d.jsonl"
     for extra in (["--start-time", "9999-12-31T23:59:59Z", "--fps", "0.5"], ["--start-time", "2020-06-01T10:00:00Z",
                                                                              "--fps", "1e-300"]):

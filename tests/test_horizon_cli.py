@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
+from conftest import write_mjpg
 from seaeye_calib.camera_file import write_camera
 from seaeye_calib.cli import main
 from seaeye_calib.vision.horizon_scenes import render_scene
@@ -74,13 +75,7 @@ def test_dataset_folder_uses_frames_csv_names_and_a_camera(tmp_path, scenes):
 def test_single_files_and_video(tmp_path, scenes):
     img = tmp_path / "x.png"
     cv2.imwrite(str(img), scenes["clear"].image)
-    vid = tmp_path / "v.avi"
-    wr = cv2.VideoWriter(str(vid), cv2.VideoWriter_fourcc(*"MJPG"), 5, (704, 576))
-    if not wr.isOpened():
-        pytest.skip("no video writer in this OpenCV build")
-    for _ in range(2):
-        wr.write(scenes["clear"].image)
-    wr.release()
+    vid = write_mjpg(tmp_path / "v.avi", scenes["clear"].image, 2)
     out = tmp_path / "h.csv"
     assert main(["horizon", str(img), str(vid), "-o", str(out), "--no-progress"]) == 0
     assert {r["frame"] for r in _rows(out)} == {str(img), f"{vid}#0", f"{vid}#1"}

@@ -173,13 +173,13 @@ def test_time_going_back_starts_afresh():
 
 
 def test_ttm_numbers_are_unique_and_reused():
-    from seaeye_calib.estimate.job import _TtmNumbers
-    nums = _TtmNumbers()
-    assert nums.numbers([5, 7], [7, 5]) == {7: 1, 5: 2}
-    assert nums.numbers([5, 7, 130], [130, 5]) == {130: 3, 5: 2}   # a live track keeps its number
-    assert nums.numbers([130, 131], [131]) == {131: 1}   # 7 and 5 gone: the lowest free number
+    from seaeye_calib.nav.ttm import TargetNumbers
+    nums = TargetNumbers()
+    assert nums.assign([5, 7], {7: 900.0, 5: 800.0}) == {7: 1, 5: 2}
+    assert nums.assign([5, 7, 130], {130: 700.0, 5: 800.0}) == {130: 3, 5: 2}   # a live track keeps its number
+    assert nums.assign([130, 131], {131: 600.0}) == {131: 1}   # 7 and 5 gone: the lowest free number
     many = list(range(200, 320))
-    got = nums.numbers(many, many)
+    got = nums.assign(many, {k: 1000.0 + k for k in many})
     assert len(got) == 99 and len(set(got.values())) == 99 and set(got.values()) == set(range(1, 100))
 
 

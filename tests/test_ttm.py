@@ -222,8 +222,9 @@ def test_tracked_ttm_numbers_and_status():
     import pynmea2
     from types import SimpleNamespace
 
-    from seaeye_calib.estimate.job import _TtmNumbers, _send_ttm
+    from seaeye_calib.estimate.job import _send_ttm
     from seaeye_calib.estimate.tracking import TrackerSettings
+    from seaeye_calib.nav.ttm import TargetNumbers
 
     class Sink:
         def __init__(self):
@@ -236,7 +237,7 @@ def test_tracked_ttm_numbers_and_status():
     tr = SimpleNamespace(ids=np.array([7, 9, 12]), settings=TrackerSettings())
     rec = lambda track, upd: {"target": 1, "range_m": 1000.0, "track": track, "track_updates": upd,
                               "track_range_m": 926.0, "track_rel_bearing_deg": 10.0}
-    sink, nums = Sink(), _TtmNumbers()
+    sink, nums = Sink(), TargetNumbers()
     _send_ttm(sink, [rec(9, 1), rec(7, 3)], 1591005600.0, tr, nums)
     _send_ttm(sink, [rec(12, 1), rec(7, 4)], 1591005601.0, tr, nums)
     got = [(int(m.data[0]), m.data[11]) for m in (pynmea2.parse(s.strip()) for s in sink.sent)]

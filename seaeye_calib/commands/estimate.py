@@ -27,9 +27,13 @@ OpenCV DNN; COCO class "boat"); --detector-option NAME=VALUE sets one of its set
 frame (range in NM, bearing relative to the bow) for chart plotters such as OpenCPN: with tracking,
 the track's number, filtered range and bearing, and status Q until its third update, then T.
 
-Exit status: 0 when the run finished (unreadable frames are listed and skipped), 1 when no frame
-could be processed (an earlier OUTPUT is then left as it was) or the job failed (bad camera file,
-input, model), 2 on bad arguments. Ctrl-C or SIGTERM ends the run with the frames so far written.
+Exit status: 0 when the run finished (unreadable frames are listed and skipped; a run of a video's
+frames that cannot be read, e.g. a truncated file's tail, in one line with the count), 1 when no
+frame could be processed (an earlier OUTPUT is then left as it was) or the job failed (bad camera
+file, input, model), 2 on bad arguments. Ctrl-C or SIGTERM ends the run with the frames so far
+written; a second while it shuts down is ignored (a third ends it at once, the frames still kept).
+Detections that got no range are
+counted at the end by why (e.g. the waterline above the camera's horizon), with what to do.
 """
 
 from __future__ import annotations
@@ -82,8 +86,20 @@ def _classes(text: str):
     return names
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
+class _Interrupts:
+    """The run's SIGINT and SIGTERM handler. The first signal ends the run as Ctrl-C does (a
+    KeyboardInterrupt: the frames so far are written). The second, which comes while the run shuts
+    down (a few milliseconds: the output committed, the summary printed), is ignored: it asks for
+    what is under way, and acting on it cut that short (the summary lost, exit 1 for a run whose
+    output was whole). A third ends the command at once (the output is kept all the same)."""
+
+    def __init__(self):
+        self.count = 0
+
+    def __call__(self, signum, frame):
+        self.count += 1
+        if self.count != 2:
+            raise KeyboardInterrupt
 
 
 def run(args) -> int:
@@ -102,17 +118,31 @@ def run(args) -> int:
               "range σ covers only the waterline and attitude", file=sys.stderr)
     settings = RunnerSettings(horizon_correction=not args.no_horizon_correction, tracking=not args.no_tracking)
     # SIGTERM (a service manager stopping a day's run) ends the run as Ctrl-C does: the frames so
-    # far are written
-    old = signal.signal(signal.SIGTERM, _interrupt)
+    # far are written. SIGINT only when Python's own handler has it (a background job of a
+    # non-interactive shell starts with it ignored, and so it stays)
+    interrupts = _Interrupts()
+    old = {signal.SIGTERM: signal.signal(signal.SIGTERM, interrupts)}
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        old[signal.SIGINT] = signal.signal(signal.SIGINT, interrupts)
     try:
         s = run_estimate(args.inputs, cf, output=args.output, detector=detector, settings=settings,
                          annotate_dir=args.annotate, nmea_udp=args.nmea_udp, start_time=args.start_time,
                          fps=args.fps, progress=not args.no_progress)
+        _print_summary(s, args.output)
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for signum, handler in old.items():
+            signal.signal(signum, handler)
+    if s.frames == 0:
+        raise SeaeyeError("no frame could be processed" + (f" ({s.problems[0][1]})" if s.problems else ""))
+    return 0
+
+
+def _print_summary(s, output: str) -> None:
+    """The run's summary line on stderr, and the line on detections without a range."""
+    from seaeye_calib.estimate.report import no_range_line
     ms = s.per_frame_ms
     att = ", ".join(f"{k} {v}" for k, v in s.attitude_counts.items() if v)
-    where = "stdout" if args.output == "-" else args.output
+    where = "stdout" if output == "-" else output
     print(f"seaeye estimate: {s.frames} frames, {s.detections} targets → {where} in {s.seconds:.1f} s "
           f"({s.frames / max(s.seconds, 1e-9):.1f} frames/s); attitude: {att or 'none'}; "
           f"per frame: detector {ms['detector']:.1f} ms, horizon {ms['horizon']:.1f} ms, "
@@ -120,6 +150,6 @@ def run(args) -> int:
           + (f"; {s.unreadable} frames skipped" if s.unreadable else "")
           + (f"; {len(s.notes)} frames without their picture or TTM" if s.notes else "")
           + ("; INTERRUPTED (frames so far kept)" if s.interrupted else ""), file=sys.stderr)
-    if s.frames == 0:
-        raise SeaeyeError("no frame could be processed" + (f" ({s.problems[0][1]})" if s.problems else ""))
-    return 0
+    line = no_range_line(s.no_range, s.detections)
+    if line:
+        print(line, file=sys.stderr)

@@ -2,13 +2,14 @@
 
 Frames are streamed one at a time (vision/horizon_io.py). An unreadable or wrong-sized frame is
 reported and skipped; the run goes on. The JSON lines go to a temporary file that replaces the output
-only at the end, so a reader never sees half a file; an interrupted run (Ctrl-C) still keeps every
-frame finished before the interrupt. ``-`` as output streams the lines to stdout instead (for a live
-bridge feed).
+only at the end, so a reader never sees half a file; an interrupted run (Ctrl-C, SIGTERM) still keeps
+every frame finished before the interrupt, also when a second interrupt comes while it shuts down
+(outputs.JsonlOutput). ``-`` as output streams the lines to stdout instead (for a live bridge feed).
 """
 
 from __future__ import annotations
 
+import collections
 import math
 import sys
 import time
@@ -21,9 +22,11 @@ import cv2
 from seaeye_calib.atomic import atomic_open
 from seaeye_calib.camera_file import CameraFile
 from seaeye_calib.errors import SeaeyeError
-from seaeye_calib.estimate.outputs import annotate, jsonl_line
+from seaeye_calib.estimate.outputs import JsonlOutput, annotate, jsonl_line
+from seaeye_calib.estimate.report import NoRangeTally, Skip, skipped_lines
 from seaeye_calib.estimate.runner import Runner, RunnerSettings
 from seaeye_calib.nav.timeutil import format_iso_utc, parse_iso_utc
+from seaeye_calib.nav.ttm import TargetNumbers
 
 
 @dataclass
@@ -37,6 +40,8 @@ class EstimateSummary:
     interrupted: bool
     problems: list  # (frame, problem): frames skipped
     notes: list = field(default_factory=list)  # (frame, note): frames whose pictures or TTM failed
+    run_notes: list = field(default_factory=list)  # (what, note): the run's, not a frame's (TTM)
+    no_range: dict = field(default_factory=dict)   # detections without a range, by report.NO_RANGE key
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -143,31 +148,6 @@ def _video_times(refs, start_time: str | None, fps: float | None):
     return out, rel
 
 
-class _TtmNumbers:
-    """TTM target numbers (1–99) for tracks: a track keeps its number while the tracker has it; a
-    new one takes the lowest free number (none free: it is not sent)."""
-
-    def __init__(self):
-        self.of: dict[int, int] = {}
-
-    def numbers(self, live_ids, track_ids) -> dict[int, int]:
-        live = set(int(i) for i in live_ids)
-        self.of = {k: n for k, n in self.of.items() if k in live}
-        used = set(self.of.values())
-        for k in track_ids:
-            if k not in self.of:
-                free = next((n for n in range(1, 100) if n not in used), None)
-                if free is None:
-                    continue
-                self.of[k] = free
-                used.add(free)
-        return {k: self.of[k] for k in track_ids if k in self.of}
-
-
-class _NothingDone(Exception):
-    """No frame was processed: the output is not written (an earlier file stays as it was)."""
-
-
 def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, detector=None,
                  settings: RunnerSettings | None = None, annotate_dir: str | None = None,
                  nmea_udp: str | None = None, start_time: str | None = None, fps: float | None = None,
@@ -184,8 +164,9 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
             raise SeaeyeError(f"--start-time: {e}") from None
     refs = hio.list_frames(inputs)
     vtimes, vrel = _video_times(refs, start_time, fps)
-    ttm_numbers = _TtmNumbers()
+    ttm_numbers = TargetNumbers()
     runner = Runner(camera_file, detector if detector is not None else make_detector("classical"), settings)
+    no_range = NoRangeTally(horizon_correction=runner.settings.horizon_correction)
     cam = camera_file.camera
     ann = Path(annotate_dir) if annotate_dir else None
     if ann is not None:
@@ -194,27 +175,30 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
     if nmea_udp:
         from seaeye_calib.nav.ttm import TtmSender
         sender = TtmSender(nmea_udp)
-    problems, notes, failures, n_det, interrupted = [], [], [], 0, False
+    skips, notes, run_notes, failures, n_det, interrupted = [], [], [], [], 0, False
     t_start = time.perf_counter()
-    to_stdout = output == "-"
 
-    def loop(out):
+    def skip(ref, problem, unreadable=False):
+        skips.append(Skip(ref.name, problem, video=None if ref.video is None else ref.name.rpartition("#")[0],
+                          index=ref.index, clip=ref.clip, unreadable=unreadable))
+
+    def loop(write_frame):
         nonlocal n_det, interrupted
         bar = tqdm(total=len(refs), unit="frame", file=sys.stderr, disable=(not progress) or None,
                    desc="estimate", leave=False, dynamic_ncols=True)
         last_clip = None
         overlay_names = hio.OverlayNames()
+        frames = hio.iter_frames(refs)
         try:
-            for fr in hio.iter_frames(refs):
+            for fr in frames:
                 bar.update(1)
                 name = fr.ref.name
                 if fr.image is None:
-                    problems.append((name, fr.problem))
+                    skip(fr.ref, fr.problem, unreadable=True)
                     continue
                 h, w = fr.image.shape[:2]
                 if (w, h) != tuple(cam.imagersize):
-                    problems.append((name, f"frame is {w}×{h}, the camera is for "
-                                           f"{cam.imagersize[0]}×{cam.imagersize[1]}"))
+                    skip(fr.ref, f"frame is {w}×{h}, the camera is for {cam.imagersize[0]}×{cam.imagersize[1]}")
                     continue
                 # the frame's time, once: UNIX s from frames.csv or --start-time (an unreadable
                 # frames.csv time counts as none, the record keeps it as written), else the
@@ -237,15 +221,14 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                 except Exception as e:  # noqa: BLE001 — one frame's failure must not stop a day's run
                     # a bug met on one frame's content (the detector, a degenerate box…): that frame
                     # is reported and skipped, the first failure's traceback kept for the report
-                    problems.append((name, f"processing failed: {type(e).__name__}: {e}"))
+                    skip(fr.ref, f"processing failed: {type(e).__name__}: {e}")
                     if not failures:
                         failures.append(traceback.format_exc())
                     continue
                 # one write per frame: an interrupt between two records leaves no half a frame
-                out.write("".join(jsonl_line(rec) for rec in res.records))
-                if to_stdout:
-                    out.flush()
+                write_frame("".join(jsonl_line(rec) for rec in res.records))
                 n_det += len(res.records)
+                no_range.add(res)
                 # the side outputs of one frame failing (a full disk for the pictures, a box the
                 # annotation cannot draw) is that frame's note, not the end of the run's records
                 try:
@@ -264,62 +247,93 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
         except KeyboardInterrupt:
             interrupted = True
         finally:
+            # (the reader closed here, not whenever it is collected: an interrupt in its release
+            # then ends the shutdown as any other would, rather than "Exception ignored" on stderr)
+            frames.close()
             bar.close()
 
     try:
-        if to_stdout:
-            loop(sys.stdout)
+        if output == "-":
+            def to_stdout(text):
+                sys.stdout.write(text)
+                sys.stdout.flush()
+            loop(to_stdout)
         else:
-            try:
-                with atomic_open(output, "w") as f:
-                    loop(f)
-                    if runner.timings.frames == 0:
-                        raise _NothingDone   # a run that processed no frame leaves an earlier file as it was
-            except _NothingDone:
-                pass
+            # committed also when a second Ctrl-C ends the shutdown after a first (JsonlOutput); a
+            # run that wrote no frame leaves an earlier file as it was
+            with JsonlOutput(output) as out:
+                loop(out.write_frame)
+    except KeyboardInterrupt:
+        interrupted = True   # (the frames written so far are in OUTPUT all the same)
     finally:
         if sender is not None:
             sender.close()
             if sender.errors:
-                notes.append((f"--nmea-udp {nmea_udp}", f"{sender.errors} of {sender.errors + sender.sent} TTM "
-                              f"sentences could not be sent ({sender.last_error})"))
-    for name, problem in problems:
-        print(f"  {name}: skipped: {problem}", file=log or sys.stderr)
-    for name, note in notes:
-        print(f"  {name}: {note}", file=log or sys.stderr)
+                run_notes.append((f"--nmea-udp {nmea_udp}", f"{sender.errors} of {sender.errors + sender.sent} TTM "
+                                  f"sentences could not be sent ({sender.last_error})"))
+            if ttm_numbers.overflow_frames or ttm_numbers.renumbered:
+                run_notes.append((f"--nmea-udp {nmea_udp}",
+                                  _ttm_overflow_note(ttm_numbers, tracking=runner.tracker is not None)))
+    out_log = log or sys.stderr
+    video_frames = collections.Counter(r.clip for r in refs if r.video is not None)
+    for line in skipped_lines(skips, video_frames):
+        print(line, file=out_log)
+    for name, note in notes + run_notes:
+        print(f"  {name}: {note}", file=out_log)
     if failures:
         print("seaeye estimate: the first frame that failed, for a bug report (with that frame):\n"
-              + failures[0].rstrip(), file=log or sys.stderr)
+              + failures[0].rstrip(), file=out_log)
     tm = runner.timings
-    return EstimateSummary(frames=tm.frames, unreadable=len(problems), detections=n_det,
+    return EstimateSummary(frames=tm.frames, unreadable=len(skips), detections=n_det,
                            attitude_counts=dict(runner.counts), per_frame_ms=tm.per_frame_ms(),
                            seconds=time.perf_counter() - t_start, interrupted=interrupted,
-                           problems=problems, notes=notes)
+                           problems=[(k.name, k.problem) for k in skips], notes=notes, run_notes=run_notes,
+                           no_range=dict(no_range.counts))
 
 
-def _send_ttm(sender, records, t_unix: float | None, tracker=None, numbers: _TtmNumbers | None = None):
+def _ttm_overflow_note(numbers: TargetNumbers, *, tracking: bool) -> str:
+    """The run's one line on TTM target numbers that ran short (``numbers``' counts)."""
+    n = len(numbers.pool)
+    parts = []
+    if numbers.overflow_frames:
+        which = (f"the {n} nearest tracks were sent" if tracking
+                 else f"targets {numbers.pool[0]}–{numbers.pool[-1]} of each frame were sent")
+        parts.append(f"more targets in view than the {n} TTM target numbers in {numbers.overflow_frames} "
+                     f"frame(s), up to {numbers.overflow_max} in one: {which}, {numbers.unsent} sentence(s) "
+                     "left out")
+    if numbers.renumbered:
+        parts.append(f"more live tracks than the {n} TTM target numbers: {numbers.renumbered} time(s) a "
+                     "coasting track (out of view) gave its number to a new one")
+    return "; ".join(parts)
+
+
+def _send_ttm(sender, records, t_unix: float | None, tracker=None, numbers: TargetNumbers | None = None):
     """One TTM per ranged record: with ``tracker``, per tracked record — its track's number
-    (``numbers``), filtered range and bearing, status Q until ``confirm_updates`` updates, then T —
-    and none for a ranged record without a track; without, the frame's own target number and values."""
+    (``numbers.assign``: the nearest when there are more tracks than numbers), filtered range and
+    bearing, status Q until ``confirm_updates`` updates, then T — and none for a ranged record
+    without a track; without, the frame's own target number and values (none beyond 99). What goes
+    without a number for lack of them is counted in ``numbers``."""
     from datetime import datetime, timezone
 
     from seaeye_calib.nav.ttm import ttm_sentence
+    numbers = numbers if numbers is not None else TargetNumbers()
     when = None if t_unix is None else datetime.fromtimestamp(t_unix, tz=timezone.utc)
     sentences = []
-    num = {}
+    ranged = [rec for rec in records if rec.get("range_m") is not None]
     if tracker is not None:
-        num = numbers.numbers(tracker.ids, [rec["track"] for rec in records if rec.get("track") is not None])
-    for rec in records:
-        if rec.get("range_m") is None:
-            continue
-        if tracker is not None:
-            number = num.get(rec.get("track"))
+        tracked = [rec for rec in ranged if rec.get("track") is not None]
+        num = numbers.assign(tracker.ids, {rec["track"]: rec["track_range_m"] for rec in tracked})
+        for rec in tracked:
+            number = num.get(rec["track"])
             if number is not None:
                 sentences.append(ttm_sentence(
                     number, rec["track_range_m"], rec["track_rel_bearing_deg"], reference="R", time_utc=when,
                     name=f"CAM{number:02d}",
                     status="T" if rec["track_updates"] >= tracker.settings.confirm_updates else "Q"))
-        elif rec["target"] <= 99:
+    else:
+        numbered = [rec for rec in ranged if rec["target"] in numbers.pool]
+        numbers.count_overflow(len(ranged), len(numbered))
+        for rec in numbered:
             sentences.append(ttm_sentence(rec["target"], rec["range_m"], rec["rel_bearing_deg"], reference="R",
                                           time_utc=when, name=f"CAM{rec['target']:02d}"))
     if sentences:

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
+from pathlib import Path
 
 import cv2
 import numpy as np
+
+from seaeye_calib.atomic import signals_deferred, temp_beside
 
 
 def jsonl_line(record: dict) -> str:
@@ -20,6 +25,83 @@ def jsonl_line(record: dict) -> str:
             return [clean(v) for v in x]
         return x
     return json.dumps(clean(record), allow_nan=False, separators=(",", ":")) + "\n"
+
+
+class JsonlOutput:
+    """detections.jsonl of a run that may be interrupted, written a frame at a time into a temporary
+    file beside ``path``, which replaces ``path`` when the run ends (a reader never sees a run in
+    progress).
+
+    ``write_frame(text)``: one frame's complete lines, in one write. Leaving the ``with`` block —
+    normally, or by KeyboardInterrupt (Ctrl-C, and SIGTERM through the command's handler), also one
+    that comes while the run is already shutting down after a first — commits the frames written
+    so far: they are a valid prefix of the run. The file is cut back to the frames counted by
+    ``frames`` (an interrupt between a write and its count leaves a frame the run does not report).
+    Leaving by any other exception (a full disk: the job failed), or with no frame written, removes
+    the temporary file, and an earlier ``path`` stays as it was. The commit (flush, close, replace)
+    runs with SIGINT and SIGTERM deferred (``atomic.signals_deferred``): one arriving then is
+    delivered after it, as a KeyboardInterrupt out of the ``with`` once ``path`` is in place.
+
+    (``atomic.atomic_open`` removes its file on a KeyboardInterrupt too: right for a job that either
+    finishes or leaves nothing, wrong for a day's records that are whole up to the interrupt.)
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        self._tmp = temp_beside(self.path)
+        self._f = open(self._tmp, "wb")
+        self.frames = 0   # frames written
+        self.size = 0     # bytes of those frames
+        self._done = False
+
+    def write_frame(self, text: str) -> None:
+        data = text.encode("utf-8")
+        self._f.write(data)
+        self.size += len(data)
+        self.frames += 1
+
+    def __enter__(self) -> JsonlOutput:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        keep = self.frames > 0 and (exc_type is None or issubclass(exc_type, KeyboardInterrupt))
+        late = None
+        for _ in range(3):   # (bounded: a commit that keeps being interrupted leaves the temporary file)
+            try:
+                with signals_deferred():
+                    self._finish(keep)
+            except KeyboardInterrupt as k:
+                # raised before the signals were deferred (the commit is done again, from where it
+                # stopped), or a deferred one delivered once it is done: raised after it
+                late = k
+            if self._done:
+                break
+        if late is not None:
+            raise late
+        return False
+
+    def _finish(self, keep: bool) -> None:
+        """Commit (``keep``) or remove the temporary file; idempotent up to ``_done``."""
+        try:
+            if not self._f.closed:
+                if keep:
+                    self._f.truncate(self.size)
+                self._f.close()
+            if keep:
+                os.replace(self._tmp, self.path)
+        except KeyboardInterrupt:
+            raise
+        except BaseException:
+            # the commit failed (a full disk at the flush, a folder made read-only): nothing is
+            # committed, and no temporary file is left behind
+            keep = False
+            raise
+        finally:
+            if not keep:
+                with contextlib.suppress(FileNotFoundError):
+                    self._tmp.unlink()
+                self._done = True
+        self._done = True
 
 
 def range_label(range_m: float | None, bearing_deg: float | None) -> str:

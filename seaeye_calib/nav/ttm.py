@@ -1,4 +1,5 @@
-"""NMEA 0183 ``$--TTM`` (tracked target message) sentences, and a UDP sender for them.
+"""NMEA 0183 ``$--TTM`` (tracked target message) sentences, a UDP sender for them, and the
+target numbers a run gives its tracks.
 
 SYNOPSIS
     from seaeye_calib.nav.ttm import ttm_sentence, TtmSender
@@ -8,6 +9,8 @@ SYNOPSIS
     with TtmSender("192.168.1.255:10110") as tx:       # IPv4, hostname, or [IPv6]
         tx.send([s])                                    # one UDP datagram per sentence
         tx.sent, tx.errors, tx.last_error               # counts; sending never raises
+    nums = TargetNumbers()                              # track → TTM number, frame by frame
+    nums.assign(live_track_ids, {track: range_m})       # {track: number}; see the class
 
 Fields (NMEA 0183 v4, TTM)::
 
@@ -151,6 +154,91 @@ def ttm_sentence(number: int, range_m: float, bearing_deg: float, *, reference: 
         raise ValueError(f"TTM sentence would be {fixed} characters, more than NMEA's {MAX_SENTENCE_CHARS}")
     body = ",".join(head + [name_text[:MAX_SENTENCE_CHARS - fixed]] + tail)
     return f"${body}*{nmea_checksum(body)}"
+
+
+# the numbers the runner gives its tracks: 1–99. (00 is a valid TTM number, but without tracking
+# the runner's per-frame ``target`` numbers, which are then the TTM numbers, start at 1: one range
+# for both modes.)
+TRACK_NUMBERS = range(1, 100)
+
+
+def _nearness(range_m: float, track_id: int) -> tuple:
+    """Sort key, nearest first: a range that is not a finite number last, ties by track id (one
+    order from run to run)."""
+    r = float(range_m)
+    return (0, r, track_id) if math.isfinite(r) else (1, 0.0, track_id)
+
+
+class TargetNumbers:
+    """TTM target numbers for tracks, frame by frame (the sentence has two digits: 100 at most).
+
+    ``assign(live_ids, ranges_m)`` once per frame. ``live_ids``: every track the tracker still
+    holds, coasting ones included; a track not among them has been dropped and its number is free
+    again. ``ranges_m``: {track id: range (m)} of the tracks to be sent this frame. Returns
+    {track id: number} for those of them that get a number, in the order of ``ranges_m``.
+
+    * A track keeps its number while the tracker holds it. A new track takes the lowest free
+      number.
+    * A coasting track keeps its number while some are free. A new track that finds none free takes
+      the number of the coasting track sent longest ago (counted in ``renumbered``). A vessel in
+      view never goes without a number because of tracks that are out of view (they lose theirs when
+      a track in view needs it, not when they stop being seen).
+    * When one frame has more tracks than there are numbers, the nearest get them (a farther track
+      gives its number up). Each such frame is counted in ``overflow_frames``, its track count in
+      ``overflow_max`` (the most) and the tracks left without a number in ``unsent``, so that the
+      run can say so once.
+    """
+
+    def __init__(self, numbers=TRACK_NUMBERS):
+        self.pool = tuple(numbers)
+        self._of: dict[int, int] = {}        # track id → its number
+        self._sent_at: dict[int, int] = {}   # track id → the last frame (count) it had its number in
+        self._frame = 0
+        self.overflow_frames = 0
+        self.overflow_max = 0
+        self.unsent = 0
+        self.renumbered = 0
+
+    def count_overflow(self, wanted: int, numbered: int) -> int:
+        """Count a frame in which ``wanted`` targets were to be sent and ``numbered`` of them had a
+        number (also for numbers given elsewhere: the per-frame targets without tracking); returns
+        how many went without one."""
+        left = max(wanted - numbered, 0)
+        if left:
+            self.overflow_frames += 1
+            self.overflow_max = max(self.overflow_max, wanted)
+            self.unsent += left
+        return left
+
+    def assign(self, live_ids, ranges_m: dict[int, float]) -> dict[int, int]:
+        self._frame += 1
+        live = {int(i) for i in live_ids}
+        for k in [k for k in self._of if k not in live]:
+            del self._of[k]
+            self._sent_at.pop(k, None)
+        want = list(ranges_m)
+        if self.count_overflow(len(want), min(len(want), len(self.pool))):
+            want.sort(key=lambda k: _nearness(ranges_m[k], k))
+            for k in want[len(self.pool):]:
+                self._of.pop(k, None)
+            want = want[:len(self.pool)]
+        wanted = set(want)
+        # (both in reverse, so that .pop() takes the lowest free number and the stalest coasting track)
+        free = sorted(set(self.pool) - set(self._of.values()), reverse=True)
+        coasting = sorted((k for k in self._of if k not in wanted), key=self._sent_at.get, reverse=True)
+        for k in want:
+            if k in self._of:
+                continue
+            if free:
+                self._of[k] = free.pop()
+            else:   # (every number is held and fewer than all by this frame's tracks: one is coasting)
+                old = coasting.pop()
+                self._of[k] = self._of.pop(old)
+                del self._sent_at[old]
+                self.renumbered += 1
+        for k in want:
+            self._sent_at[k] = self._frame
+        return {k: self._of[k] for k in ranges_m if k in wanted}
 
 
 def parse_udp_target(spec: str) -> tuple[str, int]:

@@ -1,0 +1,430 @@
+"""`seaeye estimate`, the session-17 review's four defects, each end to end and at its own unit:
+
+1. TTM target numbers: coasting tracks no longer starve the tracks in view, a dropped track's
+   number is reused, and with more tracks in view than the 99 numbers the nearest are sent and the
+   run says so once;
+2. a truncated video's unreadable tail is reported once, with the count, not a line a frame;
+3. a second interrupt while the run shuts down keeps the frames written so far (it lost the file),
+   and the command ignores it (exit 0 and the summary, as after one);
+4. detections without a range are counted by why at the end of the run, with what to do.
+
+Frames are copies of one simulated thesis-sd frame (704 × 576, horizon near row 150–185), with a
+fixed-box detector where the boxes matter.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import shutil
+import signal
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from conftest import write_mjpg
+from seaeye_calib.cli import main
+
+
+@pytest.fixture(scope="module")
+def sd(tmp_path_factory):
+    sim = pytest.importorskip("seaeye_calib.sim")
+    out = tmp_path_factory.mktemp("review") / "sd"
+    sim.simulate_dataset(out, "thesis-sd", frames=2, targets=10, seed=4)
+    truth = json.loads((out / "truth.json").read_text())
+    return out, truth
+
+
+def _frames(sd, folder, n):
+    """A folder of ``n`` copies of the dataset's first frame (no times: 1 s apart for the tracks)."""
+    out, truth = sd
+    folder.mkdir()
+    for k in range(n):
+        shutil.copy(out / truth["frames"][0]["file"], folder / f"{k:03d}.jpg")
+    return folder
+
+
+def _camera(sd):
+    from seaeye_calib.camera_file import camera_from_dict
+    return camera_from_dict(sd[1]["camera"])
+
+
+class _Boxes:
+    """A detector that returns ``per_call[k]`` (frame-pixel boxes) on its k-th call."""
+
+    name = "boxes"
+
+    def __init__(self, per_call):
+        self.per_call, self.calls = per_call, 0
+
+    def detect(self, image, scene):
+        from seaeye_calib.vision.detection import Detection
+        boxes = self.per_call[min(self.calls, len(self.per_call) - 1)]
+        self.calls += 1
+        return [Detection(box=tuple(map(float, b)), score=0.9, label="boat") for b in boxes]
+
+
+def _grid(u0, u1, rows, ncols, w=10.0, h=7.0):
+    """Boxes on a grid: ``ncols`` columns between u0 and u1, bottoms on ``rows`` (sea rows)."""
+    return [(u - w / 2, v - h, u + w / 2, v) for v in rows for u in np.linspace(u0, u1, ncols)]
+
+
+# -- 1. TTM target numbers ----------------------------------------------------------------------
+
+def test_target_numbers_coasting_tracks_give_way_and_dropped_ones_are_reused():
+    from seaeye_calib.nav.ttm import TargetNumbers
+    nums = TargetNumbers()
+    first = nums.assign(range(1, 100), {k: 1000.0 + k for k in range(1, 100)})
+    assert sorted(first.values()) == list(range(1, 100))
+    # tracks 1–5 leave the view (coasting: the tracker still holds them), then 6–99 too, and 5 new
+    # tracks come into view: they get numbers — those of the tracks sent longest ago, 1–5
+    assert nums.assign(range(1, 100), {k: 1000.0 for k in range(6, 100)}) == {k: first[k] for k in range(6, 100)}
+    live = list(range(1, 105))
+    got = nums.assign(live, {k: 500.0 for k in range(100, 105)})
+    assert sorted(got.values()) == sorted(first[k] for k in range(1, 6)) and nums.renumbered == 5
+    # a dropped track's number is free again, and taken before any coasting track's
+    dropped = 50
+    got = nums.assign([k for k in live if k != dropped] + [200], {200: 700.0})
+    assert got == {200: first[dropped]} and nums.renumbered == 5 and nums.overflow_frames == 0
+    # more tracks in view than numbers: the nearest 99 get them, the farther give theirs up
+    ranges = {k: 10_000.0 - k for k in range(300, 450)}
+    got = nums.assign(list(ranges), ranges)
+    assert set(got) == set(sorted(ranges, key=ranges.get)[:99]) and len(set(got.values())) == 99
+    assert (nums.overflow_frames, nums.overflow_max, nums.unsent) == (1, 150, 51)
+
+
+def test_many_tracks_every_track_in_view_is_sent_or_the_nearest_and_the_run_says_so(sd, tmp_path, monkeypatch):
+    """Frame 1: 60 vessels on the left; frame 2: 60 others on the right (frame 1's coast on, live):
+    all 60 are sent — the coasting tracks held 60 of the 99 numbers, and 21 of the new tracks got
+    none. Frame 3: 120 vessels in view: the 99 nearest are sent, and the run says so once."""
+    from seaeye_calib.estimate.job import run_estimate
+    from seaeye_calib.nav import ttm
+
+    class Sink:
+        """TtmSender's interface; keeps each frame's sentences."""
+
+        def __init__(self, spec):
+            self.frames, self.sent, self.errors, self.last_error = [], 0, 0, None
+            sinks.append(self)
+
+        def send(self, sentences):
+            self.frames.append(list(sentences))
+            self.sent += len(self.frames[-1])
+            return len(self.frames[-1])
+
+        def close(self):
+            pass
+
+    sinks = []
+    monkeypatch.setattr(ttm, "TtmSender", Sink)
+    rows = np.linspace(270.0, 470.0, 6)
+    # (farthest first: the detector's order is not the order of nearness)
+    left, right = _grid(20, 330, rows[::-1], 10), _grid(380, 690, rows[::-1], 10)
+    crowd = _grid(20, 690, np.linspace(300.0, 560.0, 8)[::-1], 15)
+    log = io.StringIO()
+    det = tmp_path / "d.jsonl"
+    s = run_estimate([str(_frames(sd, tmp_path / "f", 3))], _camera(sd), output=str(det),
+                     detector=_Boxes([left, right, crowd]), nmea_udp="127.0.0.1:10110", progress=False, log=log)
+    recs = [json.loads(x) for x in det.read_text().splitlines()]
+    by_frame = [[r for r in recs if r["frame"] == f"{k:03d}.jpg"] for k in range(3)]
+    assert s.frames == 3 and [len(f) for f in by_frame] == [60, 60, 120]
+    assert all(r["range_m"] is not None and r["track"] is not None for r in recs)
+    sent = sinks[0].frames
+    numbers = [[int(x.split(",")[1]) for x in f] for f in sent]
+    assert all(len(set(n)) == len(n) and set(n) <= set(range(1, 100)) for n in numbers)
+    assert [len(f) for f in sent] == [60, 60, 99]
+    # frame 3: the 99 nearest tracks (TTM ranges: NM, 3 decimals)
+    sent_nm = sorted(float(x.split(",")[2]) for x in sent[2])
+    nearest_nm = sorted(r["track_range_m"] / 1852.0 for r in by_frame[2])[:99]
+    assert np.allclose(sent_nm, nearest_nm, atol=6e-4)
+    text = log.getvalue()
+    assert [x for x in text.splitlines() if "TTM target numbers" in x] == text.splitlines()[:1], text
+    assert "in 1 frame(s), up to 120 in one: the 99 nearest tracks were sent, 21 sentence(s) left out" in text
+    assert "a coasting track (out of view) gave its number to a new one" in text   # (21 in frame 2 alone)
+    assert s.run_notes and s.notes == []
+
+
+# -- 2. a truncated video -------------------------------------------------------------------------
+
+def test_skipped_lines_a_run_once_a_single_frame_alone():
+    from seaeye_calib.estimate.report import Skip, skipped_lines
+
+    def skip(i, problem="cannot decode this video frame", unreadable=True, clip="0:v.avi"):
+        return Skip(f"v.avi#{i}", problem, video="v.avi", index=i, clip=clip, unreadable=unreadable)
+
+    skips = ([skip(3)] + [skip(i) for i in range(10, 14)] + [skip(20, "frame is 640×480, …", False),
+                                                           skip(21, "frame is 640×480, …", False)]
+             + [skip(i) for i in range(50, 300)] + [Skip("a.jpg", "empty file"), Skip("b.jpg", "empty file")])
+    lines = skipped_lines(skips, {"0:v.avi": 300})
+    assert lines == [
+        "  v.avi#3: skipped: cannot decode this video frame",
+        "  v.avi#10: skipped: cannot decode this video frame",
+        "  v.avi: frames 10–13 (4 of its 300) could not be read: skipped",
+        "  v.avi#20: skipped: frame is 640×480, …",
+        "  v.avi: frames 20–21 (2 of its 300) skipped: frame is 640×480, …",
+        "  v.avi#50: skipped: cannot decode this video frame",
+        "  v.avi: frames 50–299 (250 of its 300) could not be read: skipped (video truncated?)",
+        "  a.jpg: skipped: empty file",   # (image files: each its own line, each is another file)
+        "  b.jpg: skipped: empty file",
+    ]
+    # the same video given twice is two sequences: its two runs stay apart
+    two = [skip(298), skip(299), skip(0, clip="1:v.avi"), skip(1, clip="1:v.avi")]
+    assert len(skipped_lines(two, {"0:v.avi": 300, "1:v.avi": 300})) == 4
+
+
+def test_a_truncated_video_is_reported_once_with_the_count(sd, tmp_path, capsys):
+    """An AVI cut in half (its header still counts every frame): the frames past the cut are
+    skipped and counted, in two lines rather than one each; the run's exit status stays 0."""
+    import cv2
+    out, truth = sd
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(truth["camera"]))
+    vid = write_mjpg(tmp_path / "v.avi", cv2.imread(str(out / truth["frames"][0]["file"])), 12)
+    cut = tmp_path / "cut.avi"
+    data = vid.read_bytes()
+    cut.write_bytes(data[:len(data) // 2])
+    cap = cv2.VideoCapture(str(cut))
+    n_header = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    n_read = 0
+    while cap.read()[0]:
+        n_read += 1
+    cap.release()
+    if not 0 < n_read < n_header:
+        pytest.skip(f"this OpenCV build reads the cut AVI as {n_read} of {n_header} frames")
+    det = tmp_path / "d.jsonl"
+    rc = main(["estimate", "--camera", str(cam), str(cut), "-o", str(det), "--no-progress"])
+    err = capsys.readouterr().err
+    missing = n_header - n_read
+    assert rc == 0 and f"{n_read} frames" in err and f"; {missing} frames skipped" in err
+    assert err.count("skipped: cannot decode this video frame") == 1, err
+    assert (f"{cut}: frames {n_read}–{n_header - 1} ({missing} of its {n_header}) could not be read: "
+            "skipped (video truncated?)") in err
+
+
+# -- 3. an interrupt while the run shuts down ----------------------------------------------------
+
+def _interrupt_at_frame(monkeypatch, k):
+    """Runner.process raises KeyboardInterrupt (a first Ctrl-C) on its k-th call."""
+    from seaeye_calib.estimate.runner import Runner
+    real, calls = Runner.process, []
+
+    def process(self, image, **kw):
+        calls.append(kw.get("frame"))
+        if len(calls) == k:
+            raise KeyboardInterrupt
+        return real(self, image, **kw)
+
+    monkeypatch.setattr(Runner, "process", process)
+
+
+@pytest.fixture()
+def default_sigint():
+    """Python's own SIGINT handler (KeyboardInterrupt), as the command runs with."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
+def test_a_second_interrupt_during_the_shutdown_keeps_the_frames_written(sd, tmp_path, monkeypatch):
+    """The first Ctrl-C stops the run at frame 3; a second comes while it shuts down — in the
+    progress bar's close, before the output's commit. The two frames written are in OUTPUT (the
+    temporary file was removed: every record lost)."""
+    import tqdm
+
+    _interrupt_at_frame(monkeypatch, 3)
+    real_close = tqdm.tqdm.close
+    fired = []
+
+    def close(self):
+        real_close(self)
+        if not fired:
+            fired.append(1)
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(tqdm.tqdm, "close", close)
+    det = tmp_path / "d.jsonl"
+    _assert_two_frames_kept(_run_interrupted(sd, tmp_path, det), det, fired)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.jsonl", "f"]   # no temporary left
+
+
+def _run_interrupted(sd, tmp_path, det):
+    """run_estimate over 4 frames with one box each (interrupted by the test's patches): its
+    summary, or None when a KeyboardInterrupt ended it."""
+    from seaeye_calib.estimate.job import run_estimate
+    try:
+        return run_estimate([str(_frames(sd, tmp_path / "f", 4))], _camera(sd), output=str(det),
+                            detector=_Boxes([[(300, 300, 330, 320)]]), progress=False, log=io.StringIO())
+    except KeyboardInterrupt:
+        return None
+
+
+def _assert_two_frames_kept(s, det, fired):
+    assert fired and det.exists(), "the output was lost"
+    assert [json.loads(x)["frame"] for x in det.read_text().splitlines()] == ["000.jpg", "001.jpg"]
+    assert s is not None and s.interrupted and s.frames == 2
+
+
+def test_ctrl_c_during_the_final_replace_is_held_until_the_output_is_in_place(sd, tmp_path, monkeypatch,
+                                                                              default_sigint):
+    """A real SIGINT arriving while the output is moved into place (after a first Ctrl-C) is held
+    until it is there, then delivered: the run ends interrupted, with its frames (the temporary
+    file was removed by the KeyboardInterrupt, the output never made)."""
+    _interrupt_at_frame(monkeypatch, 3)
+    det = tmp_path / "d.jsonl"
+    real_replace, fired = os.replace, []
+
+    def replace(src, dst, **kw):
+        if os.fspath(dst) == str(det) and not fired:
+            fired.append(1)
+            os.kill(os.getpid(), signal.SIGINT)
+        return real_replace(src, dst, **kw)
+
+    monkeypatch.setattr(os, "replace", replace)
+    _assert_two_frames_kept(_run_interrupted(sd, tmp_path, det), det, fired)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.jsonl", "f"]
+
+
+def test_the_command_ignores_a_second_ctrl_c_while_it_shuts_down(sd, tmp_path, monkeypatch, capsys,
+                                                                 default_sigint):
+    """`seaeye estimate`: a real SIGINT at frame 2, then another while the output is moved into
+    place: the run ends as after one Ctrl-C — exit 0, the summary, frame 1 in OUTPUT (it was exit 1,
+    "interrupted", and no OUTPUT)."""
+    from seaeye_calib.estimate.runner import Runner
+    out, truth = sd
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(truth["camera"]))
+    det = tmp_path / "d.jsonl"
+    real_process, real_replace, calls, fired = Runner.process, os.replace, [], []
+
+    def process(self, image, **kw):
+        calls.append(1)
+        if len(calls) == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+        return real_process(self, image, **kw)
+
+    def replace(src, dst, **kw):
+        if os.fspath(dst) == str(det) and not fired:
+            fired.append(1)
+            os.kill(os.getpid(), signal.SIGINT)
+        return real_replace(src, dst, **kw)
+
+    monkeypatch.setattr(Runner, "process", process)
+    monkeypatch.setattr(os, "replace", replace)
+    rc = main(["estimate", "--camera", str(cam), str(out), str(out), "-o", str(det), "--no-progress"])
+    err = capsys.readouterr().err
+    assert fired and rc == 0 and "INTERRUPTED (frames so far kept)" in err, err
+    assert {json.loads(x)["frame"] for x in det.read_text().splitlines()} == {truth["frames"][0]["file"]}
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_the_commands_interrupt_handler_first_ends_second_ignored_third_ends():
+    from seaeye_calib.commands.estimate import _Interrupts
+    h = _Interrupts()
+    with pytest.raises(KeyboardInterrupt):
+        h(signal.SIGINT, None)
+    h(signal.SIGINT, None)
+    with pytest.raises(KeyboardInterrupt):
+        h(signal.SIGINT, None)
+
+
+def test_jsonl_output_commits_on_interrupt_only(tmp_path, default_sigint):
+    """JsonlOutput keeps the frames on KeyboardInterrupt, cut back to whole frames; any other error,
+    or no frame, leaves an earlier file as it was and no temporary. atomic_open is unchanged: an
+    interrupted job leaves nothing."""
+    from seaeye_calib.atomic import atomic_open
+    from seaeye_calib.estimate.outputs import JsonlOutput
+    out = tmp_path / "d.jsonl"
+    out.write_text("earlier\n")
+    with pytest.raises(OSError):
+        with JsonlOutput(out) as o:
+            o.write_frame('{"a":1}\n')
+            raise OSError(28, "No space left on device")
+    with JsonlOutput(out):
+        pass
+    assert out.read_text() == "earlier\n" and os.listdir(tmp_path) == ["d.jsonl"]
+    with pytest.raises(KeyboardInterrupt):
+        with JsonlOutput(out) as o:
+            o.write_frame('{"a":1}\n{"a":2}\n')
+            o._f.write(b'{"a":3}\n{"a"')   # a frame's write cut short, never counted
+            raise KeyboardInterrupt
+    assert out.read_text() == '{"a":1}\n{"a":2}\n' and os.listdir(tmp_path) == ["d.jsonl"]
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_open(tmp_path / "job.csv") as f:
+            f.write("a,b\n")
+            raise KeyboardInterrupt
+    assert os.listdir(tmp_path) == ["d.jsonl"]
+
+
+# -- 4. detections without a range ---------------------------------------------------------------
+
+def test_no_range_reasons():
+    from seaeye_calib.estimate.report import NO_RANGE, no_range_line, no_range_reason
+
+    def why(rec, reason="", found=False, rejected=False, correction=True):
+        rec = {"range_m": None, "rel_bearing_deg": 3.0, "attitude": "nominal", **rec}
+        return no_range_reason(rec, SimpleNamespace(reason=reason), image_horizon=found or rejected,
+                               horizon_rejected=rejected, horizon_correction=correction)
+
+    assert why({"range_m": 1200.0}) is None
+    assert why({"rel_bearing_deg": None}) == "lens"
+    assert why({"attitude": "horizon"}, reason="hull-down", found=True) == "hull-down"
+    assert why({}, reason="hull-down", rejected=True) == "hull-down"
+    # a box ending above the camera's horizon (no image horizon): the camera's attitude says why
+    assert why({}, reason="hull-down", correction=False) == "above-nominal"
+    assert why({"attitude": "last-horizon"}, reason="hull-down") == "above-last"
+    assert why({"attitude": "horizon"}) == "above-fitted"
+    assert why({"attitude": "last-horizon"}) == "above-last"
+    assert why({}, rejected=True) == "above-unfitted"
+    assert why({}) == "above-no-horizon"
+    assert why({}, correction=False) == "above-nominal"
+    assert set(NO_RANGE) == {"lens", "hull-down", "above-fitted", "above-last", "above-unfitted",
+                             "above-no-horizon", "above-nominal"}
+    assert no_range_line({}, 10) is None
+    line = no_range_line({"hull-down": 1, "above-nominal": 4}, 10)
+    assert line.startswith("seaeye estimate: 5 of 10 detections got no range (range_m null): 4 waterline above")
+    assert "; 1 hull-down" in line and line.endswith("horizon, or calibrate the camera")
+
+
+# the detections.jsonl keys (INTERFACES.md, docs/estimate.md's "Output"): the summary adds none
+RECORD_KEYS = {"frame", "time_utc", "box", "score", "class", "u", "v", "range_m", "range_near_m", "range_far_m",
+               "range_sigma_m", "rel_bearing_deg", "bearing_sigma_deg", "pitch_deg", "roll_deg", "target",
+               "waterline", "waterline_sigma_px", "attitude", "pitch_sigma_deg", "roll_sigma_deg", "track",
+               "track_updates", "track_range_m", "track_range_sigma_m", "track_range_rate_mps",
+               "track_rel_bearing_deg", "track_bearing_sigma_deg"}
+
+
+def test_a_datasheet_init_camera_says_why_detections_have_no_range(sd, tmp_path, capsys):
+    """With the simulated dataset's INIT camera (a datasheet FOV and mounting guess), whose horizon
+    does not fit the frames', most detections get no range: the run says how many and why, once,
+    with what to do (it said nothing)."""
+    out, _ = sd
+    det = tmp_path / "d.jsonl"
+    assert main(["estimate", "--camera", str(out / "camera_init.json"), str(out), "-o", str(det),
+                 "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    recs = [json.loads(x) for x in det.read_text().splitlines()]
+    n = sum(r["range_m"] is None for r in recs)
+    assert n and all(set(r) <= RECORD_KEYS for r in recs)
+    lines = [x for x in err.splitlines() if "got no range" in x]
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"seaeye estimate: {n} of {len(recs)} detections got no range (range_m null): ")
+    assert "horizons do not fit the camera" in lines[0] and "calibrate the camera (seaeye calibrate)" in lines[0]
+
+
+def test_no_horizon_correction_is_named_when_it_leaves_waterlines_above_the_horizon(sd, tmp_path):
+    """A box above the horizon (in the sky): with --no-horizon-correction, measured against the
+    camera's horizon at the nominal mount, the reason names the option; with horizon correction,
+    against the image's horizon, the box is hull-down (no waterline in view)."""
+    from seaeye_calib.estimate.job import run_estimate
+    from seaeye_calib.estimate.report import no_range_line
+    from seaeye_calib.estimate.runner import RunnerSettings
+    boxes = [[(300, 300, 330, 320), (340, 110, 360, 120)]]
+    folder = _frames(sd, tmp_path / "f", 1)
+    for correction, key in ((False, "above-nominal"), (True, "hull-down")):
+        s = run_estimate([str(folder)], _camera(sd), output=str(tmp_path / "d.jsonl"), detector=_Boxes(boxes),
+                         settings=RunnerSettings(horizon_correction=correction), progress=False, log=io.StringIO())
+        assert s.no_range == {key: 1}, (correction, s.no_range)
+    assert "--no-horizon-correction" in no_range_line({"above-nominal": 1}, 2)
