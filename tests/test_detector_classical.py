@@ -642,6 +642,24 @@ def test_parts_link_through_their_group_on_one_waterline():
     assert len(_merge([near, far], st.merge_gap_px, st.side_bottom)) == 2
 
 
+def test_a_far_vessel_over_a_near_ones_deck_is_not_its_superstructure():
+    """Session 18 (thesis-sd seed 38: a cargo ship at 2.9 km, 13 × 7 px, over a coaster at 425 m,
+    28 px tall, 9 rows of sea between them: missed in 23 of 24 frames). Stacked parts link across
+    at most 1 px (``stack_gap`` 0): the 0.35 × the taller's height of the first detector linked
+    the two, as if the far ship were the coaster's superstructure. A superstructure standing on its
+    hull, or 1 px over it, still links."""
+    from seaeye_calib.vision.detector_classical import _Blob, _merge
+    st = ClassicalSettings()
+    boxes = lambda out: sorted((b.d0, b.d1, b.u0, b.u1) for b in out)
+    hull, mast = _Blob(70, 97, 12, 74, [1]), _Blob(56, 69, 12, 17, [2], dark=False)   # the coaster
+    far = _Blob(46, 52, 13, 25, [3])                                                  # the cargo ship
+    got = _merge([hull, mast, far], st.merge_gap_px, st.side_bottom, st.stack_gap)
+    assert boxes(got) == [(46, 52, 13, 25), (56, 97, 12, 74)], boxes(got)
+    assert len(_merge([hull, mast, far], st.merge_gap_px, st.side_bottom, 0.35)) == 1
+    bridge = _Blob(60, 68, 40, 50, [4])   # 1 row over the deck
+    assert len(_merge([hull, bridge], st.merge_gap_px, st.side_bottom, st.stack_gap)) == 1
+
+
 def test_match_truth_rules():
     tg = [dict(box=[100, 50, 140, 60], u=120, v=60, visible=True, range_m=2000.0, transmittance=0.9),
           dict(box=[300, 50, 301.5, 51], u=300.7, v=51, visible=True, range_m=4000.0, transmittance=0.9),

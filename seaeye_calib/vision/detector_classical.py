@@ -39,7 +39,7 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    blurred step gives ≈ 1/blur, a soft patch of sea far less).
 6. **One box per vessel.** Parts are linked pairwise (single linkage on their own boxes): boxes
    that overlap or touch corner to corner, parts stacked vertically (columns overlapping by half
-   the narrower, gap ≤ max(1, 0.35·taller)), side by side (rows overlapping by half, gap ≤
+   the narrower, gap ≤ max(1 px, ``stack_gap``·taller)), side by side (rows overlapping by half, gap ≤
    ``merge_gap_px``, bottoms within ``side_bottom`` of the taller: one waterline), and a part
    standing on a group's top within its columns (a superstructure over a low-contrast hull); then
    groups side by side on one waterline, by the groups' boxes (a faint hull beside its bridge and a
@@ -148,6 +148,7 @@ class ClassicalSettings:
     # grouping
     merge_gap_px: float = 2.0  # side-by-side parts merge across at most this gap …
     side_bottom: float = 0.15  # … when their bottoms differ by at most this share of the taller part
+    stack_gap: float = 0.0  # parts stacked in one column range merge across max(1 px, this × the taller's height)
     split_step: float = 0.15  # cut a group where its bottom outline steps by more than this share of its height (and 2 rows)
     split_whole_px: int = 4  # … also into pieces narrower than its share (≥ this many columns) where no
     # part crosses the step: two vessels whose parts only touch (0: off)
@@ -508,7 +509,7 @@ class ClassicalDetector:
         for k in cand:
             x, y, bwid, bh, _ = stats[k]
             blobs.append(_Blob(int(y), int(y + bh - 1), int(x), int(x + bwid - 1), [int(k)], dark=bool(k < n_d)))
-        blobs = _merge(blobs, s.merge_gap_px, s.side_bottom)
+        blobs = _merge(blobs, s.merge_gap_px, s.side_bottom, s.stack_gap)
         lut = np.zeros(n_d + n_b, np.int64)
         for i, bl in enumerate(blobs):
             lut[bl.labels] = i + 1
@@ -516,6 +517,8 @@ class ClassicalDetector:
         if s.split_step > 0:
             group, blobs = _split_by_bottom(group, blobs, s.split_step, lab=lab, tooth=s.tooth_outer,
                                             whole_px=s.split_whole_px, rejoin=s.rejoin_level)
+        if debug:
+            self.last_debug.update(lab=lab, group=group)
         gidx = np.arange(1, len(blobs) + 1)
         f_g = _features(gidx, group, r, z, sig, sig_c, grad, bgi)
         vv, uu = np.nonzero(group)
@@ -1071,11 +1074,12 @@ def _pieces_of_parts(piece: np.ndarray, part: np.ndarray, level: np.ndarray, thr
     return np.where(move, main[part], piece)
 
 
-def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf) -> list[_Blob]:
+def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf, stack_gap: float = 0.0) -> list[_Blob]:
     """Single-linkage merge of blob parts. First pair by pair on the parts' own boxes (so that a
     merged box does not swallow a vessel behind it): boxes that overlap, parts stacked vertically
     (superstructure on hull: columns overlapping by half the narrower, vertical gap ≤
-    max(1, 0.35·taller)), side by side (``_side_by_side``), or touching corner to corner. Then a
+    max(1, ``stack_gap`` × taller): not across a strip of sea, where a far vessel over a near one's
+    deck lies), side by side (``_side_by_side``), or touching corner to corner. Then a
     group standing on another's top within its columns joins it (a superstructure over a hull
     too faint to show). Last, groups side by side on one waterline by the groups' boxes (only
     that rule: its equal bottoms keep a vessel behind out)."""
@@ -1096,7 +1100,7 @@ def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf) -> list[
         ov_d = np.minimum(d1[:, None], d1[None]) - np.maximum(d0[:, None], d0[None]) + 1
         crossing = (ov_u > 0) & (ov_d > 0)
         stacked = (ov_u >= 0.5 * np.minimum(ww[:, None], ww[None])) & (
-            -ov_d <= np.maximum(1.0, 0.35 * np.maximum(hh[:, None], hh[None])))
+            -ov_d <= np.maximum(1.0, stack_gap * np.maximum(hh[:, None], hh[None])))
         side = _side_by_side(blobs, gap, side_bottom)
         touching = (-ov_u <= 1) & (-ov_d <= 1)  # corner to corner
         link = np.triu(crossing | stacked | side | touching, 1)
