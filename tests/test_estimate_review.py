@@ -131,10 +131,16 @@ def test_many_tracks_every_track_in_view_is_sent_or_the_nearest_and_the_run_says
     by_frame = [[r for r in recs if r["frame"] == f"{k:03d}.jpg"] for k in range(3)]
     assert s.frames == 3 and [len(f) for f in by_frame] == [60, 60, 120]
     assert all(r["range_m"] is not None and r["track"] is not None for r in recs)
-    sent = sinks[0].frames
+    # one send a frame, and one at the end of the run: the numbers still shown, lost (status L)
+    lost, sent = _split_lost(sinks[0].frames)
     numbers = [[int(x.split(",")[1]) for x in f] for f in sent]
     assert all(len(set(n)) == len(n) and set(n) <= set(range(1, 100)) for n in numbers)
-    assert [len(f) for f in sent] == [60, 60, 99]
+    assert [len(f) for f in sent] == [60, 60, 99, 0]
+    # frame 2: the 21 new tracks that took coasting tracks' numbers sent those numbers' L first
+    assert len(lost[0]) == 0 and len(lost[1]) == 21
+    assert len(lost[3]) == 99
+    lost_tracks, shown_tracks = _check_lost_before_reuse(sinks[0].frames, by_frame)
+    assert len(lost_tracks) == sum(map(len, lost)) and set(lost_tracks) == shown_tracks
     # frame 3: the 99 nearest tracks (TTM ranges: NM, 3 decimals)
     sent_nm = sorted(float(x.split(",")[2]) for x in sent[2])
     nearest_nm = sorted(r["track_range_m"] / 1852.0 for r in by_frame[2])[:99]
@@ -144,6 +150,132 @@ def test_many_tracks_every_track_in_view_is_sent_or_the_nearest_and_the_run_says
     assert "in 1 frame(s), up to 120 in one: the 99 nearest tracks were sent, 21 sentence(s) left out" in text
     assert "a coasting track (out of view) gave its number to a new one" in text   # (21 in frame 2 alone)
     assert s.run_notes and s.notes == []
+
+
+def _split_lost(sends):
+    """Each send's sentences apart: ([status-L ones], [the others]), every one parsed by pynmea2 with
+    its checksum checked; within a send every L comes before the others."""
+    import pynmea2
+    lost, other = [], []
+    for f in sends:
+        status = [pynmea2.parse(x, check=True).status for x in f]
+        n_lost = status.count("L")
+        assert status[:n_lost] == ["L"] * n_lost, status   # (the L ones first, in datagram order)
+        lost.append(f[:n_lost])
+        other.append(f[n_lost:])
+    return lost, other
+
+
+def _check_lost_before_reuse(sends, by_frame):
+    """Replays the sentence stream as a plotter sees it: each Q/T sentence's track found from the
+    frame's records (its range and bearing); a number that goes to another track must have had
+    one L, with the last range and bearing sent under it, before; an L ends one holding of a number
+    (none for a number not held: none twice), and at the end every number is lost. (A track can be
+    lost twice, under two numbers: a coasting track whose number went to a new one, seen again.)
+    Returns ([lost track, …] in order, {every track sent under a number})."""
+    import pynmea2
+    held, lost_tracks, shown = {}, [], set()   # held: number → (track, its range, bearing, time fields)
+    for k, f in enumerate(sends):
+        recs = by_frame[k] if k < len(by_frame) else []
+        for x in f:
+            m = pynmea2.parse(x, check=True)
+            fields = (m.data[1], m.data[2], m.data[13])
+            if m.status == "L":
+                assert m.target_number in held and held[m.target_number][1:] == fields, x
+                lost_tracks.append(held.pop(m.target_number)[0])
+                continue
+            nm, brg = float(m.distance), float(m.bearing)
+            match = [r["track"] for r in recs if abs(r["track_range_m"] / 1852.0 - nm) < 6e-4
+                     and abs((r["track_rel_bearing_deg"] - brg + 180.0) % 360.0 - 180.0) < 0.06]
+            assert len(set(match)) == 1, (x, match)
+            if m.target_number in held:
+                assert held[m.target_number][0] == match[0], f"number reused before its L: {x}"
+            held[m.target_number] = (match[0], *fields)
+            shown.add(match[0])
+    assert held == {}
+    return lost_tracks, shown
+
+
+def _dataset(sd, folder, times):
+    """A DATASET folder: one copy of the simulated frame per time (frames.csv: the UTC times)."""
+    out, truth = sd
+    (folder / "frames").mkdir(parents=True)
+    rows = ["file,time_utc"]
+    for k, when in enumerate(times):
+        shutil.copy(out / truth["frames"][0]["file"], folder / "frames" / f"{k:03d}.jpg")
+        rows.append(f"frames/{k:03d}.jpg,{when}")
+    (folder / "frames.csv").write_text("\n".join(rows) + "\n")
+    return folder
+
+
+def _free_udp_port() -> int:
+    """A loopback UDP port nobody listens on (bound, to be given one, then closed)."""
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# a vessel at A, then — 20 s later, past the tracker's max_coast_s (10 s) — another at B
+_A_THEN_B = ([[(300, 300, 330, 320)], [(520, 330, 550, 350)]],
+             ["2020-06-01T10:00:00Z", "2020-06-01T10:00:20Z"])
+
+
+def test_a_dropped_track_is_reported_lost_before_its_number_goes_to_another_vessel(sd, tmp_path):
+    """Over UDP to a listening receiver (every sentence arrives): the second vessel's track takes
+    number 01, freed by the dropped first one; the datagram before it is 01 with status L and the
+    first vessel's last range, bearing and time (it went without: the plotter saw 01 jump to the
+    other vessel). At the end of the run 01 is reported lost too; each once."""
+    import socket
+
+    import pynmea2
+
+    from seaeye_calib.estimate.job import run_estimate
+    boxes, times = _A_THEN_B
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    try:
+        det, log = tmp_path / "d.jsonl", io.StringIO()
+        s = run_estimate([str(_dataset(sd, tmp_path / "ds", times))], _camera(sd), output=str(det),
+                         detector=_Boxes(boxes), nmea_udp=f"127.0.0.1:{rx.getsockname()[1]}", progress=False,
+                         log=log)
+        got = []   # (loopback: every datagram is in the receiver's buffer when the run returns)
+        rx.settimeout(0.5)
+        while True:
+            try:
+                got.append(rx.recv(2048).decode("ascii"))
+            except socket.timeout:
+                break
+    finally:
+        rx.close()
+    recs = [json.loads(x) for x in det.read_text().splitlines()]
+    assert [r["track"] for r in recs] == [1, 2] and s.run_notes == [] and s.notes == []
+    assert all(x.endswith("\r\n") for x in got)
+    msgs = [pynmea2.parse(x.strip(), check=True) for x in got]
+    assert [(m.target_number, m.status) for m in msgs] == [(1, "Q"), (1, "L"), (1, "Q"), (1, "L")]
+    # each L repeats the last distance, bearing, time and name sent for its vessel
+    # (data: the 15 fields; 11 is the status)
+    for lost, last in ((msgs[1], msgs[0]), (msgs[3], msgs[2])):
+        assert lost.data[:11] + lost.data[12:] == last.data[:11] + last.data[12:]
+    assert msgs[0].distance != msgs[2].distance and str(msgs[1].timestamp) == "10:00:00+00:00"
+
+
+def test_a_receiver_that_is_not_listening_is_reported_once_at_the_end(sd, tmp_path):
+    """--nmea-udp to a loopback port nobody listens on: the refusals (ICMP port unreachable, on
+    the connected socket) are counted and the run says so once, naming the address (it said
+    nothing: the unconnected socket never heard of them)."""
+    from seaeye_calib.estimate.job import run_estimate
+    boxes, times = _A_THEN_B
+    port = _free_udp_port()
+    log = io.StringIO()
+    s = run_estimate([str(_dataset(sd, tmp_path / "ds", times))], _camera(sd), output=str(tmp_path / "d.jsonl"),
+                     detector=_Boxes(boxes), nmea_udp=f"127.0.0.1:{port}", progress=False, log=log)
+    lines = [x for x in log.getvalue().splitlines() if "TTM sentences could not be sent" in x]
+    assert len(lines) == 1 and s.run_notes and s.frames == 2, log.getvalue()
+    assert lines[0].startswith(f"  --nmea-udp 127.0.0.1:{port}: ")
+    # (sends [Q], [L, Q], [L]: each refusal fails the send after the datagram refused)
+    assert " of 4 TTM sentences could not be sent: " in lines[0] and " refused by the receiver " in lines[0]
+    assert f"nothing is listening at 127.0.0.1:{port}" in lines[0] and "other error" not in lines[0]
 
 
 # -- 2. a truncated video -------------------------------------------------------------------------

@@ -192,6 +192,9 @@ class _FailingSocket:
     def sendto(self, data, address):
         raise self.exc
 
+    def send(self, data):   # (a unicast destination's socket is connected: send, not sendto)
+        raise self.exc
+
     def close(self):
         pass
 
@@ -245,3 +248,208 @@ def test_tracked_ttm_numbers_and_status():
     tr.ids = np.array([7, 12, 13])   # track 9 ended: its number 1 is free again
     _send_ttm(sink, [rec(13, 1)], None, tr, nums)
     assert int(pynmea2.parse(sink.sent[-1].strip()).data[0]) == 1
+
+
+# -- lost targets: status L once per number given up, before the number is used again -------------
+
+class _Sink:
+    """TtmSender's send(): keeps every sentence, and each send (one a frame) apart."""
+
+    def __init__(self):
+        self.sent, self.sends = [], []
+
+    def send(self, sentences):
+        self.sends.append(list(sentences))
+        self.sent += self.sends[-1]
+        return len(self.sends[-1])
+
+
+def _track_rec(track, updates=3):
+    """A tracked record whose range names its track (10 m a track: 3-decimal NM tells them apart)."""
+    return {"target": 1, "range_m": 1000.0, "track": track, "track_updates": updates,
+            "track_range_m": 1000.0 + 10.0 * track, "track_rel_bearing_deg": float(track % 360)}
+
+
+def _track_of(m) -> int:
+    return round((float(m.distance) * M_PER_NM - 1000.0) / 10.0)
+
+
+def _check_stream(sentences):
+    """Replays the sentences as a plotter sees them, number by number: an L names the track that
+    held the number (its last range, bearing and time) and ends it; a Q/T sentence of another track
+    under a number that is still held fails. Returns ([lost track, …] in order, {number: track held})."""
+    held, last, lost = {}, {}, []
+    for s in sentences:
+        m = parse(s)
+        n, track = m.target_number, _track_of(m)
+        if m.status == "L":
+            assert held.get(n) == track, f"L for {n} does not name its holder {held.get(n)}: {s}"
+            assert (m.bearing, m.timestamp, m.name) == last[n], s   # the last values sent under n
+            del held[n]
+            lost.append(track)
+        else:
+            assert held.get(n, track) == track, f"number {n} reused by track {track} before its L: {s}"
+            held[n] = track
+            last[n] = (m.bearing, m.timestamp, m.name)
+    return lost, held
+
+
+def test_lost_tracks_are_reported_once_before_their_number_is_reused():
+    """Dropped by the tracker, renumbered (every number held, a new track takes the stalest
+    coasting one's), left out of a crowded frame: one L each, in the frame's send, before the
+    sentence that reuses the number; none for a coasting track that keeps its number, none twice."""
+    from types import SimpleNamespace
+
+    from seaeye_calib.estimate.job import _send_ttm
+    from seaeye_calib.estimate.tracking import TrackerSettings
+    from seaeye_calib.nav.ttm import TargetNumbers
+
+    sink, nums = _Sink(), TargetNumbers()
+    tr = SimpleNamespace(ids=np.array([1, 2, 3]), settings=TrackerSettings())
+    t0 = 1591005600.0
+    _send_ttm(sink, [_track_rec(1), _track_rec(2), _track_rec(3)], t0, tr, nums)        # numbers 1, 2, 3
+    _send_ttm(sink, [_track_rec(1), _track_rec(3)], t0 + 1, tr, nums)                   # 2 coasts: no L
+    assert not any(parse(s).status == "L" for s in sink.sent)
+    # track 2 dropped (max_coast_s) and new track 4 in view: it takes the free number 2
+    tr.ids = np.array([1, 3, 4])
+    _send_ttm(sink, [_track_rec(4, 1), _track_rec(1)], t0 + 2, tr, nums)
+    frame = [parse(s) for s in sink.sends[-1]]
+    assert [(m.target_number, m.status, _track_of(m)) for m in frame] == [(2, "L", 2), (2, "Q", 4), (1, "T", 1)]
+    assert frame[0].timestamp == dt.time(10, 0, 0, tzinfo=dt.timezone.utc)   # the time of its last data (t0)
+    assert frame[0].distance == Decimal(f"{1020.0 / M_PER_NM:.3f}")          # and its last range
+    _send_ttm(sink, [_track_rec(4, 2)], t0 + 3, tr, nums)                      # reported once only
+    assert [parse(s).status for s in sink.sends[-1]] == ["Q"]
+    # every number held (3 live + 96 new coasting ones), then 2 new tracks: they take the numbers of
+    # the tracks sent longest ago (3, then 1), each L in the same send, first
+    tr.ids = np.array([1, 3, 4] + list(range(100, 196)))
+    _send_ttm(sink, [_track_rec(k) for k in range(100, 196)], t0 + 4, tr, nums)
+    tr.ids = np.array(list(tr.ids) + [300, 301])
+    _send_ttm(sink, [_track_rec(300, 1), _track_rec(301, 1)], t0 + 5, tr, nums)
+    frame = [(m.target_number, m.status, _track_of(m)) for m in map(parse, sink.sends[-1])]
+    assert frame == [(3, "L", 3), (1, "L", 1), (3, "Q", 300), (1, "Q", 301)] and nums.renumbered == 2
+    # a crowded frame: 95 new nearer tracks (5–99) and the 96 coasting ones (100–195) in view: the
+    # nearest 99 are sent, the 92 farther (104–195) give their numbers up; 4, 300, 301 dropped
+    tr.ids = np.array(list(range(5, 100)) + list(range(100, 196)))
+    _send_ttm(sink, [_track_rec(k) for k in range(100, 196)] + [_track_rec(k, 1) for k in range(5, 100)],
+              t0 + 6, tr, nums)
+    frame = [parse(s) for s in sink.sends[-1]]
+    assert [m.status for m in frame] == ["L"] * 95 + ["T"] * 4 + ["Q"] * 95
+    assert sorted(_track_of(m) for m in frame[:95]) == [4] + list(range(104, 196)) + [300, 301]
+    # the run's end: every number still shown, once
+    from seaeye_calib.estimate.job import _lost_sentences
+    nums.release_all()
+    sink.send(_lost_sentences(nums))
+    assert [parse(s).status for s in sink.sends[-1]] == ["L"] * 99 and _lost_sentences(nums) == []
+    lost, held = _check_stream(sink.sent)
+    # every track that had a number is reported lost exactly once (1 + 2 + 95 on the way, 99 at the end)
+    assert held == {} and len(lost) == len(set(lost)) == 197
+    assert set(lost) == {1, 2, 3, 4, 300, 301} | set(range(5, 196))
+
+
+def test_frame_numbers_left_over_are_reported_lost():
+    """Without tracking the numbers are each frame's own target numbers: a frame with fewer targets
+    than the last reports the numbers left over lost, once; a number in use again is not."""
+    from seaeye_calib.estimate.job import _send_ttm
+    from seaeye_calib.nav.ttm import TargetNumbers
+
+    def rec(target, range_m):
+        return {"target": target, "range_m": range_m, "rel_bearing_deg": -10.0 * target}
+
+    sink, nums = _Sink(), TargetNumbers()
+    _send_ttm(sink, [rec(1, 1000.0), rec(2, 2000.0), rec(3, 3000.0)], 0.0, None, nums)
+    _send_ttm(sink, [rec(1, 1100.0)], 1.0, None, nums)
+    got = [(m.target_number, m.status, float(m.distance) * M_PER_NM) for m in map(parse, sink.sends[-1])]
+    assert [g[:2] for g in got] == [(2, "L"), (3, "L"), (1, "T")]
+    assert np.allclose([g[2] for g in got], [2000.0, 3000.0, 1100.0], atol=1.0)
+    assert parse(sink.sends[-1][0]).timestamp == dt.time(0, 0, 0, tzinfo=dt.timezone.utc)
+    _send_ttm(sink, [rec(1, 1200.0), rec(2, 900.0)], 2.0, None, nums)   # 2 in use again: no L
+    _send_ttm(sink, [], 3.0, None, nums)                               # none in view: both lost
+    assert [(parse(s).target_number, parse(s).status) for s in sink.sends[-2:][0]] == [(1, "T"), (2, "T")]
+    assert [(parse(s).target_number, parse(s).status) for s in sink.sends[-1]] == [(1, "L"), (2, "L")]
+    from seaeye_calib.estimate.job import _lost_sentences
+    nums.release_all()
+    assert _lost_sentences(nums) == []   # nothing shown is left
+
+
+# -- a receiver that is not listening --------------------------------------------------------------
+
+def _free_udp_port() -> int:
+    """A loopback UDP port nobody listens on (bound, to be given one, then closed)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_receiver_that_is_not_listening_is_counted_as_refused():
+    """Unicast: the socket is connected, so the ICMP "port unreachable" of one datagram fails the
+    next send (ConnectionRefusedError), counted in errors and refused; nothing raises (an
+    unconnected socket never heard of it: errors 0)."""
+    port = _free_udp_port()
+    with TtmSender(f"127.0.0.1:{port}") as tx:
+        got = [tx.send(ttm_sentence(i, 100.0 * i, 0.0)) for i in range(1, 7)]
+        assert tx.errors >= 1 and isinstance(tx.last_error, ConnectionRefusedError)
+        assert tx.refused == tx.errors and tx.sent + tx.errors == 6 and sum(got) == tx.sent
+        assert tx.connected and "refused=" in repr(tx)
+
+
+def test_a_listening_receiver_still_gets_every_sentence_one_by_one(receiver):
+    port = receiver.getsockname()[1]
+    sentences = [ttm_sentence(i, 300.0 * i, 5.0 * i) for i in range(1, 11)]
+    with TtmSender(f"127.0.0.1:{port}") as tx:
+        assert [tx.send(s) for s in sentences] == [1] * 10 and tx.errors == 0
+        assert tx.connected and tx.refused == 0
+    assert [receiver.recv(2048) for _ in sentences] == [(s + "\r\n").encode("ascii") for s in sentences]
+
+
+@pytest.mark.parametrize("host", ["255.255.255.255", "239.255.10.110", "[ff02::1]"])
+def test_broadcast_and_multicast_senders_are_not_connected(host):
+    try:
+        tx = TtmSender(f"{host}:10110")
+    except SeaeyeError:
+        pytest.skip(f"{host} does not resolve here (no IPv6?)")
+    with tx:
+        assert not tx.connected
+        if tx._sock.family == socket.AF_INET:
+            assert tx._sock.getsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST) == 1
+
+
+def _subnet_broadcast() -> str | None:
+    """The broadcast address of a non-loopback IPv4 interface (Linux SIOCGIFBRDADDR), or None."""
+    try:
+        import fcntl
+        import struct
+    except ImportError:
+        return None
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for _, name in socket.if_nameindex():
+            if name == "lo":
+                continue
+            try:
+                res = fcntl.ioctl(s.fileno(), 0x8919, struct.pack("256s", name.encode()[:15]))
+            except OSError:
+                continue
+            addr = socket.inet_ntoa(res[20:24])
+            if addr not in ("0.0.0.0", "255.255.255.255"):
+                return addr
+    return None
+
+
+@pytest.mark.parametrize("kind", ["subnet", "limited"])
+def test_broadcast_still_reaches_a_listener(kind):
+    """A subnet broadcast address is connected (it cannot be told from unicast), with SO_BROADCAST:
+    the datagrams still go out and a local listener on the wildcard address gets them (the system
+    loops broadcasts back); 255.255.255.255 stays unconnected and works as before."""
+    host = _subnet_broadcast() if kind == "subnet" else "255.255.255.255"
+    if host is None:
+        pytest.skip("no IPv4 interface with a broadcast address")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:
+        rx.bind(("", 0))
+        rx.settimeout(3.0)
+        sentences = [ttm_sentence(i, 1000.0, 10.0 * i) for i in range(1, 4)]
+        with TtmSender(f"{host}:{rx.getsockname()[1]}") as tx:
+            assert tx.connected == (kind == "subnet")
+            n = tx.send(sentences)
+            if n == 0 and isinstance(tx.last_error, OSError) and kind == "limited":
+                pytest.skip(f"no route for the limited broadcast here ({tx.last_error})")
+            assert n == 3 and tx.errors == 0
+        assert [rx.recv(2048) for _ in sentences] == [(s + "\r\n").encode("ascii") for s in sentences]

@@ -267,10 +267,18 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
         interrupted = True   # (the frames written so far are in OUTPUT all the same)
     finally:
         if sender is not None:
+            # the run's targets end with it: each number still shown is reported lost (a receiver
+            # would keep them, and the next run's numbering starts afresh on other vessels)
+            try:
+                ttm_numbers.release_all()
+                lost = _lost_sentences(ttm_numbers)
+                if lost:
+                    sender.send(lost)
+            except Exception as e:  # noqa: BLE001 — the records are written; this is a side output
+                run_notes.append((f"--nmea-udp {nmea_udp}", f"the last TTM (status L) failed: {type(e).__name__}: {e}"))
             sender.close()
             if sender.errors:
-                run_notes.append((f"--nmea-udp {nmea_udp}", f"{sender.errors} of {sender.errors + sender.sent} TTM "
-                                  f"sentences could not be sent ({sender.last_error})"))
+                run_notes.append((f"--nmea-udp {nmea_udp}", _ttm_send_note(sender, nmea_udp)))
             if ttm_numbers.overflow_frames or ttm_numbers.renumbered:
                 run_notes.append((f"--nmea-udp {nmea_udp}",
                                   _ttm_overflow_note(ttm_numbers, tracking=runner.tracker is not None)))
@@ -289,6 +297,23 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                            seconds=time.perf_counter() - t_start, interrupted=interrupted,
                            problems=[(k.name, k.problem) for k in skips], notes=notes, run_notes=run_notes,
                            no_range=dict(no_range.counts))
+
+
+def _ttm_send_note(sender, spec: str) -> str:
+    """The run's one line on TTM datagrams that could not be sent (``sender``'s counts)."""
+    text = f"{sender.errors} of {sender.errors + sender.sent} TTM sentences could not be sent"
+    if sender.refused:
+        # (the ICMP "port unreachable" of one datagram fails the send after it: about every
+        # other sentence while nothing listens, the ones "sent" reached no one either)
+        text += (f": {sender.refused} refused by the receiver (ICMP port unreachable: nothing is listening at "
+                 f"{spec} — is the chart plotter running, with its UDP input on that port?)")
+        others = sender.errors - sender.refused
+        if others:
+            text += f"; {others} other error(s)"
+        if not isinstance(sender.last_error, ConnectionRefusedError):
+            text += f" (last: {sender.last_error})"
+        return text
+    return f"{text} ({sender.last_error})"
 
 
 def _ttm_overflow_note(numbers: TargetNumbers, *, tracking: bool) -> str:
@@ -312,13 +337,19 @@ def _send_ttm(sender, records, t_unix: float | None, tracker=None, numbers: Targ
     (``numbers.assign``: the nearest when there are more tracks than numbers), filtered range and
     bearing, status Q until ``confirm_updates`` updates, then T — and none for a ranged record
     without a track; without, the frame's own target number and values (none beyond 99). What goes
-    without a number for lack of them is counted in ``numbers``."""
+    without a number for lack of them is counted in ``numbers``.
+
+    Before them, in the same send (so in datagram order), one status-L sentence per number given
+    up since the last frame, with the last range, bearing and time sent under it: with tracks, a
+    dropped track's number, one taken for another track, or a far track's in a crowded frame;
+    without, a number the frame no longer has (it has fewer targets than the last). A receiver so
+    marks the old target lost before the number can show up on another vessel."""
     from datetime import datetime, timezone
 
     from seaeye_calib.nav.ttm import ttm_sentence
     numbers = numbers if numbers is not None else TargetNumbers()
     when = None if t_unix is None else datetime.fromtimestamp(t_unix, tz=timezone.utc)
-    sentences = []
+    shown = []   # (number, the sentence's fields), the frame's Q/T sentences in order
     ranged = [rec for rec in records if rec.get("range_m") is not None]
     if tracker is not None:
         tracked = [rec for rec in ranged if rec.get("track") is not None]
@@ -326,15 +357,27 @@ def _send_ttm(sender, records, t_unix: float | None, tracker=None, numbers: Targ
         for rec in tracked:
             number = num.get(rec["track"])
             if number is not None:
-                sentences.append(ttm_sentence(
-                    number, rec["track_range_m"], rec["track_rel_bearing_deg"], reference="R", time_utc=when,
-                    name=f"CAM{number:02d}",
-                    status="T" if rec["track_updates"] >= tracker.settings.confirm_updates else "Q"))
+                shown.append((number, dict(
+                    range_m=rec["track_range_m"], bearing_deg=rec["track_rel_bearing_deg"], reference="R",
+                    time_utc=when, name=f"CAM{number:02d}",
+                    status="T" if rec["track_updates"] >= tracker.settings.confirm_updates else "Q")))
     else:
         numbered = [rec for rec in ranged if rec["target"] in numbers.pool]
         numbers.count_overflow(len(ranged), len(numbered))
+        numbers.release_unsent(rec["target"] for rec in numbered)
         for rec in numbered:
-            sentences.append(ttm_sentence(rec["target"], rec["range_m"], rec["rel_bearing_deg"], reference="R",
-                                          time_utc=when, name=f"CAM{rec['target']:02d}"))
+            shown.append((rec["target"], dict(range_m=rec["range_m"], bearing_deg=rec["rel_bearing_deg"],
+                                              reference="R", time_utc=when, name=f"CAM{rec['target']:02d}")))
+    # (built before anything is noted as shown: a sentence that fails leaves the frame unsent as a whole)
+    sentences = _lost_sentences(numbers) + [ttm_sentence(n, **f) for n, f in shown]
+    for n, f in shown:
+        numbers.shown(n, f)
     if sentences:
         sender.send(sentences)
+
+
+def _lost_sentences(numbers: TargetNumbers) -> list[str]:
+    """One status-L TTM per number ``numbers`` gave up (``take_lost``), repeating the fields last
+    sent under it (range, bearing, reference, time of that data, name)."""
+    from seaeye_calib.nav.ttm import ttm_sentence
+    return [ttm_sentence(n, **(f | {"status": "L"})) for n, f in numbers.take_lost()]

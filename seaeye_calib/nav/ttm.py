@@ -8,9 +8,10 @@ SYNOPSIS
     # '$RATTM,03,1.350,347.7,R,,,,,,N,CAM3,T,,100000.04,A*2F'   (no line ending: see below)
     with TtmSender("192.168.1.255:10110") as tx:       # IPv4, hostname, or [IPv6]
         tx.send([s])                                    # one UDP datagram per sentence
-        tx.sent, tx.errors, tx.last_error               # counts; sending never raises
+        tx.sent, tx.errors, tx.refused, tx.last_error   # counts; sending never raises
     nums = TargetNumbers()                              # track → TTM number, frame by frame
     nums.assign(live_track_ids, {track: range_m})       # {track: number}; see the class
+    nums.take_lost()                                    # [(number, last fields)]: send status L first
 
 Fields (NMEA 0183 v4, TTM)::
 
@@ -39,6 +40,7 @@ expect. No IEC 61162-450 "UdPbC" header is added.
 from __future__ import annotations
 
 import datetime as _dt
+import ipaddress
 import math
 import socket
 from typing import Iterable
@@ -187,12 +189,24 @@ class TargetNumbers:
       gives its number up). Each such frame is counted in ``overflow_frames``, its track count in
       ``overflow_max`` (the most) and the tracks left without a number in ``unsent``, so that the
       run can say so once.
+
+    Lost targets: a receiver keeps showing a number's last target until it is told otherwise, so
+    each number that stops being used must be reported once with status L (lost) *before* any
+    sentence reuses it. The caller notes what it sent under a number with ``shown(number,
+    fields)``; when the number's track loses it (dropped by the tracker, its number taken for a new
+    track, a far track in a crowded frame), the number and those last fields move to the lost
+    list, which ``take_lost()`` empties: send its L sentences first in the frame's datagrams.
+    Without tracks (the frame's own target numbers) ``release_unsent(numbers)`` gives up the shown
+    numbers a frame does not send; at the end of a run ``release_all()`` gives up every number.
+    Only numbers that were shown are reported, each once.
     """
 
     def __init__(self, numbers=TRACK_NUMBERS):
         self.pool = tuple(numbers)
         self._of: dict[int, int] = {}        # track id → its number
         self._sent_at: dict[int, int] = {}   # track id → the last frame (count) it had its number in
+        self._shown: dict[int, dict] = {}    # number → the ttm_sentence fields last sent under it
+        self._lost: dict[int, dict] = {}     # number given up, not yet reported lost → its last fields
         self._frame = 0
         self.overflow_frames = 0
         self.overflow_max = 0
@@ -214,13 +228,13 @@ class TargetNumbers:
         self._frame += 1
         live = {int(i) for i in live_ids}
         for k in [k for k in self._of if k not in live]:
-            del self._of[k]
-            self._sent_at.pop(k, None)
+            self._release(k)
         want = list(ranges_m)
         if self.count_overflow(len(want), min(len(want), len(self.pool))):
             want.sort(key=lambda k: _nearness(ranges_m[k], k))
             for k in want[len(self.pool):]:
-                self._of.pop(k, None)
+                if k in self._of:
+                    self._release(k)
             want = want[:len(self.pool)]
         wanted = set(want)
         # (both in reverse, so that .pop() takes the lowest free number and the stalest coasting track)
@@ -232,13 +246,50 @@ class TargetNumbers:
             if free:
                 self._of[k] = free.pop()
             else:   # (every number is held and fewer than all by this frame's tracks: one is coasting)
-                old = coasting.pop()
-                self._of[k] = self._of.pop(old)
-                del self._sent_at[old]
+                self._of[k] = self._release(coasting.pop())
                 self.renumbered += 1
         for k in want:
             self._sent_at[k] = self._frame
         return {k: self._of[k] for k in ranges_m if k in wanted}
+
+    def _release(self, track: int) -> int:
+        """Take ``track``'s number from it; a number that was shown goes to the lost list."""
+        number = self._of.pop(track)
+        self._sent_at.pop(track, None)
+        self._give_up(number)
+        return number
+
+    def _give_up(self, number: int) -> None:
+        fields = self._shown.pop(number, None)
+        if fields is not None:
+            self._lost[number] = fields
+
+    def shown(self, number: int, fields: dict) -> None:
+        """Note the ``ttm_sentence`` keyword arguments (range_m, bearing_deg, reference, time_utc,
+        name, …) just sent under ``number``: its L sentence, when the number is given up, repeats
+        them (the target's last known range, bearing and time)."""
+        self._shown[int(number)] = dict(fields)
+
+    def release_unsent(self, numbers) -> None:
+        """Without tracks: the frame sends ``numbers``; the shown numbers not among them are given up
+        (the frame has fewer targets than an earlier one)."""
+        keep = {int(n) for n in numbers}
+        for n in sorted(set(self._shown) - keep):
+            self._give_up(n)
+
+    def release_all(self) -> None:
+        """The end of the run: every number is given up (tracks and shown numbers alike)."""
+        for k in list(self._of):
+            self._release(k)
+        for n in sorted(self._shown):
+            self._give_up(n)
+
+    def take_lost(self) -> list[tuple[int, dict]]:
+        """[(number, the fields last shown under it)] for each number given up since the last call,
+        in the order they were given up; each is reported once (the list is emptied)."""
+        out = list(self._lost.items())
+        self._lost.clear()
+        return out
 
 
 def parse_udp_target(spec: str) -> tuple[str, int]:
@@ -261,6 +312,17 @@ def parse_udp_target(spec: str) -> tuple[str, int]:
     return host, int(port_text)
 
 
+def _may_connect(host: str) -> bool:
+    """False for an address that a connected UDP socket should not be tied to: multicast, and
+    the limited broadcast 255.255.255.255 (see TtmSender); True for the rest (unicast, and subnet
+    broadcasts, which cannot be told apart without the netmask)."""
+    try:
+        ip = ipaddress.ip_address(host)
+    except ValueError:   # (not expected from getaddrinfo; connecting is what it would do anyway)
+        return True
+    return not (ip.is_multicast or ip == ipaddress.IPv4Address("255.255.255.255"))
+
+
 class TtmSender:
     """Sends NMEA sentences to one UDP destination, one datagram per sentence.
 
@@ -270,6 +332,17 @@ class TtmSender:
     never blocks and never raises for network trouble: a datagram that cannot be sent (buffer full,
     network unreachable, …) is counted in ``errors`` and the exception kept in ``last_error``.
     Use as a context manager, or call ``close()``.
+
+    A unicast destination is ``connect``-ed (``connected``): only then does the system hand a
+    datagram's ICMP "port unreachable" (nothing listens there) back to the socket, as
+    ConnectionRefusedError on the next send — that send's datagram is not sent and is counted in
+    ``errors`` and in ``refused``. (An unconnected socket drops the ICMP: a receiver that is not
+    running went unnoticed.) Multicast and the limited broadcast 255.255.255.255 stay unconnected
+    (no ICMP comes back from them, and a connected socket gains nothing); a subnet broadcast
+    address cannot be told from a unicast one without the netmask, so it is connected too, which
+    works with SO_BROADCAST set (hosts send no ICMP errors for broadcasts, RFC 1122). Should
+    connect() itself fail (no route yet, a system that refuses it), the socket stays unconnected
+    and sends as before.
     """
 
     def __init__(self, spec: str):
@@ -286,8 +359,17 @@ class TtmSender:
         self._sock.setblocking(False)
         if family == socket.AF_INET:
             self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+        self.connected = False
+        if _may_connect(address[0]):
+            try:
+                self._sock.connect(address)   # (UDP: no packet goes out, it only fixes the peer)
+            except OSError:
+                pass
+            else:
+                self.connected = True
         self.sent = 0
         self.errors = 0
+        self.refused = 0
         self.last_error: OSError | None = None
         self._closed = False
 
@@ -295,7 +377,8 @@ class TtmSender:
         """Send each sentence (a str is one sentence) as one datagram; returns how many went out.
 
         Each datagram is the sentence's ASCII bytes ending in one CR LF. Raises ValueError only for
-        misuse: a closed sender, or a sentence that is not ASCII.
+        misuse: a closed sender, or a sentence that is not ASCII. "Went out" means the system took
+        the datagram, not that anyone received it: a refusal (``refused``) shows on the send after.
         """
         if self._closed:
             raise ValueError("TtmSender is closed")
@@ -305,9 +388,14 @@ class TtmSender:
         for s in sentences:
             data = (s if s.endswith("\r\n") else s.rstrip("\r\n") + "\r\n").encode("ascii")
             try:
-                self._sock.sendto(data, self.address)
+                if self.connected:
+                    self._sock.send(data)
+                else:
+                    self._sock.sendto(data, self.address)
             except OSError as e:  # BlockingIOError (buffer full), unreachable, refused, …
                 self.errors += 1
+                if isinstance(e, ConnectionRefusedError):
+                    self.refused += 1
                 self.last_error = e
             else:
                 n += 1
@@ -326,4 +414,4 @@ class TtmSender:
         self.close()
 
     def __repr__(self) -> str:
-        return f"TtmSender({self.spec!r}, sent={self.sent}, errors={self.errors})"
+        return f"TtmSender({self.spec!r}, sent={self.sent}, errors={self.errors}, refused={self.refused})"
