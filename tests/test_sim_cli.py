@@ -28,6 +28,9 @@ def test_simulate_writes_a_dataset_the_other_commands_can_read(capsys):
     fx, fy = t["camera"]["intrinsics"][:2]
     ix, iy = np.asarray(init.camera.intrinsics)[:2]
     assert init.aspect_from == "pixel_aspect" and abs(iy / ix - fy / fx) < 1e-4
+    # its one key of its own says where the camera is, which stays true in the camera.json that
+    # calibrate writes from it (unknown keys are kept); "not the true camera" did not
+    assert init.extra == {"dataset": "seaeye simulate, preset thesis-sd, seed 3"}
     assert t["frames"][0]["visibility_m"] == 35000.0
     assert t["simulation"]["options"]["fog"] == "haze"
 

@@ -289,7 +289,9 @@ def camera_init(scn: Scenario) -> dict:
                   "roll_deg": round(m["roll_deg"] + rng.uniform(-0.5, 0.5), 1),
                   "yaw_deg": 0.0},
         "earth": {"radius_m": d["earth"]["radius_m"], "refraction_k": 0.13},
-        "note": "simulated datasheet FOV and mounting drawings (seaeye simulate); not the true camera",
+        # (a key a calibrated camera.json keeps, docs/formats.md: so it says where the camera is, not
+        # what the INIT's values are, which calibrate replaces)
+        "dataset": f"seaeye simulate, preset {scn.preset.name}, seed {scn.options.seed}",
     }
 
 
