@@ -191,7 +191,12 @@ def test_a_run_that_processes_no_frame_leaves_an_earlier_output_as_it_was(sd, tm
     det.write_text('{"frame": "earlier"}\n')
     assert main(["estimate", "--camera", str(cam), str(folder), "-o", str(det), "--no-progress"]) == 1
     assert det.read_text() == '{"frame": "earlier"}\n'
-    assert "no frame could be processed" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "no frame could be processed" in err
+    # the summary does not claim a write ("0 frames, 0 targets → d.jsonl")
+    summary = [x for x in err.splitlines() if x.startswith("seaeye estimate: 0 frames")]
+    assert len(summary) == 1 and "→" not in summary[0], err
+    assert f"nothing written ({det} left as it was)" in summary[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad", "cam.json", "d.jsonl"]   # no temporary left
 
 
@@ -255,7 +260,18 @@ def test_a_frame_whose_picture_fails_keeps_its_records_and_the_run_goes_on(sd, t
     assert [n for n, _ in s.notes] == ["0.jpg", "1.jpg"] and "No space left on device" in log.getvalue()
 
 
-def test_sigterm_ends_the_run_with_the_frames_so_far_written(sd, tmp_path, monkeypatch, capsys):
+@pytest.fixture()
+def signal_handlers():
+    """SIGINT's and SIGTERM's handlers put back after the test (the command leaves them ignored
+    once a signal ended its run: it is about to exit)."""
+    import signal
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    yield
+    for s, h in old.items():
+        signal.signal(s, h)
+
+
+def test_sigterm_ends_the_run_with_the_frames_so_far_written(sd, tmp_path, monkeypatch, capsys, signal_handlers):
     """SIGTERM — how a service manager stops a day's run — ends it as Ctrl-C does: the frames
     processed so far are in OUTPUT (before, the temporary file was left and OUTPUT never made)."""
     import os
@@ -281,7 +297,60 @@ def test_sigterm_ends_the_run_with_the_frames_so_far_written(sd, tmp_path, monke
     assert rc == 0 and "INTERRUPTED" in capsys.readouterr().err
     frames = {json.loads(line)["frame"] for line in det.read_text().splitlines()}
     assert frames == {truth["frames"][0]["file"]} and len(calls) == 2
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL   # (the handler was the run's only)
+    # (the command exits: from the first signal on, the next ones are ignored, up to its very end)
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+
+
+def test_a_reader_that_closes_stdout_ends_the_run_cleanly(sd, tmp_path):
+    """`seaeye estimate … -o - | head -1`: once the reader has gone the run stops as at an
+    interrupt — exit 0, the summary saying so, no traceback (it was a BrokenPipeError traceback,
+    exit 1, and another at the interpreter's exit)."""
+    import os
+    import subprocess
+    import sys
+    out, truth = sd
+    folder = tmp_path / "f"
+    folder.mkdir()
+    for k in range(6):   # (copies of a frame with several detections: every frame writes lines)
+        shutil.copy(out / truth["frames"][0]["file"], folder / f"{k}.jpg")
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(truth["camera"]))
+    p = subprocess.Popen([sys.executable, "-m", "seaeye_calib", "estimate", "--camera", str(cam), str(folder),
+                          "-o", "-", "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         env=os.environ | {"PYTHONDONTWRITEBYTECODE": "1"})
+    first = p.stdout.readline()
+    p.stdout.close()   # (head -1 exits)
+    err = p.stderr.read().decode()
+    rc = p.wait(timeout=300)
+    assert json.loads(first)["frame"] == "0.jpg"
+    assert rc == 0 and "Traceback" not in err and "Exception ignored" not in err, err
+    assert "stdout closed by its reader: the run stopped there" in err and "frames, " in err, err
+
+
+def test_an_output_that_is_a_folder_is_refused_before_the_run(sd, tmp_path, capsys, monkeypatch):
+    """-o DIR (an existing folder): refused at once, exit 2 (a bad argument), with the path — the
+    whole run went by before an IsADirectoryError traceback, its records lost. run_estimate refuses
+    it too (SeaeyeError), before any frame."""
+    from seaeye_calib.camera_file import camera_from_dict
+    from seaeye_calib.errors import SeaeyeError
+    from seaeye_calib.estimate.job import run_estimate
+    from seaeye_calib.estimate.runner import Runner
+
+    def no_frame(*a, **k):
+        raise AssertionError("a frame was processed")
+
+    monkeypatch.setattr(Runner, "process", no_frame)
+    out, truth = sd
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(truth["camera"]))
+    folder = tmp_path / "adir"
+    folder.mkdir()
+    assert main(["estimate", "--camera", str(cam), str(out), "-o", str(folder), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert f"-o {folder}: is a folder" in err and "Traceback" not in err, err
+    assert list(folder.iterdir()) == [] and sorted(p.name for p in tmp_path.iterdir()) == ["adir", "cam.json"]
+    with pytest.raises(SeaeyeError, match="is a folder"):
+        run_estimate([str(out)], camera_from_dict(truth["camera"]), output=str(folder), progress=False)
 
 
 def test_ttm_sentences_that_cannot_be_sent_are_reported_once(sd, tmp_path, capsys, monkeypatch):

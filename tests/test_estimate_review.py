@@ -8,6 +8,14 @@
    and the command ignores it (exit 0 and the summary, as after one);
 4. detections without a range are counted by why at the end of the run, with what to do.
 
+and the session-18 review's: every signal after the first is ignored by the command up to its
+exit (none was after its run() returned; a third "ended it at once" only outside the commit);
+``signals_deferred`` delivers every held signal and puts every handler back (held signals lost,
+a handler left swapped), its tests signalling inside the commit (they passed with it a no-op); a
+commit interrupted after its replace is not done twice; in a crowded frame a TTM number stays
+with its track against one hardly nearer (tests/test_ttm.py); without tracking the overflow line
+counts the detections.
+
 Frames are copies of one simulated thesis-sd frame (704 × 576, horizon near row 150–185), with a
 fixed-box detector where the boxes matter.
 """
@@ -19,6 +27,7 @@ import json
 import os
 import shutil
 import signal
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -139,17 +148,52 @@ def test_many_tracks_every_track_in_view_is_sent_or_the_nearest_and_the_run_says
     # frame 2: the 21 new tracks that took coasting tracks' numbers sent those numbers' L first
     assert len(lost[0]) == 0 and len(lost[1]) == 21
     assert len(lost[3]) == 99
-    lost_tracks, shown_tracks = _check_lost_before_reuse(sinks[0].frames, by_frame)
+    holders = []   # after each send, the tracks that hold a number
+    lost_tracks, shown_tracks = _check_lost_before_reuse(sinks[0].frames, by_frame, holders)
     assert len(lost_tracks) == sum(map(len, lost)) and set(lost_tracks) == shown_tracks
-    # frame 3: the 99 nearest tracks (TTM ranges: NM, 3 decimals)
+    # frame 3: the 99 nearest tracks, a track that held a number counted 10 % nearer (it keeps its
+    # number against one hardly nearer; most of the 120 go on from tracks of frames 1–2 that have one)
+    # (TTM ranges: NM, 3 decimals)
+    assert sum(r["track"] in holders[1] for r in by_frame[2]) > 80
     sent_nm = sorted(float(x.split(",")[2]) for x in sent[2])
-    nearest_nm = sorted(r["track_range_m"] / 1852.0 for r in by_frame[2])[:99]
+    nearest = sorted(by_frame[2], key=lambda r: r["track_range_m"] * (0.9 if r["track"] in holders[1] else 1.0))
+    nearest_nm = sorted(r["track_range_m"] / 1852.0 for r in nearest[:99])
     assert np.allclose(sent_nm, nearest_nm, atol=6e-4)
+    assert not np.allclose(sent_nm, sorted(r["track_range_m"] / 1852.0 for r in by_frame[2])[:99], atol=6e-4)
     text = log.getvalue()
     assert [x for x in text.splitlines() if "TTM target numbers" in x] == text.splitlines()[:1], text
-    assert "in 1 frame(s), up to 120 in one: the 99 nearest tracks were sent, 21 sentence(s) left out" in text
+    assert ("in 1 frame(s), up to 120 in one: the 99 nearest tracks were sent (a track keeps its number "
+            "against one less than 10% nearer), 21 sentence(s) left out") in text
     assert "a coasting track (out of view) gave its number to a new one" in text   # (21 in frame 2 alone)
     assert s.run_notes and s.notes == []
+
+
+def test_without_tracking_the_overflow_note_counts_the_detections_and_the_ranged_left_out():
+    """--no-tracking: 120 detections in a frame, the first 40 without a range: 80 to send, fewer
+    than the 99 numbers, yet 21 are not (their per-frame ``target`` is 100–120: the numbers count
+    every detection). The note said "more targets in view than the 99 TTM target numbers … up to 80
+    in one"; it now names the 120 detections and the 21 ranged targets numbered beyond 99."""
+    from seaeye_calib.estimate.job import _send_ttm, _ttm_overflow_note
+    from seaeye_calib.nav.ttm import TargetNumbers
+
+    class Sink:
+        sent = 0
+
+        def send(self, sentences):
+            self.sent += len(sentences)
+
+    recs = [{"target": i + 1, "range_m": None if i < 40 else 1000.0 + i, "rel_bearing_deg": 1.0}
+            for i in range(120)]
+    nums, sink = TargetNumbers(), Sink()
+    _send_ttm(sink, recs, 1591005600.0, None, nums)
+    assert sink.sent == 59 and (nums.overflow_frames, nums.overflow_max, nums.unsent) == (1, 120, 21)
+    note = _ttm_overflow_note(nums, tracking=False)
+    assert note.startswith("more than 99 detections in 1 frame(s), up to 120 in one") and "up to 80" not in note
+    assert note.endswith("21 ranged target(s) numbered beyond 99 were not sent"), note
+    # a frame of 120 detections whose ranged ones are all numbered 1–99 leaves nothing out
+    nums = TargetNumbers()
+    _send_ttm(sink, [r | {"range_m": 1000.0 if r["target"] <= 99 else None} for r in recs], None, None, nums)
+    assert (nums.overflow_frames, nums.unsent) == (0, 0)
 
 
 def _split_lost(sends):
@@ -166,13 +210,14 @@ def _split_lost(sends):
     return lost, other
 
 
-def _check_lost_before_reuse(sends, by_frame):
+def _check_lost_before_reuse(sends, by_frame, holders=None):
     """Replays the sentence stream as a plotter sees it: each Q/T sentence's track found from the
     frame's records (its range and bearing); a number that goes to another track must have had
     one L, with the last range and bearing sent under it, before; an L ends one holding of a number
     (none for a number not held: none twice), and at the end every number is lost. (A track can be
     lost twice, under two numbers: a coasting track whose number went to a new one, seen again.)
-    Returns ([lost track, …] in order, {every track sent under a number})."""
+    Returns ([lost track, …] in order, {every track sent under a number}); ``holders`` gets, after
+    each send, the set of tracks that hold a number."""
     import pynmea2
     held, lost_tracks, shown = {}, [], set()   # held: number → (track, its range, bearing, time fields)
     for k, f in enumerate(sends):
@@ -192,6 +237,8 @@ def _check_lost_before_reuse(sends, by_frame):
                 assert held[m.target_number][0] == match[0], f"number reused before its L: {x}"
             held[m.target_number] = (match[0], *fields)
             shown.add(match[0])
+        if holders is not None:
+            holders.append({t for t, *_ in held.values()})
     assert held == {}
     return lost_tracks, shown
 
@@ -353,16 +400,52 @@ def _interrupt_at_frame(monkeypatch, k):
 
 @pytest.fixture()
 def default_sigint():
-    """Python's own SIGINT handler (KeyboardInterrupt), as the command runs with."""
-    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    """Python's own SIGINT handler (KeyboardInterrupt), as the command runs with; SIGINT's and
+    SIGTERM's handlers put back afterwards (the command leaves them ignored once interrupted)."""
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     yield
-    signal.signal(signal.SIGINT, old)
+    for s, h in old.items():
+        signal.signal(s, h)
 
 
-def test_a_second_interrupt_during_the_shutdown_keeps_the_frames_written(sd, tmp_path, monkeypatch):
+def _checkpoints():
+    """Python runs signal handlers between bytecodes: give it some (a sleep, which a signal cuts
+    short, and a loop)."""
+    time.sleep(0.02)
+    for _ in range(1000):
+        pass
+
+
+def _signal_after_the_replace(monkeypatch, det, *sigs):
+    """os.replace of ``det``, then — once, while the output's commit is still under way, inside its
+    deferral — each signal of ``sigs`` sent to this process. Returns (fired, inside): ``inside``
+    notes a KeyboardInterrupt that reached the commit (the signals were not held)."""
+    real, fired, inside = os.replace, [], []
+
+    def replace(src, dst, **kw):
+        done = real(src, dst, **kw)
+        if os.fspath(dst) == str(det) and not fired:
+            fired.append(1)
+            try:
+                for sig in sigs:
+                    os.kill(os.getpid(), sig)
+                _checkpoints()
+            except KeyboardInterrupt:
+                inside.append(1)
+                raise
+        return done
+
+    monkeypatch.setattr(os, "replace", replace)
+    return fired, inside
+
+
+def test_a_second_interrupt_during_the_shutdown_keeps_the_frames_written(sd, tmp_path, monkeypatch,
+                                                                         default_sigint):
     """The first Ctrl-C stops the run at frame 3; a second comes while it shuts down — in the
-    progress bar's close, before the output's commit. The two frames written are in OUTPUT (the
-    temporary file was removed: every record lost)."""
+    progress bar's close, before the output's commit — and a third, a real SIGINT, just after the
+    output was moved into place, inside the commit. The two frames written are in OUTPUT (the
+    temporary file was removed: every record lost), and the third is delivered after the commit."""
     import tqdm
 
     _interrupt_at_frame(monkeypatch, 3)
@@ -377,7 +460,9 @@ def test_a_second_interrupt_during_the_shutdown_keeps_the_frames_written(sd, tmp
 
     monkeypatch.setattr(tqdm.tqdm, "close", close)
     det = tmp_path / "d.jsonl"
+    replaced, inside = _signal_after_the_replace(monkeypatch, det, signal.SIGINT)
     _assert_two_frames_kept(_run_interrupted(sd, tmp_path, det), det, fired)
+    assert replaced and not inside, "the SIGINT was not held over the commit"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d.jsonl", "f"]   # no temporary left
 
 
@@ -400,66 +485,329 @@ def _assert_two_frames_kept(s, det, fired):
 
 def test_ctrl_c_during_the_final_replace_is_held_until_the_output_is_in_place(sd, tmp_path, monkeypatch,
                                                                               default_sigint):
-    """A real SIGINT arriving while the output is moved into place (after a first Ctrl-C) is held
-    until it is there, then delivered: the run ends interrupted, with its frames (the temporary
-    file was removed by the KeyboardInterrupt, the output never made)."""
+    """A real SIGINT arriving while the output is moved into place (after a first Ctrl-C: here just
+    after the replace, inside the commit) is held until the commit is done, then delivered: the run
+    ends interrupted, with its frames. (Not held, its KeyboardInterrupt cut the commit short after
+    the replace, and doing the commit again failed on the temporary file, gone: FileNotFoundError.)"""
     _interrupt_at_frame(monkeypatch, 3)
     det = tmp_path / "d.jsonl"
-    real_replace, fired = os.replace, []
-
-    def replace(src, dst, **kw):
-        if os.fspath(dst) == str(det) and not fired:
-            fired.append(1)
-            os.kill(os.getpid(), signal.SIGINT)
-        return real_replace(src, dst, **kw)
-
-    monkeypatch.setattr(os, "replace", replace)
+    fired, inside = _signal_after_the_replace(monkeypatch, det, signal.SIGINT)
     _assert_two_frames_kept(_run_interrupted(sd, tmp_path, det), det, fired)
+    assert not inside, "the SIGINT was not held over the commit"
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d.jsonl", "f"]
 
 
-def test_the_command_ignores_a_second_ctrl_c_while_it_shuts_down(sd, tmp_path, monkeypatch, capsys,
-                                                                 default_sigint):
-    """`seaeye estimate`: a real SIGINT at frame 2, then another while the output is moved into
-    place: the run ends as after one Ctrl-C — exit 0, the summary, frame 1 in OUTPUT (it was exit 1,
-    "interrupted", and no OUTPUT)."""
-    from seaeye_calib.estimate.runner import Runner
+def _command(sd, tmp_path, det):
     out, truth = sd
     cam = tmp_path / "cam.json"
     cam.write_text(json.dumps(truth["camera"]))
-    det = tmp_path / "d.jsonl"
-    real_process, real_replace, calls, fired = Runner.process, os.replace, [], []
+    return main(["estimate", "--camera", str(cam), str(out), str(out), "-o", str(det), "--no-progress"])
+
+
+def _signal_at_frame(monkeypatch, k, sig=signal.SIGINT):
+    """Runner.process sends ``sig`` to this process on its k-th call (a first Ctrl-C, or SIGTERM)."""
+    from seaeye_calib.estimate.runner import Runner
+    real, calls = Runner.process, []
 
     def process(self, image, **kw):
         calls.append(1)
-        if len(calls) == 2:
-            os.kill(os.getpid(), signal.SIGINT)
-        return real_process(self, image, **kw)
-
-    def replace(src, dst, **kw):
-        if os.fspath(dst) == str(det) and not fired:
-            fired.append(1)
-            os.kill(os.getpid(), signal.SIGINT)
-        return real_replace(src, dst, **kw)
+        if len(calls) == k:
+            os.kill(os.getpid(), sig)
+        return real(self, image, **kw)
 
     monkeypatch.setattr(Runner, "process", process)
-    monkeypatch.setattr(os, "replace", replace)
-    rc = main(["estimate", "--camera", str(cam), str(out), str(out), "-o", str(det), "--no-progress"])
+
+
+def test_the_command_ignores_every_signal_after_the_first(sd, tmp_path, monkeypatch, capsys, default_sigint):
+    """`seaeye estimate`: a real SIGINT at frame 2, then SIGINT, SIGTERM and SIGINT again while the
+    output is moved into place, and SIGTERM and SIGINT once the command's run is over (the process
+    still exits: JAX's clean-up at exit takes tens of ms): the run ends as after one Ctrl-C — exit
+    0, the summary, frame 1 in OUTPUT — and SIGINT and SIGTERM are left ignored. (They were put
+    back once the run was over: the last SIGINT gave exit 1, "interrupted", a SIGTERM the process's
+    death by it; the docs' third signal that "ends it at once" did not, during the commit.)"""
+    from seaeye_calib.commands import estimate as command
+    got = []
+    signal.signal(signal.SIGTERM, lambda s, f: got.append(s))   # (the process's own, before the run)
+    _signal_at_frame(monkeypatch, 2)
+    det = tmp_path / "d.jsonl"
+    fired, _ = _signal_after_the_replace(monkeypatch, det, signal.SIGINT, signal.SIGTERM, signal.SIGINT)
+    real_run = command.run
+
+    def run(args):
+        try:
+            return real_run(args)
+        finally:
+            os.kill(os.getpid(), signal.SIGTERM)
+            os.kill(os.getpid(), signal.SIGINT)
+            _checkpoints()
+
+    monkeypatch.setattr(command, "run", run)
+    rc = _command(sd, tmp_path, det)
+    _checkpoints()
     err = capsys.readouterr().err
-    assert fired and rc == 0 and "INTERRUPTED (frames so far kept)" in err, err
-    assert {json.loads(x)["frame"] for x in det.read_text().splitlines()} == {truth["frames"][0]["file"]}
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert fired and rc == 0 and "INTERRUPTED (frames so far kept)" in err and "interrupted" not in err, err
+    assert {json.loads(x)["frame"] for x in det.read_text().splitlines()} == {sd[1]["frames"][0]["file"]}
+    assert got == [], "SIGTERM reached the handler before the run"
+    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN and signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
 
 
-def test_the_commands_interrupt_handler_first_ends_second_ignored_third_ends():
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["INT", "TERM"])
+def test_a_second_signal_after_the_commands_run_is_ignored(sd, tmp_path, monkeypatch, capsys, default_sigint, sig):
+    """The second signal lands after the command's run() has returned (its handlers were put back
+    there): exit 0 and the summary, as the docs say (it was exit 1 "interrupted" with a traceback
+    from JAX's atexit clean-up for SIGINT, and death by SIGTERM, exit 143)."""
+    from seaeye_calib.commands import estimate as command
+    got = []
+    signal.signal(signal.SIGTERM, lambda s, f: got.append(s))   # (the process's own: SIG_DFL would end pytest)
+    _signal_at_frame(monkeypatch, 2, sig)
+    real_run = command.run
+
+    def run(args):
+        try:
+            return real_run(args)
+        finally:
+            os.kill(os.getpid(), sig)   # the second, just after run()
+            _checkpoints()
+
+    monkeypatch.setattr(command, "run", run)
+    det = tmp_path / "d.jsonl"
+    rc = _command(sd, tmp_path, det)
+    _checkpoints()
+    err = capsys.readouterr().err
+    assert rc == 0 and "INTERRUPTED (frames so far kept)" in err and "interrupted" not in err, err
+    assert got == [] and signal.getsignal(sig) is signal.SIG_IGN
+    assert det.exists()
+
+
+def test_a_first_signal_during_the_commit_is_held_until_the_output_is_in_place(sd, tmp_path, monkeypatch,
+                                                                               capsys, default_sigint):
+    """`seaeye estimate` whose run is over and whose output is being moved into place when SIGTERM
+    comes (a service manager's stop): the signal is held over the commit, then ends the command as
+    an interrupt — exit 0, the summary — with every frame in OUTPUT."""
+    got = []
+    signal.signal(signal.SIGTERM, lambda s, f: got.append(s))
+    det = tmp_path / "d.jsonl"
+    fired, inside = _signal_after_the_replace(monkeypatch, det, signal.SIGTERM)
+    rc = _command(sd, tmp_path, det)
+    err = capsys.readouterr().err
+    assert fired and not inside, "the SIGTERM was not held over the commit"
+    assert rc == 0 and "INTERRUPTED (frames so far kept)" in err and got == [], err
+    assert {json.loads(x)["frame"] for x in det.read_text().splitlines()} == {f["file"] for f in sd[1]["frames"]}
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_the_commands_interrupt_handler_first_ends_then_all_are_ignored(default_sigint):
+    """_Interrupts: the first signal raises KeyboardInterrupt and leaves SIGINT and SIGTERM ignored
+    (SIG_IGN) from then on; put back only when no signal came. (A third signal was said to end the
+    command at once: it did not, during the commit; now none does.)"""
     from seaeye_calib.commands.estimate import _Interrupts
     h = _Interrupts()
     with pytest.raises(KeyboardInterrupt):
         h(signal.SIGINT, None)
-    h(signal.SIGINT, None)
+    for k in range(3):   # (the third raised: "a third ends it at once")
+        try:
+            h(signal.SIGINT, None)
+        except KeyboardInterrupt:
+            pytest.fail(f"signal {k + 2} raised KeyboardInterrupt")
+    h = _Interrupts()
+    h.install()
+    assert signal.getsignal(signal.SIGINT) is h and signal.getsignal(signal.SIGTERM) is h
     with pytest.raises(KeyboardInterrupt):
+        h(signal.SIGTERM, None)
+    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN and signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+    try:
+        h(signal.SIGINT, None)   # (were one already on its way)
         h(signal.SIGINT, None)
+    except KeyboardInterrupt:
+        pytest.fail("a signal after the first raised KeyboardInterrupt")
+    h.uninstall()
+    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN and signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+    term = signal.getsignal(signal.SIGTERM)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    h = _Interrupts()
+    h.install()
+    h.uninstall()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler and signal.getsignal(signal.SIGTERM) is term
+
+
+# -- the deferral of signals over a commit (atomic.signals_deferred) ---------------------------------
+
+@pytest.fixture(params=[False, True], ids=["", "thread"])
+def other_thread(request):
+    """With ``thread``, a thread of the process waits meanwhile: a signal to the process then goes
+    to it, not to the main thread that blocks it (JAX's threads do the same in a run)."""
+    import threading
+    if not request.param:
+        yield
+        return
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait, daemon=True)
+    t.start()
+    yield
+    stop.set()
+    t.join()
+
+
+def test_signals_deferred_holds_and_then_delivers_each_signal(default_sigint, other_thread):
+    """SIGINT, SIGTERM and SIGINT inside the block: nothing reaches a handler there; after it each
+    signal's handler runs once, SIGTERM's too although SIGINT's raised KeyboardInterrupt first (it
+    was never called: the delivery stopped at the first). The handlers are those before."""
+    from seaeye_calib.atomic import signals_deferred
+    got, inside = [], []
+    term = lambda s, f: got.append(s)   # noqa: E731
+    signal.signal(signal.SIGTERM, term)
+    with pytest.raises(KeyboardInterrupt):
+        with signals_deferred():
+            try:
+                for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGINT):
+                    os.kill(os.getpid(), sig)
+                _checkpoints()
+            except KeyboardInterrupt:
+                inside.append(1)
+                raise
+            inside.extend(got)
+    _checkpoints()
+    assert inside == [] and got == [signal.SIGTERM]
+    assert signal.getsignal(signal.SIGTERM) is term and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with signals_deferred():   # nothing held: nothing delivered
+        pass
+    assert got == [signal.SIGTERM]
+
+
+def test_signals_deferred_a_signal_while_the_handlers_are_put_back(monkeypatch, default_sigint, other_thread):
+    """A SIGINT that lands as the block puts the handlers back (SIGINT's back, SIGTERM's not yet)
+    raised KeyboardInterrupt out of the restore: SIGTERM kept the block's holding handler for good,
+    and the SIGTERM held was never delivered. Now every handler is put back, and both delivered."""
+    import _signal
+
+    import seaeye_calib.atomic as atomic
+    armed = []
+
+    def patched(real):
+        def set_handler(sig, handler):
+            old = real(sig, handler)
+            if sig == signal.SIGINT and handler is signal.default_int_handler and armed:
+                armed.clear()
+                os.kill(os.getpid(), signal.SIGINT)
+                _checkpoints()
+            return old
+        return set_handler
+
+    for name, module in (("signal", signal), ("_csignal", _signal)):   # (signal.signal, or the C one)
+        fake = SimpleNamespace(**{k: getattr(module, k) for k in dir(module) if not k.startswith("__")})
+        fake.signal = patched(module.signal)
+        monkeypatch.setattr(atomic, name, fake, raising=False)
+    got = []
+    term = lambda s, f: got.append(s)   # noqa: E731
+    signal.signal(signal.SIGTERM, term)
+    with pytest.raises(KeyboardInterrupt):
+        with atomic.signals_deferred():
+            armed.append(1)
+            os.kill(os.getpid(), signal.SIGTERM)
+    _checkpoints()
+    assert not armed, "the SIGINT handler was not put back"
+    assert signal.getsignal(signal.SIGTERM) is term and got == [signal.SIGTERM]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+_HAIL = r"""
+import os, signal, sys, threading, time
+from seaeye_calib.atomic import signals_deferred
+term = lambda s, f: None
+signal.signal(signal.SIGTERM, term)
+stop = threading.Event()
+def hail():
+    k = 0
+    while not stop.is_set():
+        os.kill(os.getpid(), signal.SIGTERM if k % 3 == 0 else signal.SIGINT)
+        k += 1
+        time.sleep(0.0002)
+threading.Thread(target=hail, daemon=True).start()
+state = {"n": 0, "bad": None, "end": time.monotonic() + float(sys.argv[1])}
+def block():
+    try:
+        with signals_deferred():
+            sum(range(200))
+    except KeyboardInterrupt:
+        pass
+while state["bad"] is None and state["n"] >= 0:
+    try:   # (a KeyboardInterrupt may come anywhere here, also between these lines)
+        while state["bad"] is None:
+            if time.monotonic() > state["end"]:
+                state["n"] = -1
+                break
+            block()
+            state["n"] += 1
+            mask, handler = signal.pthread_sigmask(signal.SIG_BLOCK, ()), signal.getsignal(signal.SIGTERM)
+            if mask or handler is not term:
+                state["bad"] = (mask, handler)
+    except KeyboardInterrupt:
+        pass
+while True:
+    try:
+        stop.set()
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        break
+    except KeyboardInterrupt:
+        pass
+print("bad", state["bad"])
+"""
+
+
+def test_signals_deferred_under_a_hail_of_signals():
+    """Thousands of SIGINTs and SIGTERMs a second at a loop of deferred blocks (a subprocess: a
+    KeyboardInterrupt lands anywhere): after every block the signals are unblocked and SIGTERM's
+    handler is the one before. (With signal.pthread_sigmask — a Python function, at whose entry
+    Python ran a handler that raised before the mask was restored — the mask stayed blocked within
+    a second.)"""
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-c", _HAIL, "3"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0 and p.stdout.strip() == "bad None", (p.stdout, p.stderr[-2000:])
+
+
+def test_signals_deferred_is_a_no_op_outside_the_main_thread():
+    import threading
+
+    from seaeye_calib.atomic import signals_deferred
+    errors = []
+
+    def work():
+        try:
+            with signals_deferred():
+                pass
+        except BaseException as e:   # noqa: BLE001
+            errors.append(e)
+
+    t = threading.Thread(target=work)
+    t.start()
+    t.join()
+    assert errors == []
+
+
+def test_jsonl_output_a_commit_interrupted_after_the_replace_is_not_done_twice(tmp_path, monkeypatch):
+    """A KeyboardInterrupt that gets into the commit just after the replace (here with the deferral
+    off) has the commit done again from there: the file is in place, no FileNotFoundError (the
+    replace was done again, from a temporary file no longer there)."""
+    import contextlib
+
+    from seaeye_calib.estimate import outputs
+    monkeypatch.setattr(outputs, "signals_deferred", contextlib.nullcontext)
+    out = tmp_path / "d.jsonl"
+    real, calls = os.replace, []
+
+    def replace(src, dst, **kw):
+        calls.append(1)
+        real(src, dst, **kw)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "replace", replace)
+    with pytest.raises(KeyboardInterrupt):
+        with outputs.JsonlOutput(out) as o:
+            o.write_frame('{"a":1}\n')
+    assert out.read_text() == '{"a":1}\n' and os.listdir(tmp_path) == ["d.jsonl"] and o.committed
 
 
 def test_jsonl_output_commits_on_interrupt_only(tmp_path, default_sigint):

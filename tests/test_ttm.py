@@ -328,22 +328,30 @@ def test_lost_tracks_are_reported_once_before_their_number_is_reused():
     frame = [(m.target_number, m.status, _track_of(m)) for m in map(parse, sink.sends[-1])]
     assert frame == [(3, "L", 3), (1, "L", 1), (3, "Q", 300), (1, "Q", 301)] and nums.renumbered == 2
     # a crowded frame: 95 new nearer tracks (5–99) and the 96 coasting ones (100–195) in view: the
-    # nearest 99 are sent, the 92 farther (104–195) give their numbers up; 4, 300, 301 dropped
+    # nearest 99 are sent — the 96, which hold numbers, counted 10 % nearer (TargetNumbers'
+    # hysteresis) —, the farther of them give their numbers up; 4, 300, 301 dropped
     tr.ids = np.array(list(range(5, 100)) + list(range(100, 196)))
     _send_ttm(sink, [_track_rec(k) for k in range(100, 196)] + [_track_rec(k, 1) for k in range(5, 100)],
               t0 + 6, tr, nums)
+    key = {k: (1000.0 + 10.0 * k) * (0.9 if k >= 100 else 1.0) for k in range(5, 196)}
+    chosen = set(sorted(key, key=lambda k: (key[k], k < 100, k))[:99])
+    kept, new = sorted(k for k in chosen if k >= 100), sorted(k for k in chosen if k < 100)
+    assert (len(kept), len(new)) == (13, 86)   # (the 9 farthest new ones, 91–99, lose to holders 100–112)
+    out = sorted(set(range(100, 196)) - chosen)
     frame = [parse(s) for s in sink.sends[-1]]
-    assert [m.status for m in frame] == ["L"] * 95 + ["T"] * 4 + ["Q"] * 95
-    assert sorted(_track_of(m) for m in frame[:95]) == [4] + list(range(104, 196)) + [300, 301]
+    assert [m.status for m in frame] == ["L"] * (len(out) + 3) + ["T"] * len(kept) + ["Q"] * len(new)
+    assert sorted(_track_of(m) for m in frame[:len(out) + 3]) == [4] + out + [300, 301]
+    assert [_track_of(m) for m in frame[len(out) + 3:]] == kept + new
     # the run's end: every number still shown, once
     from seaeye_calib.estimate.job import _lost_sentences
     nums.release_all()
     sink.send(_lost_sentences(nums))
     assert [parse(s).status for s in sink.sends[-1]] == ["L"] * 99 and _lost_sentences(nums) == []
     lost, held = _check_stream(sink.sent)
-    # every track that had a number is reported lost exactly once (1 + 2 + 95 on the way, 99 at the end)
-    assert held == {} and len(lost) == len(set(lost)) == 197
-    assert set(lost) == {1, 2, 3, 4, 300, 301} | set(range(5, 196))
+    # every track that had a number is reported lost exactly once (1 + 2 on the way, those of the
+    # crowded frame, 99 at the end)
+    assert held == {} and len(lost) == len(set(lost)) == 1 + 2 + len(out) + 3 + 99
+    assert set(lost) == {1, 2, 3, 4, 300, 301} | set(range(100, 196)) | set(new)
 
 
 def test_frame_numbers_left_over_are_reported_lost():
@@ -372,6 +380,38 @@ def test_frame_numbers_left_over_are_reported_lost():
 
 
 # -- a receiver that is not listening --------------------------------------------------------------
+
+def test_crowded_frames_a_number_stays_with_its_track_against_one_hardly_nearer():
+    """100 tracks in view, one more than the numbers: the two farthest at about one range, their
+    order swapped by the noise every frame. The number stays with the track that has it (it went
+    to the other one every frame: each time an L and the plotter's target jumping between two
+    vessels); a newcomer more than 10 % nearer than the farthest holder takes its number."""
+    from seaeye_calib.nav.ttm import TargetNumbers
+    nums = TargetNumbers()
+    live = list(range(1, 102))
+    holder = []
+    for f in range(6):
+        r = {k: 1000.0 + k for k in range(1, 99)}
+        r[99], r[100] = (5000.0, 5000.1) if f % 2 == 0 else (5000.1, 5000.0)
+        got = nums.assign(live, r)
+        assert len(got) == 99 and len(set(got.values())) == 99
+        holder.append((99 in got, 100 in got))
+        nums.shown(got.get(99, got.get(100)), {"range_m": 5000.0, "bearing_deg": 0.0})
+    assert holder == [(True, False)] * 6 and nums.take_lost() == [] and nums.unsent == 6
+    # within the margin the holder keeps it; beyond, the nearer newcomer takes it (and the L goes first)
+    number = got[99]
+    r[99], r[100] = 5000.0, 4600.0
+    assert 99 in nums.assign(live, r)
+    r[100] = 4400.0
+    got = nums.assign(live, r)
+    assert 99 not in got and got[100] == number and [n for n, _ in nums.take_lost()] == [number]
+    # a track without a finite range never keeps a number against one with a range
+    r[100] = float("nan")
+    got = nums.assign(live, r)
+    assert 100 not in got and got[99] == number
+    with pytest.raises(ValueError, match="keep_margin"):
+        TargetNumbers(keep_margin=1.0)
+
 
 def _free_udp_port() -> int:
     """A loopback UDP port nobody listens on (bound, to be given one, then closed)."""

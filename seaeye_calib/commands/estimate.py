@@ -29,10 +29,12 @@ the track's number, filtered range and bearing, and status Q until its third upd
 
 Exit status: 0 when the run finished (unreadable frames are listed and skipped; a run of a video's
 frames that cannot be read, e.g. a truncated file's tail, in one line with the count), 1 when no
-frame could be processed (an earlier OUTPUT is then left as it was) or the job failed (bad camera
-file, input, model), 2 on bad arguments. Ctrl-C or SIGTERM ends the run with the frames so far
-written; a second while it shuts down is ignored (a third ends it at once, the frames still kept).
-Detections that got no range are
+frame could be processed (nothing is written: an earlier OUTPUT is left as it was) or the job
+failed (bad camera file, input, model), 2 on bad arguments (OUTPUT an existing folder, too).
+Ctrl-C or SIGTERM ends the run with the frames so far written, exit 0 and the summary; from the
+first on, SIGINT and SIGTERM are ignored until the command exits (they come while it shuts down,
+and the output is kept; only SIGKILL ends a shutdown that hangs). With `-o -`, a reader that closes
+stdout (`| head`) ends the run the same way: exit 0, no traceback. Detections that got no range are
 counted at the end by why (e.g. the waterline above the camera's horizon), with what to do.
 """
 
@@ -87,19 +89,43 @@ def _classes(text: str):
 
 
 class _Interrupts:
-    """The run's SIGINT and SIGTERM handler. The first signal ends the run as Ctrl-C does (a
-    KeyboardInterrupt: the frames so far are written). The second, which comes while the run shuts
-    down (a few milliseconds: the output committed, the summary printed), is ignored: it asks for
-    what is under way, and acting on it cut that short (the summary lost, exit 1 for a run whose
-    output was whole). A third ends the command at once (the output is kept all the same)."""
+    """The command's SIGINT and SIGTERM handler, ``install``-ed for the run and ``uninstall``-ed
+    after it. The first signal ends the run as Ctrl-C does (a KeyboardInterrupt: the frames so far
+    are written, the summary printed, exit 0), and from then on SIGINT and SIGTERM are ignored
+    (SIG_IGN), also once the run is over: the command is about to exit. A signal after the first
+    comes while it shuts down (the output's commit, the summary, the interpreter's exit with JAX's
+    clean-up: tens of milliseconds) and asks for what is already under way; acting on it cut that
+    short (the summary lost, exit 1 or death by the signal, for a run whose output was whole).
+    Nothing but SIGKILL ends a shutdown that hangs. Without a signal ``uninstall`` puts the
+    handlers before back. SIGINT is taken only from Python's own handler (a background job of a
+    non-interactive shell starts with it ignored, and so it stays)."""
 
     def __init__(self):
         self.count = 0
+        self.old = {}   # signal → the handler before
+
+    def install(self) -> None:
+        self.old[signal.SIGTERM] = signal.signal(signal.SIGTERM, self)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self.old[signal.SIGINT] = signal.signal(signal.SIGINT, self)
 
     def __call__(self, signum, frame):
         self.count += 1
-        if self.count != 2:
+        if self.count == 1:
+            for s in self.old:
+                signal.signal(s, signal.SIG_IGN)
             raise KeyboardInterrupt
+
+    def uninstall(self) -> None:
+        if self.count:
+            return   # (ignored since the first: the command exits)
+        for s, handler in self.old.items():
+            signal.signal(s, handler)
+
+
+def _output_is_a_folder(output: str) -> bool:
+    import os
+    return output != "-" and os.path.isdir(output)
 
 
 def run(args) -> int:
@@ -107,6 +133,10 @@ def run(args) -> int:
     from seaeye_calib.estimate.job import make_detector, run_estimate
     from seaeye_calib.estimate.runner import RunnerSettings
 
+    if _output_is_a_folder(args.output):   # (refused before the run: it could only fail at its end)
+        print(f"seaeye estimate: error: -o {args.output}: is a folder; give the detections file's name, "
+              "e.g. -o DIR/detections.jsonl", file=sys.stderr)
+        return 2
     try:  # a bad --detector-option is a bad argument (exit 2); an unreadable model a failed job (1)
         detector = make_detector(args.detector, classes=args.classes, options=args.detector_option)
     except DetectorSpecError as e:
@@ -118,20 +148,16 @@ def run(args) -> int:
               "range σ covers only the waterline and attitude", file=sys.stderr)
     settings = RunnerSettings(horizon_correction=not args.no_horizon_correction, tracking=not args.no_tracking)
     # SIGTERM (a service manager stopping a day's run) ends the run as Ctrl-C does: the frames so
-    # far are written. SIGINT only when Python's own handler has it (a background job of a
-    # non-interactive shell starts with it ignored, and so it stays)
+    # far are written (_Interrupts)
     interrupts = _Interrupts()
-    old = {signal.SIGTERM: signal.signal(signal.SIGTERM, interrupts)}
-    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-        old[signal.SIGINT] = signal.signal(signal.SIGINT, interrupts)
+    interrupts.install()
     try:
         s = run_estimate(args.inputs, cf, output=args.output, detector=detector, settings=settings,
                          annotate_dir=args.annotate, nmea_udp=args.nmea_udp, start_time=args.start_time,
                          fps=args.fps, progress=not args.no_progress)
         _print_summary(s, args.output)
     finally:
-        for signum, handler in old.items():
-            signal.signal(signum, handler)
+        interrupts.uninstall()
     if s.frames == 0:
         raise SeaeyeError("no frame could be processed" + (f" ({s.problems[0][1]})" if s.problems else ""))
     return 0
@@ -143,13 +169,18 @@ def _print_summary(s, output: str) -> None:
     ms = s.per_frame_ms
     att = ", ".join(f"{k} {v}" for k, v in s.attitude_counts.items() if v)
     where = "stdout" if output == "-" else output
-    print(f"seaeye estimate: {s.frames} frames, {s.detections} targets → {where} in {s.seconds:.1f} s "
-          f"({s.frames / max(s.seconds, 1e-9):.1f} frames/s); attitude: {att or 'none'}; "
+    # (a run that wrote nothing says so: no frame processed, or none written before an interrupt)
+    to = f" → {where}" if s.written else ""
+    nothing = "" if s.written else ("; nothing written" if output == "-" else f"; nothing written ({where} left as it was)")
+    print(f"seaeye estimate: {s.frames} frames, {s.detections} targets{to} in {s.seconds:.1f} s "
+          f"({s.frames / max(s.seconds, 1e-9):.1f} frames/s){nothing}; attitude: {att or 'none'}; "
           f"per frame: detector {ms['detector']:.1f} ms, horizon {ms['horizon']:.1f} ms, "
           f"waterline {ms['waterline']:.1f} ms, ranging {ms['ranging']:.1f} ms"
           + (f"; {s.unreadable} frames skipped" if s.unreadable else "")
           + (f"; {len(s.notes)} frames without their picture or TTM" if s.notes else "")
-          + ("; INTERRUPTED (frames so far kept)" if s.interrupted else ""), file=sys.stderr)
+          + ("; stdout closed by its reader: the run stopped there" if s.stdout_closed else
+             "; INTERRUPTED" + (" (frames so far kept)" if s.written else "") if s.interrupted else ""),
+          file=sys.stderr)
     line = no_range_line(s.no_range, s.detections)
     if line:
         print(line, file=sys.stderr)

@@ -4,13 +4,15 @@ Frames are streamed one at a time (vision/horizon_io.py). An unreadable or wrong
 reported and skipped; the run goes on. The JSON lines go to a temporary file that replaces the output
 only at the end, so a reader never sees half a file; an interrupted run (Ctrl-C, SIGTERM) still keeps
 every frame finished before the interrupt, also when a second interrupt comes while it shuts down
-(outputs.JsonlOutput). ``-`` as output streams the lines to stdout instead (for a live bridge feed).
+(outputs.JsonlOutput). ``-`` as output streams the lines to stdout instead (for a live bridge feed);
+a reader that closes it (``| head``) ends the run as an interrupt does (``stdout_closed``).
 """
 
 from __future__ import annotations
 
 import collections
 import math
+import os
 import sys
 import time
 import traceback
@@ -42,9 +44,30 @@ class EstimateSummary:
     notes: list = field(default_factory=list)  # (frame, note): frames whose pictures or TTM failed
     run_notes: list = field(default_factory=list)  # (what, note): the run's, not a frame's (TTM)
     no_range: dict = field(default_factory=dict)   # detections without a range, by report.NO_RANGE key
+    written: bool = True          # OUTPUT holds the run's frames (False: no frame written, an earlier file kept)
+    stdout_closed: bool = False   # -o -: the reader closed stdout, which ended the run (interrupted too)
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
+
+
+class _StdoutClosed(Exception):
+    """-o -: the reader of stdout has gone (EPIPE): the run ends as at an interrupt."""
+
+
+def _stdout_to_devnull() -> None:
+    """After EPIPE on stdout: its descriptor pointed at /dev/null, so that what is left in its buffer
+    goes nowhere when Python flushes it at exit (instead of a second BrokenPipeError, "Exception
+    ignored …", exit 120). Nobody reads it any more."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):   # (not a file: nothing is flushed to a pipe at exit)
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, fd)
+    finally:
+        os.close(devnull)
 
 
 def _size(text: str):
@@ -155,6 +178,9 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
     """Run the detector runner over INPUT frames; write detections.jsonl to ``output``."""
     from tqdm import tqdm
 
+    if output != "-" and os.path.isdir(output):   # (it would fail only at the end, the records lost)
+        raise SeaeyeError(f"output {output}: is a folder; give the detections file's name")
+
     from seaeye_calib.vision import horizon_io as hio
 
     if start_time:
@@ -176,6 +202,7 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
         from seaeye_calib.nav.ttm import TtmSender
         sender = TtmSender(nmea_udp)
     skips, notes, run_notes, failures, n_det, interrupted = [], [], [], [], 0, False
+    stdout_closed, stdout_frames, jsonl = False, 0, None
     t_start = time.perf_counter()
 
     def skip(ref, problem, unreadable=False):
@@ -246,6 +273,8 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                     bar.set_postfix(targets=n_det, refresh=False)
         except KeyboardInterrupt:
             interrupted = True
+        except _StdoutClosed:
+            interrupted = True   # (stdout_closed was set)
         finally:
             # (the reader closed here, not whenever it is collected: an interrupt in its release
             # then ends the shutdown as any other would, rather than "Exception ignored" on stderr)
@@ -255,14 +284,25 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
     try:
         if output == "-":
             def to_stdout(text):
-                sys.stdout.write(text)
-                sys.stdout.flush()
+                nonlocal stdout_closed, stdout_frames
+                try:
+                    sys.stdout.write(text)
+                    sys.stdout.flush()
+                except BrokenPipeError:   # the reader has gone (| head): the run stops there
+                    stdout_closed = True
+                    _stdout_to_devnull()
+                    raise _StdoutClosed from None
+                stdout_frames += 1
             loop(to_stdout)
         else:
             # committed also when a second Ctrl-C ends the shutdown after a first (JsonlOutput); a
             # run that wrote no frame leaves an earlier file as it was
-            with JsonlOutput(output) as out:
-                loop(out.write_frame)
+            try:
+                jsonl = JsonlOutput(output)
+            except OSError as e:
+                raise SeaeyeError(f"output {output}: cannot be written ({e.strerror or e})") from None
+            with jsonl:
+                loop(jsonl.write_frame)
     except KeyboardInterrupt:
         interrupted = True   # (the frames written so far are in OUTPUT all the same)
     finally:
@@ -296,7 +336,9 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                            attitude_counts=dict(runner.counts), per_frame_ms=tm.per_frame_ms(),
                            seconds=time.perf_counter() - t_start, interrupted=interrupted,
                            problems=[(k.name, k.problem) for k in skips], notes=notes, run_notes=run_notes,
-                           no_range=dict(no_range.counts))
+                           no_range=dict(no_range.counts),
+                           written=stdout_frames > 0 if jsonl is None else jsonl.committed,
+                           stdout_closed=stdout_closed)
 
 
 def _ttm_send_note(sender, spec: str) -> str:
@@ -320,12 +362,19 @@ def _ttm_overflow_note(numbers: TargetNumbers, *, tracking: bool) -> str:
     """The run's one line on TTM target numbers that ran short (``numbers``' counts)."""
     n = len(numbers.pool)
     parts = []
-    if numbers.overflow_frames:
-        which = (f"the {n} nearest tracks were sent" if tracking
-                 else f"targets {numbers.pool[0]}–{numbers.pool[-1]} of each frame were sent")
+    if numbers.overflow_frames and tracking:
         parts.append(f"more targets in view than the {n} TTM target numbers in {numbers.overflow_frames} "
-                     f"frame(s), up to {numbers.overflow_max} in one: {which}, {numbers.unsent} sentence(s) "
-                     "left out")
+                     f"frame(s), up to {numbers.overflow_max} in one: the {n} nearest tracks were sent (a "
+                     f"track keeps its number against one less than {numbers.keep_margin:.0%} nearer), "
+                     f"{numbers.unsent} sentence(s) left out")
+    elif numbers.overflow_frames:
+        # (without tracks a target's number is its place among all the frame's detections, ranged
+        # or not, and only ranged ones are sent: it is the detections that ran past the numbers)
+        hi = numbers.pool[-1]
+        parts.append(f"more than {hi} detections in {numbers.overflow_frames} frame(s), up to "
+                     f"{numbers.overflow_max} in one, and TTM target numbers end at {hi} (without tracking "
+                     f"a target's number is its place among all the frame's detections, ranged or not): "
+                     f"{numbers.unsent} ranged target(s) numbered beyond {hi} were not sent")
     if numbers.renumbered:
         parts.append(f"more live tracks than the {n} TTM target numbers: {numbers.renumbered} time(s) a "
                      "coasting track (out of view) gave its number to a new one")
@@ -363,7 +412,7 @@ def _send_ttm(sender, records, t_unix: float | None, tracker=None, numbers: Targ
                     status="T" if rec["track_updates"] >= tracker.settings.confirm_updates else "Q")))
     else:
         numbered = [rec for rec in ranged if rec["target"] in numbers.pool]
-        numbers.count_overflow(len(ranged), len(numbered))
+        numbers.count_overflow(len(ranged), len(numbered), in_view=len(records))
         numbers.release_unsent(rec["target"] for rec in numbered)
         for rec in numbered:
             shown.append((rec["target"], dict(range_m=rec["range_m"], bearing_deg=rec["rel_bearing_deg"],

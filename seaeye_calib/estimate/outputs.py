@@ -40,7 +40,10 @@ class JsonlOutput:
     Leaving by any other exception (a full disk: the job failed), or with no frame written, removes
     the temporary file, and an earlier ``path`` stays as it was. The commit (flush, close, replace)
     runs with SIGINT and SIGTERM deferred (``atomic.signals_deferred``): one arriving then is
-    delivered after it, as a KeyboardInterrupt out of the ``with`` once ``path`` is in place.
+    delivered after it, as a KeyboardInterrupt out of the ``with`` once ``path`` is in place. (A
+    KeyboardInterrupt that gets into the commit all the same, e.g. raised by other code, has it
+    done again from where it stopped: a replace already done is not done twice.) ``committed``:
+    whether ``path`` now holds this run's frames.
 
     (``atomic.atomic_open`` removes its file on a KeyboardInterrupt too: right for a job that either
     finishes or leaves nothing, wrong for a day's records that are whole up to the interrupt.)
@@ -53,6 +56,8 @@ class JsonlOutput:
         self.frames = 0   # frames written
         self.size = 0     # bytes of those frames
         self._done = False
+        self._replacing = False   # os.replace called (it may have moved the file when an interrupt came)
+        self.committed = False    # os.replace done: ``path`` holds the frames
 
     def write_frame(self, text: str) -> None:
         data = text.encode("utf-8")
@@ -81,14 +86,20 @@ class JsonlOutput:
         return False
 
     def _finish(self, keep: bool) -> None:
-        """Commit (``keep``) or remove the temporary file; idempotent up to ``_done``."""
+        """Commit (``keep``) or remove the temporary file; idempotent: called again after an
+        interrupt it goes on from where it stopped, a replace done is not done again."""
         try:
             if not self._f.closed:
                 if keep:
                     self._f.truncate(self.size)
                 self._f.close()
-            if keep:
-                os.replace(self._tmp, self.path)
+            if keep and not self.committed:
+                # (an interrupt just after the replace, before it was noted: the file is gone from
+                # the temporary name, it is ``path`` now)
+                if not (self._replacing and not os.path.lexists(self._tmp)):
+                    self._replacing = True
+                    os.replace(self._tmp, self.path)
+                self.committed = True
         except KeyboardInterrupt:
             raise
         except BaseException:

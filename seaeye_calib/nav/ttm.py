@@ -164,11 +164,14 @@ def ttm_sentence(number: int, range_m: float, bearing_deg: float, *, reference: 
 TRACK_NUMBERS = range(1, 100)
 
 
-def _nearness(range_m: float, track_id: int) -> tuple:
+def _nearness(range_m: float, track_id: int, holds: bool = False, margin: float = 0.0) -> tuple:
     """Sort key, nearest first: a range that is not a finite number last, ties by track id (one
-    order from run to run)."""
+    order from run to run). A track that ``holds`` a number counts as nearer by ``margin`` (a
+    fraction of its range), and wins a tie."""
     r = float(range_m)
-    return (0, r, track_id) if math.isfinite(r) else (1, 0.0, track_id)
+    if not math.isfinite(r):
+        return (1, 0.0, not holds, track_id)
+    return (0, r * (1.0 - margin) if holds else r, not holds, track_id)
 
 
 class TargetNumbers:
@@ -186,9 +189,12 @@ class TargetNumbers:
       view never goes without a number because of tracks that are out of view (they lose theirs when
       a track in view needs it, not when they stop being seen).
     * When one frame has more tracks than there are numbers, the nearest get them (a farther track
-      gives its number up). Each such frame is counted in ``overflow_frames``, its track count in
-      ``overflow_max`` (the most) and the tracks left without a number in ``unsent``, so that the
-      run can say so once.
+      gives its number up), with hysteresis: a track that holds a number keeps it unless a track
+      without one is nearer by more than ``keep_margin`` (10 %) of the holder's range. Two vessels
+      at about the same range whose order the measurement noise swaps from frame to frame so do not
+      pass one number back and forth every frame (each pass an L and a jump on the plotter). Each
+      such frame is counted in ``overflow_frames``, its track count in ``overflow_max`` (the most)
+      and the tracks left without a number in ``unsent``, so that the run can say so once.
 
     Lost targets: a receiver keeps showing a number's last target until it is told otherwise, so
     each number that stops being used must be reported once with status L (lost) *before* any
@@ -201,8 +207,11 @@ class TargetNumbers:
     Only numbers that were shown are reported, each once.
     """
 
-    def __init__(self, numbers=TRACK_NUMBERS):
+    def __init__(self, numbers=TRACK_NUMBERS, keep_margin: float = 0.1):
         self.pool = tuple(numbers)
+        self.keep_margin = float(keep_margin)
+        if not 0.0 <= self.keep_margin < 1.0:
+            raise ValueError(f"keep_margin must be in [0, 1), got {keep_margin!r}")
         self._of: dict[int, int] = {}        # track id → its number
         self._sent_at: dict[int, int] = {}   # track id → the last frame (count) it had its number in
         self._shown: dict[int, dict] = {}    # number → the ttm_sentence fields last sent under it
@@ -213,14 +222,15 @@ class TargetNumbers:
         self.unsent = 0
         self.renumbered = 0
 
-    def count_overflow(self, wanted: int, numbered: int) -> int:
+    def count_overflow(self, wanted: int, numbered: int, in_view: int | None = None) -> int:
         """Count a frame in which ``wanted`` targets were to be sent and ``numbered`` of them had a
         number (also for numbers given elsewhere: the per-frame targets without tracking); returns
-        how many went without one."""
+        how many went without one. ``in_view``: what the frame's numbering counted, when that is
+        not ``wanted`` (without tracking every detection, ranged or not), for ``overflow_max``."""
         left = max(wanted - numbered, 0)
         if left:
             self.overflow_frames += 1
-            self.overflow_max = max(self.overflow_max, wanted)
+            self.overflow_max = max(self.overflow_max, wanted if in_view is None else in_view)
             self.unsent += left
         return left
 
@@ -231,7 +241,7 @@ class TargetNumbers:
             self._release(k)
         want = list(ranges_m)
         if self.count_overflow(len(want), min(len(want), len(self.pool))):
-            want.sort(key=lambda k: _nearness(ranges_m[k], k))
+            want.sort(key=lambda k: _nearness(ranges_m[k], k, k in self._of, self.keep_margin))
             for k in want[len(self.pool):]:
                 if k in self._of:
                     self._release(k)
