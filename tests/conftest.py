@@ -54,6 +54,17 @@ def fullhd_camera():
                        (1920, 1080), height_m=30.0, pitch_deg=-4.0, roll_deg=0.3, yaw_deg=2.0)
 
 
+@pytest.fixture(scope="session")
+def sd_two_frames(tmp_path_factory):
+    """(folder, truth.json) of a small thesis-sd dataset (2 frames, 10 targets, seed 4), made once
+    for the estimate tests."""
+    import json
+    sim = pytest.importorskip("seaeye_calib.sim")
+    out = tmp_path_factory.mktemp("sd2") / "sd"
+    sim.simulate_dataset(out, "thesis-sd", frames=2, targets=10, seed=4)
+    return out, json.loads((out / "truth.json").read_text())
+
+
 def write_mjpg(path, image, n: int, fps: float = 5.0) -> Path:
     """An MJPG AVI of ``n`` copies of ``image`` (BGR) at ``path``; the test is skipped when this
     OpenCV build has no video writer."""

@@ -24,12 +24,8 @@ from test_detector_onnx import BOAT, make_model, v8_output  # noqa: E402
 
 
 @pytest.fixture(scope="module")
-def sd(tmp_path_factory):
-    sim = pytest.importorskip("seaeye_calib.sim")
-    out = tmp_path_factory.mktemp("estcli") / "sd"
-    sim.simulate_dataset(out, "thesis-sd", frames=2, targets=10, seed=4)
-    truth = json.loads((out / "truth.json").read_text())
-    return out, truth
+def sd(sd_two_frames):
+    return sd_two_frames
 
 
 def _target(truth):

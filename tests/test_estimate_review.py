@@ -9,10 +9,9 @@
 4. detections without a range are counted by why at the end of the run, with what to do.
 
 and the session-18 review's: every signal after the first is ignored by the command up to its
-exit (none was after its run() returned; a third "ended it at once" only outside the commit);
-``signals_deferred`` delivers every held signal and puts every handler back (held signals lost,
-a handler left swapped), its tests signalling inside the commit (they passed with it a no-op); a
-commit interrupted after its replace is not done twice; in a crowded frame a TTM number stays
+exit (none was after its run() returned; a third "ended it at once" only outside the commit); a
+signal inside the commit, just after its replace, keeps the output (the commit done again, the
+replace not twice: it failed with FileNotFoundError); in a crowded frame a TTM number stays
 with its track against one hardly nearer (tests/test_ttm.py); without tracking the overflow line
 counts the detections.
 
@@ -38,12 +37,8 @@ from seaeye_calib.cli import main
 
 
 @pytest.fixture(scope="module")
-def sd(tmp_path_factory):
-    sim = pytest.importorskip("seaeye_calib.sim")
-    out = tmp_path_factory.mktemp("review") / "sd"
-    sim.simulate_dataset(out, "thesis-sd", frames=2, targets=10, seed=4)
-    truth = json.loads((out / "truth.json").read_text())
-    return out, truth
+def sd(sd_two_frames):
+    return sd_two_frames
 
 
 def _frames(sd, folder, n):
@@ -418,26 +413,21 @@ def _checkpoints():
 
 
 def _signal_after_the_replace(monkeypatch, det, *sigs):
-    """os.replace of ``det``, then — once, while the output's commit is still under way, inside its
-    deferral — each signal of ``sigs`` sent to this process. Returns (fired, inside): ``inside``
-    notes a KeyboardInterrupt that reached the commit (the signals were not held)."""
-    real, fired, inside = os.replace, [], []
+    """os.replace of ``det``, then — once, while the output's commit is still under way — each
+    signal of ``sigs`` sent to this process. Returns ``fired`` (non-empty once sent)."""
+    real, fired = os.replace, []
 
     def replace(src, dst, **kw):
         done = real(src, dst, **kw)
         if os.fspath(dst) == str(det) and not fired:
             fired.append(1)
-            try:
-                for sig in sigs:
-                    os.kill(os.getpid(), sig)
-                _checkpoints()
-            except KeyboardInterrupt:
-                inside.append(1)
-                raise
+            for sig in sigs:
+                os.kill(os.getpid(), sig)
+            _checkpoints()
         return done
 
     monkeypatch.setattr(os, "replace", replace)
-    return fired, inside
+    return fired
 
 
 def test_a_second_interrupt_during_the_shutdown_keeps_the_frames_written(sd, tmp_path, monkeypatch,
@@ -445,7 +435,7 @@ def test_a_second_interrupt_during_the_shutdown_keeps_the_frames_written(sd, tmp
     """The first Ctrl-C stops the run at frame 3; a second comes while it shuts down — in the
     progress bar's close, before the output's commit — and a third, a real SIGINT, just after the
     output was moved into place, inside the commit. The two frames written are in OUTPUT (the
-    temporary file was removed: every record lost), and the third is delivered after the commit."""
+    temporary file was removed: every record lost), and no temporary is left."""
     import tqdm
 
     _interrupt_at_frame(monkeypatch, 3)
@@ -460,9 +450,9 @@ def test_a_second_interrupt_during_the_shutdown_keeps_the_frames_written(sd, tmp
 
     monkeypatch.setattr(tqdm.tqdm, "close", close)
     det = tmp_path / "d.jsonl"
-    replaced, inside = _signal_after_the_replace(monkeypatch, det, signal.SIGINT)
+    replaced = _signal_after_the_replace(monkeypatch, det, signal.SIGINT)
     _assert_two_frames_kept(_run_interrupted(sd, tmp_path, det), det, fired)
-    assert replaced and not inside, "the SIGINT was not held over the commit"
+    assert replaced
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d.jsonl", "f"]   # no temporary left
 
 
@@ -483,17 +473,15 @@ def _assert_two_frames_kept(s, det, fired):
     assert s is not None and s.interrupted and s.frames == 2
 
 
-def test_ctrl_c_during_the_final_replace_is_held_until_the_output_is_in_place(sd, tmp_path, monkeypatch,
-                                                                              default_sigint):
+def test_ctrl_c_during_the_final_replace_keeps_the_output(sd, tmp_path, monkeypatch, default_sigint):
     """A real SIGINT arriving while the output is moved into place (after a first Ctrl-C: here just
-    after the replace, inside the commit) is held until the commit is done, then delivered: the run
-    ends interrupted, with its frames. (Not held, its KeyboardInterrupt cut the commit short after
-    the replace, and doing the commit again failed on the temporary file, gone: FileNotFoundError.)"""
+    after the replace, inside the commit): the commit is finished and the run ends interrupted,
+    with its frames. (Its KeyboardInterrupt cut the commit short after the replace, and doing the
+    commit again failed on the temporary file, gone: FileNotFoundError.)"""
     _interrupt_at_frame(monkeypatch, 3)
     det = tmp_path / "d.jsonl"
-    fired, inside = _signal_after_the_replace(monkeypatch, det, signal.SIGINT)
+    fired = _signal_after_the_replace(monkeypatch, det, signal.SIGINT)
     _assert_two_frames_kept(_run_interrupted(sd, tmp_path, det), det, fired)
-    assert not inside, "the SIGINT was not held over the commit"
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     assert sorted(p.name for p in tmp_path.iterdir()) == ["d.jsonl", "f"]
 
@@ -531,7 +519,7 @@ def test_the_command_ignores_every_signal_after_the_first(sd, tmp_path, monkeypa
     signal.signal(signal.SIGTERM, lambda s, f: got.append(s))   # (the process's own, before the run)
     _signal_at_frame(monkeypatch, 2)
     det = tmp_path / "d.jsonl"
-    fired, _ = _signal_after_the_replace(monkeypatch, det, signal.SIGINT, signal.SIGTERM, signal.SIGINT)
+    fired = _signal_after_the_replace(monkeypatch, det, signal.SIGINT, signal.SIGTERM, signal.SIGINT)
     real_run = command.run
 
     def run(args):
@@ -580,18 +568,17 @@ def test_a_second_signal_after_the_commands_run_is_ignored(sd, tmp_path, monkeyp
     assert det.exists()
 
 
-def test_a_first_signal_during_the_commit_is_held_until_the_output_is_in_place(sd, tmp_path, monkeypatch,
-                                                                               capsys, default_sigint):
+def test_a_first_signal_during_the_commit_keeps_every_frame(sd, tmp_path, monkeypatch, capsys, default_sigint):
     """`seaeye estimate` whose run is over and whose output is being moved into place when SIGTERM
-    comes (a service manager's stop): the signal is held over the commit, then ends the command as
+    comes (a service manager's stop): the commit is finished, and the signal ends the command as
     an interrupt — exit 0, the summary — with every frame in OUTPUT."""
     got = []
     signal.signal(signal.SIGTERM, lambda s, f: got.append(s))
     det = tmp_path / "d.jsonl"
-    fired, inside = _signal_after_the_replace(monkeypatch, det, signal.SIGTERM)
+    fired = _signal_after_the_replace(monkeypatch, det, signal.SIGTERM)
     rc = _command(sd, tmp_path, det)
     err = capsys.readouterr().err
-    assert fired and not inside, "the SIGTERM was not held over the commit"
+    assert fired
     assert rc == 0 and "INTERRUPTED (frames so far kept)" in err and got == [], err
     assert {json.loads(x)["frame"] for x in det.read_text().splitlines()} == {f["file"] for f in sd[1]["frames"]}
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
@@ -631,169 +618,11 @@ def test_the_commands_interrupt_handler_first_ends_then_all_are_ignored(default_
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler and signal.getsignal(signal.SIGTERM) is term
 
 
-# -- the deferral of signals over a commit (atomic.signals_deferred) ---------------------------------
-
-@pytest.fixture(params=[False, True], ids=["", "thread"])
-def other_thread(request):
-    """With ``thread``, a thread of the process waits meanwhile: a signal to the process then goes
-    to it, not to the main thread that blocks it (JAX's threads do the same in a run)."""
-    import threading
-    if not request.param:
-        yield
-        return
-    stop = threading.Event()
-    t = threading.Thread(target=stop.wait, daemon=True)
-    t.start()
-    yield
-    stop.set()
-    t.join()
-
-
-def test_signals_deferred_holds_and_then_delivers_each_signal(default_sigint, other_thread):
-    """SIGINT, SIGTERM and SIGINT inside the block: nothing reaches a handler there; after it each
-    signal's handler runs once, SIGTERM's too although SIGINT's raised KeyboardInterrupt first (it
-    was never called: the delivery stopped at the first). The handlers are those before."""
-    from seaeye_calib.atomic import signals_deferred
-    got, inside = [], []
-    term = lambda s, f: got.append(s)   # noqa: E731
-    signal.signal(signal.SIGTERM, term)
-    with pytest.raises(KeyboardInterrupt):
-        with signals_deferred():
-            try:
-                for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGINT):
-                    os.kill(os.getpid(), sig)
-                _checkpoints()
-            except KeyboardInterrupt:
-                inside.append(1)
-                raise
-            inside.extend(got)
-    _checkpoints()
-    assert inside == [] and got == [signal.SIGTERM]
-    assert signal.getsignal(signal.SIGTERM) is term and signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    with signals_deferred():   # nothing held: nothing delivered
-        pass
-    assert got == [signal.SIGTERM]
-
-
-def test_signals_deferred_a_signal_while_the_handlers_are_put_back(monkeypatch, default_sigint, other_thread):
-    """A SIGINT that lands as the block puts the handlers back (SIGINT's back, SIGTERM's not yet)
-    raised KeyboardInterrupt out of the restore: SIGTERM kept the block's holding handler for good,
-    and the SIGTERM held was never delivered. Now every handler is put back, and both delivered."""
-    import _signal
-
-    import seaeye_calib.atomic as atomic
-    armed = []
-
-    def patched(real):
-        def set_handler(sig, handler):
-            old = real(sig, handler)
-            if sig == signal.SIGINT and handler is signal.default_int_handler and armed:
-                armed.clear()
-                os.kill(os.getpid(), signal.SIGINT)
-                _checkpoints()
-            return old
-        return set_handler
-
-    for name, module in (("signal", signal), ("_csignal", _signal)):   # (signal.signal, or the C one)
-        fake = SimpleNamespace(**{k: getattr(module, k) for k in dir(module) if not k.startswith("__")})
-        fake.signal = patched(module.signal)
-        monkeypatch.setattr(atomic, name, fake, raising=False)
-    got = []
-    term = lambda s, f: got.append(s)   # noqa: E731
-    signal.signal(signal.SIGTERM, term)
-    with pytest.raises(KeyboardInterrupt):
-        with atomic.signals_deferred():
-            armed.append(1)
-            os.kill(os.getpid(), signal.SIGTERM)
-    _checkpoints()
-    assert not armed, "the SIGINT handler was not put back"
-    assert signal.getsignal(signal.SIGTERM) is term and got == [signal.SIGTERM]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-
-
-_HAIL = r"""
-import os, signal, sys, threading, time
-from seaeye_calib.atomic import signals_deferred
-term = lambda s, f: None
-signal.signal(signal.SIGTERM, term)
-stop = threading.Event()
-def hail():
-    k = 0
-    while not stop.is_set():
-        os.kill(os.getpid(), signal.SIGTERM if k % 3 == 0 else signal.SIGINT)
-        k += 1
-        time.sleep(0.0002)
-threading.Thread(target=hail, daemon=True).start()
-state = {"n": 0, "bad": None, "end": time.monotonic() + float(sys.argv[1])}
-def block():
-    try:
-        with signals_deferred():
-            sum(range(200))
-    except KeyboardInterrupt:
-        pass
-while state["bad"] is None and state["n"] >= 0:
-    try:   # (a KeyboardInterrupt may come anywhere here, also between these lines)
-        while state["bad"] is None:
-            if time.monotonic() > state["end"]:
-                state["n"] = -1
-                break
-            block()
-            state["n"] += 1
-            mask, handler = signal.pthread_sigmask(signal.SIG_BLOCK, ()), signal.getsignal(signal.SIGTERM)
-            if mask or handler is not term:
-                state["bad"] = (mask, handler)
-    except KeyboardInterrupt:
-        pass
-while True:
-    try:
-        stop.set()
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        break
-    except KeyboardInterrupt:
-        pass
-print("bad", state["bad"])
-"""
-
-
-def test_signals_deferred_under_a_hail_of_signals():
-    """Thousands of SIGINTs and SIGTERMs a second at a loop of deferred blocks (a subprocess: a
-    KeyboardInterrupt lands anywhere): after every block the signals are unblocked and SIGTERM's
-    handler is the one before. (With signal.pthread_sigmask — a Python function, at whose entry
-    Python ran a handler that raised before the mask was restored — the mask stayed blocked within
-    a second.)"""
-    import subprocess
-    import sys
-    p = subprocess.run([sys.executable, "-c", _HAIL, "3"], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0 and p.stdout.strip() == "bad None", (p.stdout, p.stderr[-2000:])
-
-
-def test_signals_deferred_is_a_no_op_outside_the_main_thread():
-    import threading
-
-    from seaeye_calib.atomic import signals_deferred
-    errors = []
-
-    def work():
-        try:
-            with signals_deferred():
-                pass
-        except BaseException as e:   # noqa: BLE001
-            errors.append(e)
-
-    t = threading.Thread(target=work)
-    t.start()
-    t.join()
-    assert errors == []
-
-
 def test_jsonl_output_a_commit_interrupted_after_the_replace_is_not_done_twice(tmp_path, monkeypatch):
-    """A KeyboardInterrupt that gets into the commit just after the replace (here with the deferral
-    off) has the commit done again from there: the file is in place, no FileNotFoundError (the
-    replace was done again, from a temporary file no longer there)."""
-    import contextlib
-
+    """A KeyboardInterrupt that gets into the commit just after the replace has the commit done
+    again from there: the file is in place, no FileNotFoundError (the replace was done again, from
+    a temporary file no longer there)."""
     from seaeye_calib.estimate import outputs
-    monkeypatch.setattr(outputs, "signals_deferred", contextlib.nullcontext)
     out = tmp_path / "d.jsonl"
     real, calls = os.replace, []
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from seaeye_calib.atomic import signals_deferred, temp_beside
+from seaeye_calib.atomic import temp_beside
 
 
 def jsonl_line(record: dict) -> str:
@@ -38,11 +38,10 @@ class JsonlOutput:
     so far: they are a valid prefix of the run. The file is cut back to the frames counted by
     ``frames`` (an interrupt between a write and its count leaves a frame the run does not report).
     Leaving by any other exception (a full disk: the job failed), or with no frame written, removes
-    the temporary file, and an earlier ``path`` stays as it was. The commit (flush, close, replace)
-    runs with SIGINT and SIGTERM deferred (``atomic.signals_deferred``): one arriving then is
-    delivered after it, as a KeyboardInterrupt out of the ``with`` once ``path`` is in place. (A
-    KeyboardInterrupt that gets into the commit all the same, e.g. raised by other code, has it
-    done again from where it stopped: a replace already done is not done twice.) ``committed``:
+    the temporary file, and an earlier ``path`` stays as it was. A KeyboardInterrupt that lands in
+    the commit (flush, close, replace) has it done again from where it stopped — a replace already
+    done is not done twice — and is raised once ``path`` is in place. (The command ignores every
+    signal after its first, so in ``seaeye estimate`` only a first can land there.) ``committed``:
     whether ``path`` now holds this run's frames.
 
     (``atomic.atomic_open`` removes its file on a KeyboardInterrupt too: right for a job that either
@@ -73,11 +72,8 @@ class JsonlOutput:
         late = None
         for _ in range(3):   # (bounded: a commit that keeps being interrupted leaves the temporary file)
             try:
-                with signals_deferred():
-                    self._finish(keep)
-            except KeyboardInterrupt as k:
-                # raised before the signals were deferred (the commit is done again, from where it
-                # stopped), or a deferred one delivered once it is done: raised after it
+                self._finish(keep)
+            except KeyboardInterrupt as k:   # (the commit is done again, from where it stopped)
                 late = k
             if self._done:
                 break
