@@ -228,3 +228,36 @@ def test_calibrate_keeps_the_inputs_unknown_keys_and_replaces_its_own(tmp_path):
     assert second["covariance"]["parameters"] == ["pitch", "roll", "yaw"]
     assert [p["name"] for p in second["fit"]["parameters"]] == ["pitch", "roll", "yaw"]
     assert set(second) == set(first)
+
+
+def test_the_valid_intrinsics_region_is_the_fitted_lens_own(tmp_path, capsys):
+    """A chessboard's valid-intrinsics region describes that lens fit. INIT's goes on only while no
+    lens parameter is free; with the lens refitted it is dropped with a note (it was copied into
+    every camera.json); --prior-intrinsics gives its own region (INIT's was kept instead)."""
+    import mrcal
+
+    scene = make_scene(frames=10, ais_points=60, seed=6)
+    ds = _write_inputs(tmp_path, scene)
+    w, h = scene.init.imagersize
+    init_region = [[10.0, 10.0], [w - 11.0, 10.0], [w - 11.0, h - 11.0], [10.0, h - 11.0], [10.0, 10.0]]
+    init = json.loads((tmp_path / "init.json").read_text())
+    (tmp_path / "init.json").write_text(json.dumps({**init, "valid_intrinsics_region": init_region}))
+    base = ["calibrate", str(ds), "--init", str(tmp_path / "init.json"), "--horizon", str(tmp_path / "horizon.csv"),
+            "--matches", str(tmp_path / "matches.csv")]
+    region = lambda name: json.loads((tmp_path / name).read_text()).get("valid_intrinsics_region")
+
+    assert main([*base, "--free", "height,pitch,roll,yaw", "-o", str(tmp_path / "mount.json"), "-q"]) == 0
+    assert region("mount.json") == init_region
+
+    capsys.readouterr()
+    assert main([*base, "-o", str(tmp_path / "lens.json")]) == 0
+    assert region("lens.json") is None
+    assert "valid_intrinsics_region is not kept" in capsys.readouterr().err
+
+    truth = scene.truth
+    board = np.array([[100.0, 50.0], [w - 101.0, 50.0], [w - 101.0, h - 51.0], [100.0, h - 51.0], [100.0, 50.0]])
+    lens = tmp_path / "board.cameramodel"
+    mrcal.cameramodel(intrinsics=(truth.lensmodel, np.asarray(truth.intrinsics, float)),
+                      imagersize=np.array(truth.imagersize), valid_intrinsics_region=board).write(str(lens))
+    assert main([*base, "--prior-intrinsics", str(lens), "-o", str(tmp_path / "board.json"), "-q"]) == 0
+    np.testing.assert_allclose(region("board.json"), board)

@@ -111,7 +111,8 @@ def _frame_order(dataset: Path) -> list[str] | None:
 def _intrinsic_priors(path, names, sigma_px):
     from seaeye_calib.camera_file import read_cameramodel
     from seaeye_calib.geometry.parameters import get_params
-    cam = read_cameramodel(path).camera
+    lens = read_cameramodel(path)
+    cam = lens.camera
     out = {}
     for n in names:
         if n in ("f", "fx", "fy", "cx", "cy"):
@@ -121,7 +122,24 @@ def _intrinsic_priors(path, names, sigma_px):
                 out[n] = (float(get_params(cam, (n,))[0]), 0.005 if n[0] == "k" else 5e-4)
             except (IndexError, ValueError):
                 pass
-    return out, cam
+    return out, lens
+
+
+def _lens_region(init_region, prior_region, free, prior_given: bool):
+    """The valid-intrinsics region (mrcal's polygon, px) that belongs to the fitted lens, and why
+    another was not kept (None when nothing was dropped). The region is where the *source* of the
+    lens is trusted: a chessboard calibration given as ``--prior-intrinsics`` (the fit stays tied to
+    it by its priors), else INIT's — but only while no lens parameter is free: a lens refitted from
+    horizons and vessels is another estimate, and the chessboard's region says nothing about it."""
+    if prior_given:
+        return prior_region, None
+    from seaeye_calib.geometry.parameters import LENS_NAMES
+    refit = [n for n in LENS_NAMES if n in free]
+    if init_region is not None and refit:
+        return None, (f"INIT's valid_intrinsics_region is not kept: it belongs to INIT's lens, and the lens "
+                      f"is refitted ({', '.join(refit)} free); give the chessboard .cameramodel as "
+                      "--prior-intrinsics to keep its region")
+    return init_region, None
 
 
 def run(args) -> int:
@@ -140,8 +158,10 @@ def run(args) -> int:
         args.free = default_free(init.lensmodel)
     say = (lambda m: None) if args.quiet else (lambda m: print(f"calibrate: {m}", file=sys.stderr, flush=True))
     priors = dict(args.prior)
+    prior_lens = None
     if args.prior_intrinsics:
-        ip, pcam = _intrinsic_priors(args.prior_intrinsics, args.free, args.prior_intrinsics_sigma_px)
+        ip, prior_lens = _intrinsic_priors(args.prior_intrinsics, args.free, args.prior_intrinsics_sigma_px)
+        pcam = prior_lens.camera
         if pcam.imagersize != init.imagersize or pcam.lensmodel != init.lensmodel:
             raise InputFileError(args.prior_intrinsics, f"is {pcam.lensmodel} {pcam.imagersize}, but INIT is "
                                                         f"{init.lensmodel} {init.imagersize}")
@@ -168,6 +188,11 @@ def run(args) -> int:
         say("note: not free, so set to the prior's value (its σ unused): "
             + ", ".join(f"{n} = {priors[n][0]:g}" for n in fixed))
     priors = {k: v for k, v in priors.items() if k in args.free}
+    region, dropped = _lens_region(init_cf.valid_intrinsics_region,
+                                   None if prior_lens is None else prior_lens.valid_intrinsics_region,
+                                   args.free, prior_lens is not None)
+    if dropped:
+        say(f"note: {dropped}")
     settings = Settings(detection_sigma_px=args.detection_sigma_px, cauchy_c=args.robust_scale,
                         vessel_offset_sigma_m=args.vessel_offset_sigma_m,
                         horizon_bias_sigma_px=args.horizon_bias_sigma_px)
@@ -187,7 +212,7 @@ def run(args) -> int:
         # (docs/formats.md); seaeye's keys are the fit's, so an old covariance or fit is not kept
         return res, CameraFile(camera=res.camera, covariance=covariance_block(res),
                                fit=fit_block(res, init, res.obs, priors=priors),
-                               valid_intrinsics_region=init_cf.valid_intrinsics_region,
+                               valid_intrinsics_region=region,
                                extra=dict(init_cf.extra))
 
     auto_info = None

@@ -28,6 +28,7 @@ _INTRINSIC_INDEX = {"fx": 0, "fy": 1, "cx": 2, "cy": 3, "k1": 4, "k2": 5, "p1": 
 _MOUNT = {"height": ("height_m", 1.0), "pitch": ("pitch_rad", jnp.pi / 180), "roll": ("roll_rad", jnp.pi / 180),
           "yaw": ("yaw_rad", jnp.pi / 180), "refraction": ("refraction_k", 1.0)}
 PARAMETER_NAMES = ("f",) + tuple(_INTRINSIC_INDEX) + tuple(_MOUNT)
+LENS_NAMES = ("f",) + tuple(_INTRINSIC_INDEX)   # the parameters of the lens (the rest: the mount)
 UNITS = {**{n: "px" for n in ("f", "fx", "fy", "cx", "cy")}, **{n: "" for n in ("k1", "k2", "k3", "k4", "k5", "k6", "p1", "p2")},
          "height": "m", "pitch": "deg", "roll": "deg", "yaw": "deg", "refraction": ""}
 
