@@ -351,7 +351,8 @@ def test_an_output_that_is_a_folder_is_refused_before_the_run(sd, tmp_path, caps
 
 def test_ttm_sentences_that_cannot_be_sent_are_reported_once(sd, tmp_path, capsys, monkeypatch):
     """A network that is down (every datagram refused, ENETUNREACH) does not stop the run, and the
-    run says so once, with the count (it was silent: the sender counted the errors, nobody read them)."""
+    run says so once, with the count (it was silent: the sender counted the errors, nobody read them),
+    and once as soon as it happens, with the frame (a bridge run may end days later)."""
     import errno
     from seaeye_calib.nav import ttm
 
@@ -367,6 +368,9 @@ def test_ttm_sentences_that_cannot_be_sent_are_reported_once(sd, tmp_path, capsy
                  "--no-progress"]) == 0
     err = capsys.readouterr().err
     assert err.count("TTM sentences could not be sent") == 1 and "unreachable" in err
+    first = [x for x in err.splitlines() if "TTM sentences are failing" in x]
+    assert len(first) == 1 and "from frame frames/frame_0000" in first[0] and "unreachable" in first[0], err
+    assert err.index(first[0]) < err.index("seaeye estimate: 2 frames")
     assert det.read_text().strip()
 
 

@@ -318,6 +318,11 @@ def test_a_receiver_that_is_not_listening_is_reported_once_at_the_end(sd, tmp_pa
     # (sends [Q], [L, Q], [L]: each refusal fails the send after the datagram refused)
     assert " of 4 TTM sentences could not be sent: " in lines[0] and " refused by the receiver " in lines[0]
     assert f"nothing is listening at 127.0.0.1:{port}" in lines[0] and "other error" not in lines[0]
+    # … and said as soon as it shows (the send after the first refused datagram: frame 2), not only
+    # at the end of a run that may last days
+    first = [x for x in log.getvalue().splitlines() if "TTM sentences are failing" in x]
+    assert len(first) == 1 and " refused by the receiver " in first[0], log.getvalue()
+    assert log.getvalue().index(first[0]) < log.getvalue().index(lines[0])
 
 
 # -- 2. a truncated video -------------------------------------------------------------------------

@@ -202,7 +202,7 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
         from seaeye_calib.nav.ttm import TtmSender
         sender = TtmSender(nmea_udp)
     skips, notes, run_notes, failures, n_det, interrupted = [], [], [], [], 0, False
-    stdout_closed, stdout_frames, jsonl = False, 0, None
+    stdout_closed, stdout_frames, jsonl, ttm_warned = False, 0, None, False
     t_start = time.perf_counter()
 
     def skip(ref, problem, unreadable=False):
@@ -210,7 +210,7 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                           index=ref.index, clip=ref.clip, unreadable=unreadable))
 
     def loop(write_frame):
-        nonlocal n_det, interrupted
+        nonlocal n_det, interrupted, ttm_warned
         bar = tqdm(total=len(refs), unit="frame", file=sys.stderr, disable=(not progress) or None,
                    desc="estimate", leave=False, dynamic_ncols=True)
         last_clip = None
@@ -261,6 +261,12 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                 try:
                     if sender is not None:
                         _send_ttm(sender, res.records, t_unix, runner.tracker, ttm_numbers)
+                        if sender.errors and not ttm_warned:
+                            # said at once, not only in the end's count: a bridge run may last days
+                            ttm_warned = True
+                            tqdm.write(f"seaeye estimate: --nmea-udp {nmea_udp}: TTM sentences are failing, "
+                                       f"from frame {name} on: {_ttm_error_text(sender, nmea_udp)}; the run goes "
+                                       "on (counts at its end)", file=log or sys.stderr)
                     if ann is not None:
                         ok, buf = cv2.imencode(".png", annotate(fr.image, res, frame=name))
                         if ok:
@@ -341,14 +347,21 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                            stdout_closed=stdout_closed)
 
 
+def _ttm_error_text(sender, spec: str) -> str:
+    """Why ``sender``'s TTM datagrams fail: the receiver's refusal, else the last error."""
+    if sender.refused:
+        return (f"refused by the receiver (ICMP port unreachable: nothing is listening at {spec} — is the "
+                "chart plotter running, with its UDP input on that port?)")
+    return str(sender.last_error)
+
+
 def _ttm_send_note(sender, spec: str) -> str:
     """The run's one line on TTM datagrams that could not be sent (``sender``'s counts)."""
     text = f"{sender.errors} of {sender.errors + sender.sent} TTM sentences could not be sent"
     if sender.refused:
         # (the ICMP "port unreachable" of one datagram fails the send after it: about every
         # other sentence while nothing listens, the ones "sent" reached no one either)
-        text += (f": {sender.refused} refused by the receiver (ICMP port unreachable: nothing is listening at "
-                 f"{spec} — is the chart plotter running, with its UDP input on that port?)")
+        text += f": {sender.refused} {_ttm_error_text(sender, spec)}"
         others = sender.errors - sender.refused
         if others:
             text += f"; {others} other error(s)"
