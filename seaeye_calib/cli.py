@@ -56,6 +56,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; its exit status. ``argv`` None: the program's own (sys.argv), and then the
+    process is exiting once the command has returned, so SIGINT and SIGTERM are ignored from then
+    on — its outcome is decided and printed, and a Ctrl-C landing in the interpreter's clean-up
+    (JAX's atexit) only turned it into a traceback or exit 1. Called with a list (from Python, the
+    tests) the handlers are left alone."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -66,6 +71,15 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"seaeye {args.command}: interrupted", file=sys.stderr)
         return 1
+    finally:
+        if argv is None:
+            _ignore_signals_to_the_exit()
+
+
+def _ignore_signals_to_the_exit() -> None:
+    import signal
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ import json
 import os
 import shutil
 import signal
+import sys
 import time
 from types import SimpleNamespace
 
@@ -587,6 +588,43 @@ def test_a_first_signal_during_the_commit_keeps_every_frame(sd, tmp_path, monkey
     assert rc == 0 and "INTERRUPTED (frames so far kept)" in err and got == [], err
     assert {json.loads(x)["frame"] for x in det.read_text().splitlines()} == {f["file"] for f in sd[1]["frames"]}
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_a_first_signal_while_the_summary_is_printed_changes_nothing(sd, tmp_path, monkeypatch, capsys,
+                                                                    default_sigint):
+    """SIGINT after the run has returned, its output committed, while the summary is printed: the
+    command still ends as the complete run it was — exit 0, every frame, no "interrupted" (it gave
+    exit 1 after a summary that said the run was whole) — and, no signal having ended the run,
+    Python's handler is back afterwards."""
+    from seaeye_calib.commands import estimate as command
+    real = command._print_summary
+
+    def summary(*a, **kw):
+        os.kill(os.getpid(), signal.SIGINT)
+        _checkpoints()
+        return real(*a, **kw)
+
+    monkeypatch.setattr(command, "_print_summary", summary)
+    det = tmp_path / "d.jsonl"
+    rc = _command(sd, tmp_path, det)
+    err = capsys.readouterr().err
+    assert rc == 0 and "interrupted" not in err.lower(), err
+    assert len({json.loads(x)["frame"] for x in det.read_text().splitlines()}) == 2
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_the_program_ignores_signals_once_its_command_has_returned(tmp_path, monkeypatch, capsys, default_sigint):
+    """`seaeye …` as a program (main() on sys.argv): once the command has returned, its outcome
+    printed, SIGINT and SIGTERM are ignored to the exit (one in JAX's atexit clean-up gave a
+    traceback and exit 1 for a command that had succeeded). Called with a list, from Python,
+    the handlers are left as they were."""
+    args = ["estimate", "--camera", str(tmp_path / "none.json"), str(tmp_path), "-o", str(tmp_path / "d.jsonl")]
+    assert main(args) == 1
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    monkeypatch.setattr(sys, "argv", ["seaeye", *args])
+    assert main() == 1
+    assert "none.json" in capsys.readouterr().err
+    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN and signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
 
 
 def test_the_commands_interrupt_handler_first_ends_then_all_are_ignored(default_sigint):

@@ -103,6 +103,13 @@ class _Interrupts:
     def __init__(self):
         self.count = 0
         self.old = {}   # signal → the handler before
+        self.done = False   # the run is over, its output committed: a signal now changes nothing
+
+    def finished(self) -> None:
+        """The run has returned (its output committed): a signal from now until ``uninstall`` —
+        while the summary is printed — is ignored, not an interrupt of a run that is complete
+        (it ended such a run with exit 1, "interrupted", after its summary said it was whole)."""
+        self.done = True
 
     def install(self) -> None:
         self.old[signal.SIGTERM] = signal.signal(signal.SIGTERM, self)
@@ -110,6 +117,8 @@ class _Interrupts:
             self.old[signal.SIGINT] = signal.signal(signal.SIGINT, self)
 
     def __call__(self, signum, frame):
+        if self.done:
+            return
         self.count += 1
         if self.count == 1:
             for s in self.old:
@@ -155,6 +164,7 @@ def run(args) -> int:
         s = run_estimate(args.inputs, cf, output=args.output, detector=detector, settings=settings,
                          annotate_dir=args.annotate, nmea_udp=args.nmea_udp, start_time=args.start_time,
                          fps=args.fps, progress=not args.no_progress)
+        interrupts.finished()
         _print_summary(s, args.output)
     finally:
         interrupts.uninstall()
