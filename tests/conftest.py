@@ -20,7 +20,22 @@ settings.register_profile("explore", derandomize=False)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = Path(os.environ.get("SEAEYE_SHARED_DATA", REPO.parent / "shared" / "data"))
+
+
+def _shared_data() -> Path:
+    """The real reference data written by nobody on this project (README, Tests):
+    $SEAEYE_SHARED_DATA, else a ``shared/data`` folder beside the checkout or beside a folder above
+    it (a clean clone one level deeper than the working tree found none, and 28 tests skipped)."""
+    env = os.environ.get("SEAEYE_SHARED_DATA")
+    if env:
+        return Path(env)
+    for up in REPO.parents:
+        if (up / "shared" / "data").is_dir():
+            return up / "shared" / "data"
+    return REPO.parent / "shared" / "data"
+
+
+SHARED_DATA = _shared_data()
 
 # Lens parameter sets spanning what the toolkit meets: the thesis SD camera (strong barrel), a
 # milder full-HD lens, and a real mrcal OPENCV8 calibration (rational, 6016×4016).

@@ -12,7 +12,7 @@ import mrcal
 import numpy as np
 import pytest
 
-from conftest import REPO
+from conftest import REPO, SHARED_DATA
 from seaeye_calib.cli import main
 from seaeye_calib.geometry import Camera, pixel_to_range_bearing
 from seaeye_calib.products import compute_products, range_bearing_sigma
@@ -254,7 +254,7 @@ def test_a_lens_calibration_without_a_mount_is_refused(tmp_path):
     its range maps would be those of a level camera 1 m above the sea (it exported them, exit 0).
     Refused with the reason; nothing written. A .cameramodel that export wrote (mount in its
     extrinsics) still exports."""
-    r = _run_cli("export", str(REPO.parent / "shared" / "data" / "mrcal" / "opencv8-0.cameramodel"),
+    r = _run_cli("export", str(SHARED_DATA / "mrcal" / "opencv8-0.cameramodel"),
                  "-o", str(tmp_path / "p"))
     if "no such file" in r.stderr.lower() or "not a readable" in r.stderr:
         pytest.skip("the shared mrcal data is not beside this checkout")

@@ -16,9 +16,10 @@ import cv2
 import numpy as np
 import pytest
 
+from conftest import SHARED_DATA
 from seaeye_calib.vision import detect_horizon
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ir_horizon"
+DATA = SHARED_DATA / "ir_horizon"
 
 pytestmark = pytest.mark.skipif(not (DATA / "labels.jsonl").is_file(), reason=f"no real IR frames at {DATA}")
 

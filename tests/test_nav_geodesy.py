@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,12 +10,13 @@ from geographiclib.geodesic import Geodesic
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import SHARED_DATA
 from seaeye_calib.nav import geodesy
 from seaeye_calib.nav.ownship import OwnShipTrack
 from seaeye_calib.nav.records import AisPosition
 from seaeye_calib.nav.targets import geolocate_reports
 
-GEOD = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "geodesic" / "GeodTest-100.dat"
+GEOD = SHARED_DATA / "geodesic" / "GeodTest-100.dat"
 needs_geod = pytest.mark.skipif(not GEOD.exists(), reason=f"shared reference data not found: {GEOD}")
 
 

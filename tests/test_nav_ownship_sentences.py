@@ -3,18 +3,18 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import pynmea2
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import SHARED_DATA
 from seaeye_calib.nav.framing import frame_line, nmea_checksum
 from seaeye_calib.nav.nmea import read_nmea_lines
 from seaeye_calib.nav import ownship_sentences as own
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+DATA = SHARED_DATA
 
 
 def nmea(body: str) -> str:

@@ -10,9 +10,10 @@ from pathlib import Path
 
 import pytest
 
+from conftest import SHARED_DATA
 from seaeye_calib.nav.nmea import read_nmea
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+DATA = SHARED_DATA
 NMEA = DATA / "nmea"
 pytestmark = pytest.mark.skipif(not NMEA.is_dir(), reason=f"shared reference data not found: {NMEA}")
 
