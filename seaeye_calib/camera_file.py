@@ -87,11 +87,22 @@ def _num(path, d, key, *, where=None, lo=None, hi=None, lo_open=False, hi_open=F
     return x
 
 
+_BINARY_KINDS = ((b"\x89PNG", "a PNG image"), (b"\xff\xd8\xff", "a JPEG image"), (b"PK\x03\x04", "a zip archive (.npz?)"),
+                 (b"\x93NUMPY", "a numpy array"), (b"II*\x00", "a TIFF image"), (b"MM\x00*", "a TIFF image"),
+                 (b"RIFF", "a RIFF file (an AVI video?)"))
+
+
 def _load_json(path) -> dict:
     try:
-        text = Path(path).read_text()
+        raw = Path(path).read_bytes()
     except OSError as e:
         raise CameraFileError(path, f"cannot read: {e.strerror or e}") from None
+    try:
+        text = raw.decode("utf-8-sig")   # (a BOM, as some Windows editors write, is no error)
+    except UnicodeDecodeError:
+        kind = next((k for sig, k in _BINARY_KINDS if raw.startswith(sig)), "binary data")
+        raise CameraFileError(path, f"not a text file: it is {kind}, a camera file is JSON (camera.json, an "
+                                    "INIT) or a mrcal .cameramodel") from None
     try:
         d = json.loads(text)
     except json.JSONDecodeError as e:

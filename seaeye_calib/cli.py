@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from seaeye_calib.errors import SeaeyeError
@@ -70,6 +71,12 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         print(f"seaeye {args.command}: interrupted", file=sys.stderr)
+        return 1
+    except OSError as e:
+        # the system refused a file at run time (a full disk, a place that takes no files such as
+        # /proc); the outputs are checked before the work where they can be (commands/argtypes.py)
+        names = " → ".join(os.fspath(n) for n in (e.filename, e.filename2) if n is not None)
+        print(f"seaeye {args.command}: error: {names + ': ' if names else ''}{e.strerror or e}", file=sys.stderr)
         return 1
     finally:
         if argv is None:

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import os
 
 import pytest
 
-from seaeye_calib.commands.argtypes import checked_by, int_at_least, number_above, number_in
+from seaeye_calib.commands.argtypes import (checked_by, int_at_least, number_above, number_in, output_file,
+                                           output_folder)
 
 
 @pytest.mark.parametrize("parse, text, value", [
@@ -38,3 +40,38 @@ def test_checked_by_keeps_the_text_and_passes_the_checkers_message():
         parse("a")
     with pytest.raises(KeyError):   # only the errors it is given become argument errors
         checked_by(lambda t: {}[t], errors=(ValueError,))("x")
+
+
+def test_output_places_are_checked_before_the_work(tmp_path):
+    """-o FILE and -o DIR: an existing folder where a file goes, a file where a folder goes or on
+    the way to one, are argument errors naming the path (they failed with a traceback after the
+    work: calibrate's whole fit lost); a new path in a folder that exists, or in folders still to
+    be made, and stdout (-) pass."""
+    f = tmp_path / "camera.json"
+    f.write_text("{}")
+    d = tmp_path / "out"
+    d.mkdir()
+    for ok in (str(f), str(tmp_path / "new.csv"), str(tmp_path / "a" / "b" / "new.csv"), "-"):
+        assert output_file(ok) == ok
+    for ok in (str(d), str(tmp_path / "a" / "b")):
+        assert output_folder(ok) == ok
+    for parse, text, message in ((output_file, d, f"{d}: is a folder"),
+                                 (output_file, f / "x.csv", f"{f / 'x.csv'}: cannot be made, {f} is a file, not a folder"),
+                                 (output_folder, f, f"{f}: is a file; give a folder"),
+                                 (output_folder, f / "sub", f"cannot be made, {f} is a file")):
+        with pytest.raises(argparse.ArgumentTypeError, match=message.replace("[", r"\[")):
+            parse(str(text))
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root may write into any folder")
+def test_an_output_in_a_folder_without_write_permission_is_an_argument_error(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        with pytest.raises(argparse.ArgumentTypeError, match="no write permission"):
+            output_file(str(ro / "x.csv"))
+        with pytest.raises(argparse.ArgumentTypeError, match="no write permission"):
+            output_folder(str(ro))
+    finally:
+        ro.chmod(0o700)

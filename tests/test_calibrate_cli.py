@@ -6,6 +6,7 @@ import csv
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -261,3 +262,40 @@ def test_the_valid_intrinsics_region_is_the_fitted_lens_own(tmp_path, capsys):
                       imagersize=np.array(truth.imagersize), valid_intrinsics_region=board).write(str(lens))
     assert main([*base, "--prior-intrinsics", str(lens), "-o", str(tmp_path / "board.json"), "-q"]) == 0
     np.testing.assert_allclose(region("board.json"), board)
+
+
+def test_an_output_that_cannot_be_written_is_refused_before_the_fit(tmp_path, monkeypatch, capsys):
+    """calibrate -o FOLDER (or --report FILE): an argument error before anything runs (the
+    automatic chain ran, minutes on a real dataset, then died with IsADirectoryError, the fit lost
+    and no camera.json)."""
+    import seaeye_calib.fit
+
+    monkeypatch.setattr(seaeye_calib.fit, "fit_camera", lambda *a, **k: pytest.fail("fitted"))
+    scene = make_scene(frames=5, ais_points=20, seed=6)
+    ds = _write_inputs(tmp_path, scene)
+    (tmp_path / "folder").mkdir()
+    base = ["calibrate", str(ds), "--init", str(tmp_path / "init.json")]
+    for args, message in ((["-o", str(tmp_path / "folder")], "-o/--output: "),
+                          (["-o", str(tmp_path / "c.json"), "--report", str(tmp_path / "init.json")], "--report: ")):
+        with pytest.raises(SystemExit) as exit_:
+            main([*base, *args])
+        err = capsys.readouterr().err
+        assert exit_.value.code == 2 and message in err and "Traceback" not in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds", "folder", "horizon.csv", "init.json", "matches.csv"]
+
+
+def test_a_file_the_system_refuses_at_run_time_is_one_line_not_a_traceback(tmp_path):
+    """A place that passes the checks but takes no files (/proc) or a camera file that is an
+    image: one line naming the file, exit 1 (both gave Python tracebacks)."""
+    import cv2
+    png = tmp_path / "camera.json"
+    cv2.imwrite(str(tmp_path / "x.png"), np.zeros((4, 4), np.uint8))
+    png.write_bytes((tmp_path / "x.png").read_bytes())
+    r = _cli("export", str(png), "-o", str(tmp_path / "p"))
+    assert r.returncode == 1 and f"{png}: not a text file: it is a PNG image" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    if Path("/proc/self").is_dir():
+        example = Path(__file__).resolve().parents[1] / "examples" / "thesis_camera.json"
+        r = _cli("export", str(example), "-o", "/proc/seaeye-test/products", "--formats", "npz")
+        assert r.returncode == 1 and "Traceback" not in r.stderr and "/proc/seaeye-test" in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr

@@ -341,9 +341,10 @@ def test_an_output_that_is_a_folder_is_refused_before_the_run(sd, tmp_path, caps
     cam.write_text(json.dumps(truth["camera"]))
     folder = tmp_path / "adir"
     folder.mkdir()
-    assert main(["estimate", "--camera", str(cam), str(out), "-o", str(folder), "--no-progress"]) == 2
+    with pytest.raises(SystemExit) as exit_:
+        main(["estimate", "--camera", str(cam), str(out), "-o", str(folder), "--no-progress"])
     err = capsys.readouterr().err
-    assert f"-o {folder}: is a folder" in err and "Traceback" not in err, err
+    assert exit_.value.code == 2 and f"-o/--output: {folder}: is a folder" in err and "Traceback" not in err, err
     assert list(folder.iterdir()) == [] and sorted(p.name for p in tmp_path.iterdir()) == ["adir", "cam.json"]
     with pytest.raises(SeaeyeError, match="is a folder"):
         run_estimate([str(out)], camera_from_dict(truth["camera"]), output=str(folder), progress=False)

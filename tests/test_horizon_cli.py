@@ -94,7 +94,7 @@ def test_failures_exit_1_and_write_nothing(tmp_path, capsys):
     bad.write_bytes(b"")
     assert main(["horizon", str(bad), "-o", str(out), "--no-progress"]) == 1
     assert "no frame could be read" in capsys.readouterr().err
-    assert not out.exists() or _rows(out) == []
+    assert not out.exists() and not (tmp_path / "h.summary.json").exists()   # (a failed run writes none)
     (ds / "frames.csv").write_text("file,time_utc\n")   # a DATASET of no frame (it exited 0)
     assert main(["horizon", str(ds), "-o", str(out), "--no-progress"]) == 1
     assert "no frame could be read" in capsys.readouterr().err
@@ -119,7 +119,8 @@ def test_overlays_of_frames_with_one_flat_name_keep_apart():
 
 def test_frames_of_another_size_than_the_camera_are_not_called_unreadable(tmp_path, capsys):
     """Read, but 64 × 48 against the camera's 704 × 576: counted apart, and with no other frame the
-    error says so (it said "no frame could be read")."""
+    error says so (it said "no frame could be read"), and nothing is written (a header-only CSV
+    and its summary were left, "written")."""
     from conftest import REPO
     img = tmp_path / "small.png"
     cv2.imwrite(str(img), np.full((48, 64), 128, np.uint8))
@@ -128,5 +129,5 @@ def test_frames_of_another_size_than_the_camera_are_not_called_unreadable(tmp_pa
                  "--no-progress"]) == 1
     err = capsys.readouterr().err
     assert "1 of 1 are of another size than the camera's" in err and "no frame could be read" not in err
-    totals = json.loads((tmp_path / "h.summary.json").read_text())["totals"]
-    assert totals["unreadable"] == 0 and totals["wrong_size"] == 1
+    assert "0 unreadable, 1 of the wrong size; nothing written" in err and " written in " not in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["small.png"]

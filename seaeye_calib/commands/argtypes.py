@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+from pathlib import Path
 
 
 def _checked(conv, what: str, ok, expected: str):
@@ -44,3 +46,39 @@ def checked_by(check, errors=(ValueError,)):
             raise argparse.ArgumentTypeError(str(e)) from None
         return text
     return parse
+
+
+
+def _writable_place(path) -> None:
+    """Refuse ``path`` (a file or folder to be made) when its nearest existing ancestor is a file,
+    or a folder this process cannot write into: the job would fail only at its end, its work lost
+    (a calibration's fit, minutes of frames)."""
+    up = Path(path).absolute().parent
+    while not up.exists():
+        up = up.parent
+    if not up.is_dir():
+        raise argparse.ArgumentTypeError(f"{path}: cannot be made, {up} is a file, not a folder")
+    if not os.access(up, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{path}: cannot be written, no write permission in {up}")
+
+
+def output_file(text: str) -> str:
+    """A file to write (``-``, stdout, passes): not an existing folder, in a place that can be written."""
+    if text != "-":
+        if Path(text).is_dir():
+            raise argparse.ArgumentTypeError(f"{text}: is a folder; give the file's name (in it, or beside it)")
+        _writable_place(text)
+    return text
+
+
+def output_folder(text: str) -> str:
+    """A folder to write into (made if missing): not an existing file, in a place that can be written."""
+    p = Path(text)
+    if p.is_dir():
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise argparse.ArgumentTypeError(f"{text}: cannot be written, no write permission")
+    elif p.exists():
+        raise argparse.ArgumentTypeError(f"{text}: is a file; give a folder (made if missing)")
+    else:
+        _writable_place(text)
+    return text

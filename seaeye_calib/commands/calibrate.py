@@ -30,6 +30,8 @@ import re
 import sys
 from pathlib import Path
 
+from seaeye_calib.commands.argtypes import output_file, output_folder
+
 HELP = "fit height, attitude, yaw and lens from horizons and AIS points, with uncertainty"
 AUTO_HEIGHT_PRIOR_M = 2.0
 
@@ -69,7 +71,7 @@ def _prior(text: str):
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("dataset", metavar="DATASET", help="commissioning dataset folder (frames.csv orders the frames)")
     p.add_argument("--init", metavar="INIT.json", required=True, help="what is known before the fit (INIT format)")
-    p.add_argument("-o", "--output", metavar="camera.json", required=True, help="the fitted camera")
+    p.add_argument("-o", "--output", metavar="camera.json", required=True, type=output_file, help="the fitted camera")
     p.add_argument("--matches", metavar="M.csv", help="AIS-matched waterline points (seaeye match)")
     p.add_argument("--horizon", metavar="H.csv", help="horizon points (seaeye horizon)")
     p.add_argument("--free", type=_free, default=None,
@@ -93,8 +95,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robust-scale", type=float, default=3.0, help="Cauchy loss scale, in σ (default 3)")
     p.add_argument("--no-frame-attitude", action="store_true",
                    help="do not fit a ship attitude per frame (a fixed shore camera)")
-    p.add_argument("--report", metavar="DIR", help="write an HTML report with plots into DIR")
-    p.add_argument("--work", metavar="DIR", help="automatic mode: folder for its intermediate files "
+    p.add_argument("--report", metavar="DIR", type=output_folder, help="write an HTML report with plots into DIR")
+    p.add_argument("--work", metavar="DIR", type=output_folder, help="automatic mode: folder for its intermediate files "
                    "(default: OUTPUT stem + .auto beside the output)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress messages")
 

@@ -19,11 +19,13 @@ from __future__ import annotations
 
 import argparse
 
+from seaeye_calib.commands.argtypes import output_folder
+
 HELP = "the whole chain on simulated data: simulate → … → evaluate, with a comparison table"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("out", nargs="?", default="demo_out", metavar="OUT", help="output folder (default: demo_out)")
+    p.add_argument("out", nargs="?", default="demo_out", metavar="OUT", type=output_folder, help="output folder (default: demo_out)")
     p.add_argument("--presets", default="thesis-sd,fullhd", help="comma-separated presets (default: thesis-sd,fullhd)")
     p.add_argument("--frames", type=int, help="frames per dataset (default: 60 thesis-sd, 20 fullhd)")
     p.add_argument("--seed", type=int, default=7, help="simulation seed (default: 7)")

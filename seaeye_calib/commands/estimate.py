@@ -44,7 +44,7 @@ import argparse
 import signal
 import sys
 
-from seaeye_calib.commands.argtypes import checked_by, number_above
+from seaeye_calib.commands.argtypes import checked_by, number_above, output_file, output_folder
 from seaeye_calib.errors import SeaeyeError
 from seaeye_calib.nav.timeutil import parse_iso_utc
 from seaeye_calib.nav.ttm import parse_udp_target
@@ -57,7 +57,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="image files, a folder of images, a video, or a DATASET")
     p.add_argument("--camera", required=True, metavar="CAM.json",
                    help="calibrated camera (seaeye-camera/1; an INIT with hfov_deg is accepted as a first guess)")
-    p.add_argument("-o", "--output", required=True, metavar="D.jsonl", help="detections (JSON lines); - for stdout")
+    p.add_argument("-o", "--output", required=True, metavar="D.jsonl", type=output_file, help="detections (JSON lines); - for stdout")
     p.add_argument("--detector", type=checked_by(split_detector_spec), default="classical", metavar="classical|onnx:PATH",
                    help="vessel detector (default: classical)")
     p.add_argument("--detector-option", action="append", default=[], metavar="NAME=VALUE",
@@ -67,7 +67,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "layout, max_detections (docs/detector.md lists them)")
     p.add_argument("--classes", type=_classes, default=("boat",), metavar="NAMES",
                    help="with onnx: comma-separated class names to keep (default: boat; 'all' keeps every class)")
-    p.add_argument("--annotate", metavar="DIR", help="write annotated frames (PNG) into DIR")
+    p.add_argument("--annotate", metavar="DIR", type=output_folder, help="write annotated frames (PNG) into DIR")
     p.add_argument("--nmea-udp", type=checked_by(parse_udp_target, SeaeyeError), metavar="HOST:PORT", help="send NMEA 0183 TTM target sentences over UDP")
     p.add_argument("--no-horizon-correction", action="store_true",
                    help="use the calibrated nominal attitude instead of each frame's horizon")
@@ -132,20 +132,11 @@ class _Interrupts:
             signal.signal(s, handler)
 
 
-def _output_is_a_folder(output: str) -> bool:
-    import os
-    return output != "-" and os.path.isdir(output)
-
-
 def run(args) -> int:
     from seaeye_calib.camera_file import read_init
     from seaeye_calib.estimate.job import make_detector, run_estimate
     from seaeye_calib.estimate.runner import RunnerSettings
 
-    if _output_is_a_folder(args.output):   # (refused before the run: it could only fail at its end)
-        print(f"seaeye estimate: error: -o {args.output}: is a folder; give the detections file's name, "
-              "e.g. -o DIR/detections.jsonl", file=sys.stderr)
-        return 2
     try:  # a bad --detector-option is a bad argument (exit 2); an unreadable model a failed job (1)
         detector = make_detector(args.detector, classes=args.classes, options=args.detector_option)
     except DetectorSpecError as e:

@@ -24,6 +24,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from seaeye_calib.commands.argtypes import output_folder
+
 HELP = "errors by range band, bearing error, recall/precision and plots of detections against truth"
 
 
@@ -49,7 +51,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--truth", metavar="truth.json", help="simulated ground truth (seaeye simulate)")
     g.add_argument("--matches", metavar="M.csv", help="matches.csv as the truth (real data; no recall/precision)")
-    p.add_argument("-o", "--output", metavar="DIR", required=True, help="output folder (created if needed)")
+    p.add_argument("-o", "--output", metavar="DIR", required=True, type=output_folder, help="output folder (created if needed)")
     p.add_argument("--camera", metavar="CAM.json",
                    help="camera for the pixel floors (default: truth.json's camera; none with --matches)")
     p.add_argument("--label", metavar="NAME", help="name for the plot titles and metrics.json")

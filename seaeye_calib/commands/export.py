@@ -21,6 +21,8 @@ import time
 
 import numpy as np
 
+from seaeye_calib.commands.argtypes import output_folder
+
 HELP = "range/bearing heatmaps, bearing model and .cameramodel for other systems"
 
 
@@ -35,7 +37,7 @@ def _formats(text: str) -> tuple[str, ...]:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("camera", metavar="CAMERA", help="camera.json (seaeye-camera/1) or .cameramodel")
-    p.add_argument("-o", "--output", metavar="DIR", required=True, help="output folder (created if needed)")
+    p.add_argument("-o", "--output", metavar="DIR", required=True, type=output_folder, help="output folder (created if needed)")
     p.add_argument("--formats", type=_formats, default=("npz", "tiff", "csv", "cameramodel", "png"),
                    help="comma-separated subset of npz,tiff,csv,cameramodel,png (default: all); "
                         "products.json is always written")

@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 
 from seaeye_calib.atomic import atomic_open
-from seaeye_calib.commands.argtypes import int_at_least, number_in
+from seaeye_calib.commands.argtypes import int_at_least, number_in, output_file
 from seaeye_calib.errors import InputFileError, SeaeyeError
 
 HELP = "sub-pixel horizon points per frame (horizon.csv), refusing frames without a horizon"
@@ -40,7 +40,7 @@ HELP = "sub-pixel horizon points per frame (horizon.csv), refusing frames withou
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="image files, a folder of images, a video, or a DATASET")
-    p.add_argument("-o", "--output", required=True, metavar="HORIZON.csv", help="output CSV")
+    p.add_argument("-o", "--output", required=True, metavar="HORIZON.csv", type=output_file, help="output CSV")
     p.add_argument("--overlay", metavar="DIR", help="write each frame with its points and curve drawn, as PNG")
     p.add_argument("--camera", metavar="CAM.json", help="camera file (seaeye-camera/1) to limit the search band")
     p.add_argument("--summary", metavar="FILE.json", help="JSON summary (default: beside the CSV)")
@@ -130,8 +130,24 @@ def run(args) -> int:
                     f.write(buf.tobytes())
     bar.close()
     elapsed = time.perf_counter() - t_start
-    hio.write_csv(out, rows)
+    for f in frames:
+        if f["status"] == "refused":
+            print(f"  {f['frame']}: no horizon: {f['reason']} (confidence {f['confidence']:.2f})", file=sys.stderr)
+        elif f["status"] == "error":
+            print(f"  {f['frame']}: skipped: {f['reason']}", file=sys.stderr)
     confs = [f["confidence"] for f in frames if f.get("found")]
+    conf_txt = f", median confidence {np.median(confs):.2f}" if confs else ""
+    counts = (f"seaeye horizon: {len(frames)} frames: {n_found} with a horizon ({len(rows)} points{conf_txt}), "
+              f"{n_refused} refused, {n_error} unreadable" + (f", {n_size} of the wrong size" if n_size else ""))
+    if n_error + n_size == len(frames):   # (also none at all: a frames.csv with its header only)
+        # a failed command writes nothing (docs/formats.md): a header-only CSV was left, "written"
+        why = "no frame could be read" if not n_size else (
+            f"no frame could be processed: {n_size} of {len(frames)} are of another size than the camera's "
+            "(give the camera these frames were taken with)")
+        print(f"{counts}; nothing written", file=sys.stderr)
+        print(f"seaeye horizon: error: {why}", file=sys.stderr)
+        return 1
+    hio.write_csv(out, rows)
     summary = {"format": "seaeye-horizon-summary/1", "csv": str(out), "camera": args.camera,
                "settings": asdict(settings),
                "totals": {"frames": len(frames), "found": n_found, "refused": n_refused, "unreadable": n_error,
@@ -140,22 +156,7 @@ def run(args) -> int:
                           "seconds": elapsed},
                "frames": frames}
     hio.write_summary(summary_path, summary)
-
-    for f in frames:
-        if f["status"] == "refused":
-            print(f"  {f['frame']}: no horizon: {f['reason']} (confidence {f['confidence']:.2f})", file=sys.stderr)
-        elif f["status"] == "error":
-            print(f"  {f['frame']}: skipped: {f['reason']}", file=sys.stderr)
-    conf_txt = f", median confidence {np.median(confs):.2f}" if confs else ""
-    print(f"seaeye horizon: {len(frames)} frames: {n_found} with a horizon ({len(rows)} points{conf_txt}), "
-          f"{n_refused} refused, {n_error} unreadable" + (f", {n_size} of the wrong size" if n_size else "")
-          + f"; {out} and {summary_path} written in {elapsed:.1f} s",
-          file=sys.stderr)
-    if n_error + n_size == len(frames):   # (also none at all: a frames.csv with its header only)
-        why = "no frame could be read" if not n_size else (
-            f"no frame could be processed: {n_size} of {len(frames)} are of another size than the camera's")
-        print(f"seaeye horizon: error: {why}", file=sys.stderr)
-        return 1
+    print(f"{counts}; {out} and {summary_path} written in {elapsed:.1f} s", file=sys.stderr)
     return 0
 
 

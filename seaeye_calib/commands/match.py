@@ -25,6 +25,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from seaeye_calib.commands.argtypes import output_file
+
 HELP = "AIS and own-ship logs → image points with ground-truth range and bearing (matches.csv)"
 
 
@@ -32,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dataset", metavar="DATASET", help="dataset folder (frames.csv, nmea.log, …)")
     parser.add_argument("--camera", required=True, metavar="CAM.json",
                         help="camera guess: camera.json or an INIT file (camera_init.json)")
-    parser.add_argument("-o", "--output", required=True, metavar="matches.csv", help="matches to write")
+    parser.add_argument("-o", "--output", required=True, metavar="matches.csv", type=output_file, help="matches to write")
     parser.add_argument("--nmea", nargs="+", metavar="F", help="NMEA 0183 log file(s)")
     parser.add_argument("--ais-csv", nargs="+", metavar="F", help="AIS CSV export(s) (DMA or NOAA layout)")
     parser.add_argument("--detections", metavar="D.jsonl", help="detections (default DATASET/detections.jsonl)")

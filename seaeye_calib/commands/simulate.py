@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import argparse
 
-from seaeye_calib.commands.argtypes import int_at_least
+from seaeye_calib.commands.argtypes import int_at_least, output_folder
 
 HELP = "write a synthetic commissioning dataset (frames, NMEA log, camera_init.json, truth.json)"
 
@@ -42,7 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from seaeye_calib.sim.options import FOG_VISIBILITY_KM
     from seaeye_calib.sim.presets import PRESETS
 
-    p.add_argument("out", metavar="OUT", help="dataset folder to write (must not exist, or be empty)")
+    p.add_argument("out", metavar="OUT", type=output_folder, help="dataset folder to write (must not exist, or be empty)")
     p.add_argument("--preset", choices=sorted(PRESETS), default="thesis-sd",
                    help="camera installation (default: thesis-sd, 704×576 82°×60° 30 m −15°, JPEG)")
     p.add_argument("--frames", type=_pos_int, default=100, help="number of frames (default 100, one per ~2 s)")
