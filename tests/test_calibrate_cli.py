@@ -299,3 +299,17 @@ def test_a_file_the_system_refuses_at_run_time_is_one_line_not_a_traceback(tmp_p
         r = _cli("export", str(example), "-o", "/proc/seaeye-test/products", "--formats", "npz")
         assert r.returncode == 1 and "Traceback" not in r.stderr and "/proc/seaeye-test" in r.stderr, r.stderr
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_files_with_no_rows_are_named_when_nothing_can_be_fitted(tmp_path):
+    """--horizon and --matches given, both with their header only: the refusal names the files
+    (it asked for --horizon and --matches, as if they had not been given)."""
+    scene = make_scene(frames=5, ais_points=20, seed=6)
+    ds = _write_inputs(tmp_path, scene)
+    for name in ("horizon.csv", "matches.csv"):
+        f = tmp_path / name
+        f.write_text(f.read_text().splitlines()[0] + "\n")
+    r = _cli("calibrate", str(ds), "--init", str(tmp_path / "init.json"), "--horizon", str(tmp_path / "horizon.csv"),
+             "--matches", str(tmp_path / "matches.csv"), "-o", str(tmp_path / "c.json"))
+    assert r.returncode == 1 and not (tmp_path / "c.json").exists()
+    assert f"{tmp_path / 'horizon.csv'} has no rows; {tmp_path / 'matches.csv'} has no rows" in r.stderr, r.stderr

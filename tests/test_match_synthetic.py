@@ -153,6 +153,12 @@ def test_cli_match_strict_and_refusals(dataset, tmp_path, capsys):
     assert main(["match", str(root), "--camera", str(root / "camera.json"), "-o", str(out3),
                  "--detections", str(tmp_path / "none.jsonl")]) == 1
     assert "cannot read" in capsys.readouterr().err
+    # a whole file of which no line is usable is the wrong file: refused, naming it (0 matches
+    # were written, exit 0)
+    for opt, wrong in (("--nmea", root / "frames.csv"), ("--detections", root / "nmea.log")):
+        assert main(["match", str(root), "--camera", str(root / "camera.json"), "-o", str(out3), opt, str(wrong)]) == 1
+        err = capsys.readouterr().err
+        assert f"{wrong}: no usable line: " in err and "right file?" in err and not out3.exists(), err
 
 
 def test_match_with_iso_prefixed_log_and_with_a_dma_csv(dataset, tmp_path):

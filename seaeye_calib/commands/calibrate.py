@@ -205,6 +205,11 @@ def run(args) -> int:
         obs = observations_from_files(horizon_csv, matches_csv, frame_order=order,
                                       horizon_sigma_px=args.horizon_sigma_px)
         say(f"{obs.n_frames} frames, {len(obs.h_frame)} horizon points, {len(obs.a_frame)} AIS points")
+        if not len(obs.h_frame) and not len(obs.a_frame) and (horizon_csv or matches_csv):
+            # (the fit's own refusal asked for --horizon and --matches, which were given)
+            raise RefusedError("no observations: " + "; ".join(
+                f"{p} has no rows" for p in (horizon_csv, matches_csv) if p)
+                + " (seaeye horizon and seaeye match say why they found none)")
         try:
             res = fit_camera(init, obs, names, priors={k: v for k, v in priors.items() if k in names}, settings=settings,
                              fit_frames=False if args.no_frame_attitude else None, progress=say)

@@ -86,6 +86,12 @@ def run_match_job(dataset, camera_path, output, *, nmea=None, ais_csv=None, dete
     frames, frames_report = read_frames_csv(frames_path)
     dets = read_detections_jsonl(detections, frames)
     reports = list(log.reports) + [frames_report, dets.report]
+    for r in reports:
+        # a bad line is counted and skipped, but a file of which no line is usable is the wrong file
+        # (truth.json given as --nmea: 0 matches written, exit 0)
+        if r.lines and not r.used and r.dropped:
+            raise InputFileError(r.path, "no usable line: " + r.summary_line().split(": ", 1)[1]
+                                 + " — is it the right file?")
     if strict:
         bad = [r for r in reports if r.n_problems]
         if bad:
