@@ -115,12 +115,13 @@ def test_range_points_sigma_parts(thesis_camera):
     np.testing.assert_allclose(both.bearing_sigma_deg, np.hypot(cal.bearing_sigma_deg, frame.bearing_sigma_deg),
                                rtol=1e-12)
     assert np.all(frame.range_sigma_kept_m == 0) and np.all(cal.range_sigma_frame_m == 0)
-    # a kept share of σ_v: in σ and in the kept part, not in the per-frame one
+    # a kept share of σ_v: in σ and in the kept part, not in the per-frame one (to 1e-4, not 1e-12:
+    # the v share's growth with the range's curvature is that of the whole σ_v, ≈ 1 + 1e-6 here)
     kept = range_points(cam, u, v, sigma_u_px=0.5, sigma_v_px=0.3, sigma_v_kept_px=0.4, covariance=cov)
-    np.testing.assert_allclose(kept.range_sigma_frame_m, frame.range_sigma_m, rtol=1e-12)
+    np.testing.assert_allclose(kept.range_sigma_frame_m, frame.range_sigma_m, rtol=1e-4)
     v_only = range_points(cam, u, v, sigma_u_px=0.0, sigma_v_px=0.4)
-    np.testing.assert_allclose(kept.range_sigma_kept_m, np.hypot(cal.range_sigma_m, v_only.range_sigma_m), rtol=1e-12)
-    np.testing.assert_allclose(kept.range_sigma_m, np.hypot(both.range_sigma_m, v_only.range_sigma_m), rtol=1e-12)
+    np.testing.assert_allclose(kept.range_sigma_kept_m, np.hypot(cal.range_sigma_m, v_only.range_sigma_m), rtol=1e-4)
+    np.testing.assert_allclose(kept.range_sigma_m, np.hypot(both.range_sigma_m, v_only.range_sigma_m), rtol=1e-4)
     # and of σ_u (the box centre's offset from the hull centre): the bearing's kept part
     kept_u = range_points(cam, u, v, sigma_u_px=0.5, sigma_v_px=0.3, sigma_u_kept_px=np.array([1.0, 2.0]))
     u_only = range_points(cam, u, v, sigma_u_px=np.array([1.0, 2.0]), sigma_v_px=0.0)
@@ -129,6 +130,31 @@ def test_range_points_sigma_parts(thesis_camera):
     np.testing.assert_allclose(kept_u.bearing_sigma_deg, np.hypot(frame.bearing_sigma_deg, u_only.bearing_sigma_deg),
                                rtol=1e-12)
     assert np.all(u_only.bearing_sigma_deg > 0.1)   # ~2 px at f ≈ 400 px: 0.1–0.3°
+
+
+def test_range_sigma_near_the_horizon_is_the_half_width_of_the_v_interval(thesis_camera):
+    """Near the horizon s grows as 1/depth, and the slope's σ understated it (demo, 10+ km: the
+    errors 1.7–5.9 σ, the truth mostly farther): the v share of σ is the half-width of
+    [s(v + σ_v), s(v − σ_v)], its far end the horizon's distance when v − σ_v is at or above the
+    horizon (where the slope's σ exceeded the horizon's distance). Far from it the slope's σ
+    stays (the footprint test above)."""
+    cam = thesis_camera
+    u = np.full(3, 352.0)
+    s_true = np.array([1500.0, 8000.0, 17000.0])
+    v = np.asarray(camgeom.range_bearing_to_pixel(cam, s_true, np.zeros(3)))[:, 1]
+    sv = 0.8
+    r = range_points(cam, u, v, sigma_u_px=0.0, sigma_v_px=sv)
+    lo, _ = camgeom.uv_to_range_bearing(cam, jnp.asarray(u), jnp.asarray(v + sv))
+    hi, _ = camgeom.uv_to_range_bearing(cam, jnp.asarray(u), jnp.asarray(v - sv))
+    s_h = float(camgeom.horizon_distance_m(cam))
+    hi = np.where(np.isfinite(np.asarray(hi)) & (np.asarray(hi) < s_h), np.asarray(hi), s_h)
+    half = 0.5 * (hi - np.asarray(lo))
+    np.testing.assert_allclose(r.range_sigma_m, half, rtol=1e-6)
+    assert hi[2] == s_h   # 17 km lies 0.23 px below the horizon: v − σ_v is above it
+    slope = range_points(cam, u, v, sigma_u_px=0.0, sigma_v_px=1e-4).range_sigma_m * sv / 1e-4
+    assert r.range_sigma_m[0] == pytest.approx(slope[0], rel=0.01)   # 1.5 km: nearly linear (0.6 %)
+    assert r.range_sigma_m[1] > 1.1 * slope[1]          # 8 km: the far side reaches farther
+    assert r.range_sigma_m[2] < 0.5 * slope[2]          # 17 km: the slope's σ was 44 km, twice the horizon's distance
 
 
 def test_px_per_m_matches_projection(fullhd_camera):

@@ -62,9 +62,10 @@ def _range_points(cam: Camera, x, att, names, p_cov):
     u, v, sig_u, sig_v, sig_u_kept, sig_v_kept = x
     pitch, roll, att_cov = att[0, 0], att[1, 0], att[:, 1:]
     n = u.shape[0]
-    # the footprint's edges v ± ½ in one evaluation (one set of XLA ops for both)
-    edge, _ = _s_b(cam, jnp.concatenate([u, u]), jnp.concatenate([v + 0.5, v - 0.5]), pitch, roll)
-    near, far = edge[:n], edge[n:]
+    # the footprint's edges v ± ½, and the waterline σ_v lower and higher, in one evaluation
+    sig_v_all = jnp.sqrt(sig_v ** 2 + sig_v_kept ** 2)
+    edge, _ = _s_b(cam, jnp.tile(u, 4), jnp.concatenate([v + 0.5, v - 0.5, v + sig_v_all, v - sig_v_all]), pitch, roll)
+    near, far, s_down, s_up = edge[:n], edge[n:2 * n], edge[2 * n:3 * n], edge[3 * n:]
 
     # the value and its derivatives by (u, v, θ, φ): one forward pass per input, all points at
     # once, the value computed once (not again per input)
@@ -74,6 +75,15 @@ def _range_points(cam: Camera, x, att, names, p_cov):
     z = jnp.zeros(4)
     (s, b), (js, jb) = jax.vmap(lambda t: jax.jvp(by_x, (z,), (t,)), out_axes=(None, 0))(jnp.eye(4))
     js, jb = js.T, jb.T  # (N, 4)
+    # Near the horizon s grows as 1/depth: σ_v up moves the range much farther than the slope
+    # says (10+ km on the demo: |e|/σ 1.7–5.9 with the slope's σ, the truth mostly farther). The
+    # v share of σ is the half-width of [s(v + σ_v), s(v − σ_v)] (the slope × σ_v far from it), the
+    # far end bounded by the horizon's distance (a waterline is not beyond it).
+    s_h = camgeom.horizon_distance_m(cam)
+    reach = 0.5 * (jnp.where(jnp.isfinite(s_up) & (s_up < s_h), s_up, s_h) - s_down)
+    slope_reach = jnp.abs(js[:, 1]) * sig_v_all
+    grow = jnp.where(slope_reach > 0, reach / jnp.where(slope_reach > 0, slope_reach, 1.0), 1.0)
+    js = js.at[:, 1].multiply(grow)
     var_pix_s = (js[:, 0] * sig_u) ** 2 + (js[:, 1] * sig_v) ** 2
     var_pix_b = (jb[:, 0] * sig_u) ** 2 + (jb[:, 1] * sig_v) ** 2
     var_att_s = jnp.einsum("ni,ij,nj->n", js[:, 2:], att_cov, js[:, 2:])
