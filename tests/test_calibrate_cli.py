@@ -102,6 +102,17 @@ def test_bad_arguments_exit_2(tmp_path, args):
     assert _cli(*base, *args).returncode == 2
 
 
+@pytest.mark.parametrize("free, message", [("k4", "'k4' does not exist in LENSMODEL_OPENCV5: its distortion "
+                                                   "parameters are k1, k2, p1, p2, k3"), ("", "no parameter given")])
+def test_free_names_the_lens_model_lacks_are_bad_arguments_with_the_names_it_has(tmp_path, free, message):
+    """--free k4 with an OPENCV5 INIT: exit 2 naming the lens's own parameters (exit 1, no list);
+    --free "" said "unknown parameter(s) (none)"."""
+    scene = make_scene(frames=5, ais_points=20, seed=6)
+    ds = _write_inputs(tmp_path, scene)
+    r = _cli("calibrate", str(ds), "--init", str(tmp_path / "init.json"), "--free", free, "-o", str(tmp_path / "c.json"))
+    assert r.returncode == 2 and message in r.stderr and not (tmp_path / "c.json").exists(), r.stderr
+
+
 @pytest.mark.parametrize("free,message", [
     ("f,cx,cy,k1,k2,k3,height,pitch,roll,yaw", "height cannot be fitted from the horizon alone"),
     ("pitch,roll,yaw", "yaw cannot be fitted without AIS points"),

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from seaeye_calib.cli import main
 
 
@@ -29,3 +31,12 @@ def test_demo_chain_on_a_short_thesis_sd_run_remakes_a_dataset_without_pixel_asp
     truth = json.loads((data / "truth.json").read_text())["camera"]["mount"]["height_m"]
     cam = json.loads((p / "camera.json").read_text())
     assert abs(cam["mount"]["height_m"] - truth) < 1.5   # 12 frames: σ ≈ 0.5 m (measured 30.46 for 30)
+
+
+@pytest.mark.parametrize("args, message", [(["--presets", "foo"], "unknown preset(s) 'foo': choose from thesis-sd, fullhd"),
+                                           (["--frames", "3"], "expected an integer >= 5")])
+def test_bad_demo_arguments_exit_2(tmp_path, capsys, args, message):
+    """A preset that does not exist or too few frames: exit 2, a bad argument (was 1)."""
+    with pytest.raises(SystemExit) as e:
+        main(["demo", str(tmp_path / "out"), *args])
+    assert e.value.code == 2 and message in capsys.readouterr().err and not (tmp_path / "out").exists()

@@ -39,9 +39,11 @@ AUTO_HEIGHT_PRIOR_M = 2.0
 def _free(text: str) -> tuple[str, ...]:
     from seaeye_calib.geometry.parameters import PARAMETER_NAMES
     names = tuple(x.strip() for x in text.split(",") if x.strip())
+    if not names:
+        raise argparse.ArgumentTypeError(f"no parameter given; choose some of {','.join(PARAMETER_NAMES)}")
     bad = [n for n in names if n not in PARAMETER_NAMES]
-    if bad or not names:
-        raise argparse.ArgumentTypeError(f"unknown parameter(s) {', '.join(bad) or '(none)'}; choose from "
+    if bad:
+        raise argparse.ArgumentTypeError(f"unknown parameter(s) {', '.join(bad)}; choose from "
                                          f"{','.join(PARAMETER_NAMES)}")
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
@@ -158,6 +160,13 @@ def run(args) -> int:
     if args.free is None:
         from seaeye_calib.fit.solve import default_free
         args.free = default_free(init.lensmodel)
+    else:
+        from seaeye_calib.geometry.parameters import check_names
+        try:   # (the names the lens model has are known once INIT is read: still a bad argument)
+            check_names(args.free, init.lensmodel)
+        except ValueError as e:
+            print(f"seaeye calibrate: error: argument --free: {e}", file=sys.stderr)
+            return 2
     say = (lambda m: None) if args.quiet else (lambda m: print(f"calibrate: {m}", file=sys.stderr, flush=True))
     priors = dict(args.prior)
     prior_lens = None

@@ -19,24 +19,31 @@ from __future__ import annotations
 
 import argparse
 
-from seaeye_calib.commands.argtypes import output_folder
+from seaeye_calib.commands.argtypes import int_at_least, output_folder
 
 HELP = "the whole chain on simulated data: simulate → … → evaluate, with a comparison table"
 
 
+def _presets(text: str) -> tuple[str, ...]:
+    from seaeye_calib.demo import PRESETS
+    names = tuple(p.strip() for p in text.split(",") if p.strip())
+    bad = [n for n in names if n not in PRESETS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown preset(s) {', '.join(map(repr, bad)) or '(none)'}: "
+                                         f"choose from {', '.join(PRESETS)}")
+    return names
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("out", nargs="?", default="demo_out", metavar="OUT", type=output_folder, help="output folder (default: demo_out)")
-    p.add_argument("--presets", default="thesis-sd,fullhd", help="comma-separated presets (default: thesis-sd,fullhd)")
-    p.add_argument("--frames", type=int, help="frames per dataset (default: 60 thesis-sd, 20 fullhd)")
+    p.add_argument("--presets", default="thesis-sd,fullhd", type=_presets,
+                   help="comma-separated presets (default: thesis-sd,fullhd)")
+    p.add_argument("--frames", type=int_at_least(5), help="frames per dataset (default: 60 thesis-sd, 20 fullhd)")
     p.add_argument("--seed", type=int, default=7, help="simulation seed (default: 7)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def run(args) -> int:
     from seaeye_calib.demo import run_demo
-    from seaeye_calib.errors import SeaeyeError
-    presets = tuple(p.strip() for p in args.presets.split(",") if p.strip())
-    if args.frames is not None and args.frames < 5:
-        raise SeaeyeError(f"--frames must be at least 5, got {args.frames}")
-    run_demo(args.out, presets=presets, frames=args.frames, seed=args.seed, progress=not args.no_progress)
+    run_demo(args.out, presets=args.presets, frames=args.frames, seed=args.seed, progress=not args.no_progress)
     return 0

@@ -10,7 +10,8 @@ camera.cameramodel, and range_rings.png (range rings and bearing ticks over --fr
 heatmap itself when no frame is given). See docs/formats.md.
 
 Example:
-    seaeye export examples/thesis_camera.json -o products/ --frame examples/frame.jpg
+    seaeye export examples/thesis_camera.json -o products/
+    seaeye export camera.json -o products/ --frame DATASET/frames/frame_0000.png   # rings over a frame
 """
 
 from __future__ import annotations

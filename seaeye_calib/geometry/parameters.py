@@ -40,7 +40,9 @@ def check_names(names, lensmodel: str) -> None:
         if name not in PARAMETER_NAMES:
             raise ValueError(f"unknown parameter {name!r}; expected some of {', '.join(PARAMETER_NAMES)}")
         if name in _INTRINSIC_INDEX and _INTRINSIC_INDEX[name] >= n:
-            raise ValueError(f"parameter {name!r} does not exist in {lensmodel}")
+            have = [k for k, i in _INTRINSIC_INDEX.items() if i >= 4 and i < n]
+            raise ValueError(f"parameter {name!r} does not exist in {lensmodel}: its distortion parameters are "
+                             f"{', '.join(have) or 'none'}")
     if "f" in names and ("fx" in names or "fy" in names):
         raise ValueError("give either 'f' (one focal length) or 'fx'/'fy', not both")
     if len(set(names)) != len(names):
