@@ -93,6 +93,12 @@ def test_bad_matches_file_names_the_line(tmp_path):
     r = _cli("calibrate", str(ds), "--init", str(tmp_path / "init.json"), "--matches", str(tmp_path / "matches.csv"),
              "-o", str(tmp_path / "camera.json"), "-q")
     assert r.returncode == 1 and "matches.csv:3" in r.stderr and "range_m" in r.stderr
+    # a line cut short: its field count, not "column 'range_sigma_m': expected a number, got None"
+    lines[2] = ",".join(lines[1].split(",")[:6])
+    (tmp_path / "matches.csv").write_text("\n".join(lines) + "\n")
+    r = _cli("calibrate", str(ds), "--init", str(tmp_path / "init.json"), "--matches", str(tmp_path / "matches.csv"),
+             "-o", str(tmp_path / "camera.json"), "-q")
+    assert r.returncode == 1 and "matches.csv:3: 6 fields, the header has 8" in r.stderr, r.stderr
 
 
 @pytest.mark.parametrize("args", [["--free", "f,zoom"], ["--prior", "height=30"], [], ["--free", "f,fx"],

@@ -208,6 +208,14 @@ def test_frame_of_wrong_size_is_refused(tmp_path):
     cv2.imwrite(str(tmp_path / "f.png"), np.zeros((10, 10, 3), np.uint8))
     r = _run_cli("export", str(EXAMPLE), "-o", str(tmp_path / "o"), "--frame", str(tmp_path / "f.png"))
     assert r.returncode == 1 and "704×576" in r.stderr and not (tmp_path / "o").exists()
+    # a frame that is not there, or a grey one: one line, no OpenCV warning before it; grey is drawn
+    r = _run_cli("export", str(EXAMPLE), "-o", str(tmp_path / "o"), "--frame", str(tmp_path / "none.jpg"))
+    assert r.returncode == 1 and r.stderr.strip().splitlines() == [
+        f"seaeye export: error: {tmp_path / 'none.jpg'}: cannot read: No such file or directory"], r.stderr
+    cv2.imwrite(str(tmp_path / "grey.png"), np.full((576, 704), 90, np.uint8))
+    assert main(["export", str(EXAMPLE), "-o", str(tmp_path / "g"), "--frame", str(tmp_path / "grey.png"),
+                 "--formats", "png"]) == 0
+    assert cv2.imread(str(tmp_path / "g" / "range_rings.png")).shape[2] == 3
 
 
 @pytest.mark.parametrize("yaw_deg,pitch_deg,size", [(180.0, -10.0, (160, 120)), (-170.0, -10.0, (160, 120)),

@@ -278,7 +278,7 @@ def read_matches(path: str | os.PathLike) -> list[dict]:
     """Rows of matches.csv as dicts (numbers as floats, ``mmsi`` as given, ``line`` added)."""
     path = os.fspath(path)
     rows = []
-    for line, row in csv_rows(path, MATCHES_COLUMNS):
+    for line, row in csv_rows(path, MATCHES_COLUMNS, whole_rows=True):
         r: dict[str, Any] = {"line": line, "frame": (row.get("frame") or "").strip(),
                              "time_utc": (row.get("time_utc") or "").strip() or None,
                              "mmsi": (row.get("mmsi") or "").strip()}

@@ -106,7 +106,7 @@ def _float(path, line, row, key, *, lo=None, lo_open=False):
 def read_horizon_csv(path: str | os.PathLike, *, sigma_px: float = 0.3):
     """(frame names, (N, 2) px, (N,) σ px) from horizon.csv; σ = ``sigma_px`` / √weight."""
     frames, q, sig = [], [], []
-    for line, row in csv_rows(path, ["frame", "u", "v", "weight"]):
+    for line, row in csv_rows(path, ["frame", "u", "v", "weight"], whole_rows=True):
         w = _float(path, line, row, "weight", lo=0.0, lo_open=True)
         frames.append(row["frame"])
         q.append((_float(path, line, row, "u"), _float(path, line, row, "v")))
@@ -119,7 +119,7 @@ def read_matches_csv(path: str | os.PathLike):
     each row's extra σ of v (``FALLBACK_V_SIGMA_PX`` for a fallback waterline, else 0)."""
     cols = ["frame", "time_utc", "mmsi", "u", "v", "range_m", "rel_bearing_deg", "range_sigma_m"]
     out = {k: [] for k in ("frame", "q", "s", "b", "ss", "sb", "mmsi", "vs")}
-    for line, row in csv_rows(path, cols):
+    for line, row in csv_rows(path, cols, whole_rows=True):
         s = _float(path, line, row, "range_m", lo=0.0, lo_open=True)
         ss = _float(path, line, row, "range_sigma_m", lo=0.0, lo_open=True)
         out["frame"].append(row["frame"])

@@ -13,7 +13,6 @@ been computed, so a failed export leaves no partial set.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -121,11 +120,19 @@ def write_range_rings_png(path, cf: CameraFile, products: Products, frame: np.nd
 
 
 def read_frame(path) -> np.ndarray:
+    """A frame for the range-rings picture, as 8-bit BGR (grey and 16-bit frames converted). Read as
+    the runner reads frames (``horizon_io.read_image``: no OpenCV warning on stderr before the error)."""
     import cv2
-    img = cv2.imread(os.fspath(path), cv2.IMREAD_COLOR)
+
+    from seaeye_calib.vision.horizon_io import read_image
+    img, problem = read_image(Path(path))
     if img is None:
-        raise InputFileError(path, "cannot read the image (missing, or not an image OpenCV can decode)")
-    return img
+        raise InputFileError(path, problem)
+    if img.dtype == np.uint16:
+        img = (img >> 8).astype(np.uint8)
+    elif img.dtype != np.uint8:
+        img = np.clip(img, 0, 255).astype(np.uint8)
+    return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img
 
 
 def write_products(out_dir, cf: CameraFile, products: Products, bearing_model: BearingModel | None, *,
