@@ -194,6 +194,18 @@ def test_a_run_that_processes_no_frame_leaves_an_earlier_output_as_it_was(sd, tm
     assert len(summary) == 1 and "→" not in summary[0], err
     assert f"nothing written ({det} left as it was)" in summary[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad", "cam.json", "d.jsonl"]   # no temporary left
+    # frames of another size, no earlier OUTPUT: no zero timings, no "left as it was" for a file
+    # that never was, and the error says what to give
+    import cv2
+    small = tmp_path / "small"
+    small.mkdir()
+    cv2.imwrite(str(small / "f.png"), np.zeros((288, 384, 3), np.uint8))
+    new = tmp_path / "new.jsonl"
+    assert main(["estimate", "--camera", str(cam), str(small), "-o", str(new), "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert "seaeye estimate: 0 frames processed; nothing written; 1 frames skipped" in err, err
+    assert "left as it was" not in err and "detector 0.0 ms" not in err and not new.exists()
+    assert "the camera is for 704×576); give the camera file of the camera these frames come from" in err, err
 
 
 def test_two_folders_are_two_sequences_with_frame_names_of_their_own(sd, tmp_path):
@@ -476,3 +488,25 @@ def test_bad_detector_options_are_refused_before_any_frame(sd, tmp_path, capsys,
                  "--no-progress"]) == 2
     assert message in capsys.readouterr().err
     assert not det.exists()
+
+
+def test_a_frames_csv_time_that_is_not_one_is_said(sd, tmp_path, capsys):
+    """A frames.csv time that does not parse: the run goes on, its record keeps the text, and one
+    line says so with the count and the first (it was silent; match flags the same line)."""
+    import shutil
+    out, truth = sd
+    ds = tmp_path / "ds"
+    shutil.copytree(out, ds)
+    lines = (ds / "frames.csv").read_text().splitlines()
+    name = lines[1].split(",")[0]
+    lines[1] = f"{name},not-a-time"
+    (ds / "frames.csv").write_text("\n".join(lines) + "\n")
+    cam = tmp_path / "cam.json"
+    cam.write_text(json.dumps(truth["camera"]))
+    det = tmp_path / "d.jsonl"
+    assert main(["estimate", "--camera", str(cam), str(ds), "-o", str(det), "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    note = [x for x in err.splitlines() if "not an ISO 8601 UTC time" in x]
+    assert len(note) == 1 and "1 frame(s)" in note[0] and f"first: {name}, 'not-a-time'" in note[0], err
+    recs = [json.loads(x) for x in det.read_text().splitlines()]
+    assert {r["time_utc"] for r in recs if r["frame"] == name} <= {"not-a-time"}

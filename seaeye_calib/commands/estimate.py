@@ -160,19 +160,30 @@ def run(args) -> int:
     finally:
         interrupts.uninstall()
     if s.frames == 0:
-        raise SeaeyeError("no frame could be processed" + (f" ({s.problems[0][1]})" if s.problems else ""))
+        problem = s.problems[0][1] if s.problems else ""
+        hint = ("; give the camera file of the camera these frames come from" if "the camera is for" in problem
+                else "")
+        raise SeaeyeError("no frame could be processed" + (f" ({problem}){hint}" if problem else ""))
     return 0
 
 
 def _print_summary(s, output: str) -> None:
     """The run's summary line on stderr, and the line on detections without a range."""
     from seaeye_calib.estimate.report import no_range_line
+    import os
     ms = s.per_frame_ms
     att = ", ".join(f"{k} {v}" for k, v in s.attitude_counts.items() if v)
     where = "stdout" if output == "-" else output
-    # (a run that wrote nothing says so: no frame processed, or none written before an interrupt)
+    # (a run that wrote nothing says so: no frame processed, or none written before an interrupt;
+    # an OUTPUT that was there before is left as it was)
     to = f" → {where}" if s.written else ""
-    nothing = "" if s.written else ("; nothing written" if output == "-" else f"; nothing written ({where} left as it was)")
+    nothing = "" if s.written else ("; nothing written" + (f" ({where} left as it was)" if output != "-"
+                                                           and os.path.exists(output) else ""))
+    if not s.frames:   # (no frame processed: no timings to give, the error follows)
+        print(f"seaeye estimate: 0 frames processed{nothing}"
+              + (f"; {s.unreadable} frames skipped" if s.unreadable else "")
+              + ("; INTERRUPTED" if s.interrupted else ""), file=sys.stderr)
+        return
     print(f"seaeye estimate: {s.frames} frames, {s.detections} targets{to} in {s.seconds:.1f} s "
           f"({s.frames / max(s.seconds, 1e-9):.1f} frames/s){nothing}; attitude: {att or 'none'}; "
           f"per frame: detector {ms['detector']:.1f} ms, horizon {ms['horizon']:.1f} ms, "

@@ -202,6 +202,7 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
         from seaeye_calib.nav.ttm import TtmSender
         sender = TtmSender(nmea_udp)
     skips, notes, run_notes, failures, n_det, interrupted = [], [], [], [], 0, False
+    bad_times = []   # (frame, its frames.csv time that is no ISO UTC time)
     stdout_closed, stdout_frames, jsonl, ttm_warned = False, 0, None, False
     t_start = time.perf_counter()
 
@@ -236,6 +237,7 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                         t_unix = parse_iso_utc(t_utc)
                     except ValueError:
                         t_unix = None
+                        bad_times.append((name, t_utc))
                 elif id(fr.ref) in vtimes:
                     t_unix = vtimes[id(fr.ref)]
                     t_utc = format_iso_utc(t_unix)
@@ -328,6 +330,11 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
             if ttm_numbers.overflow_frames or ttm_numbers.renumbered:
                 run_notes.append((f"--nmea-udp {nmea_udp}",
                                   _ttm_overflow_note(ttm_numbers, tracking=runner.tracker is not None)))
+    if bad_times:
+        name, t = bad_times[0]
+        run_notes.append(("frames.csv", f"{len(bad_times)} frame(s) with a time that is not an ISO 8601 UTC time "
+                                        f"(first: {name}, {t!r}): their records keep it as written, and the "
+                                        "tracks put each 1 s after the frame before"))
     out_log = log or sys.stderr
     video_frames = collections.Counter(r.clip for r in refs if r.video is not None)
     for line in skipped_lines(skips, video_frames):
