@@ -271,9 +271,13 @@ def fit_camera(init: Camera, obs: Observations, names, *, priors: dict | None = 
     priors = dict(priors or {})
     if fit_frames is None:
         fit_frames = len(obs.h_frame) > 0
+    n_h = len(obs.h_frame)
     obs = obs.thin_horizon(settings.horizon_points_per_frame)
     _check_posed(obs, names, priors, fit_frames)
     say = progress or (lambda msg: None)
+    if len(obs.h_frame) < n_h:   # (the counts below are of the points fitted)
+        say(f"horizon: {len(obs.h_frame)} of the {n_h} points fitted, at most {settings.horizon_points_per_frame} "
+            "per frame spread along it (neighbours are nearly redundant)")
     steps = []
     # Every stage is the same Problem structure — all of ``names``, all AIS points, padded sizes —
     # with the unknowns a stage does not fit held (Problem.free) and the points it does not use
