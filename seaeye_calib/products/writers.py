@@ -91,7 +91,28 @@ def write_range_rings_png(path, cf: CameraFile, products: Products, frame: np.nd
     levels = [r for r in RING_RANGES_M if lo < r < hi]
     if levels:
         cs = ax.contour(uu, vv, np.where(finite, rng, np.inf), levels=levels, colors="white", linewidths=1.2)
-        ax.clabel(cs, fmt=lambda r: f"{r / 1000:g} km", fontsize=9, inline=True)
+        # a label overlapping a nearer ring's is left out (near the horizon the far rings crowd
+        # into a few rows, and their labels overlapped): placed once to measure, then for good
+        label = lambda r: f"{r / 1000:g} km"
+        trial = ax.clabel(cs, fmt=label, fontsize=9, inline=False)
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        boxes = sorted(((float(t.get_text().split()[0]) * 1000, t.get_window_extent(renderer)) for t in trial),
+                       key=lambda x: x[0])
+        for t in trial:
+            t.remove()
+        shown, taken = [], []
+        for r, bb in boxes:   # nearest first
+            if r not in shown and not any(bb.overlaps(k) for k in taken):
+                shown.append(r)
+                taken.append(bb)
+        if shown:
+            ax.clabel(cs, levels=shown, fmt=label, fontsize=9, inline=True)
+        unlabelled = [r for r in levels if r not in shown]
+        if unlabelled:
+            ax.text(0.99, 0.01, "unlabelled rings (near the horizon): "
+                    + ", ".join(f"{r / 1000:g}" for r in unlabelled) + " km", transform=ax.transAxes,
+                    ha="right", va="bottom", color="white", fontsize=8)
     # bearing ticks: short marks every 10° along a row just below the horizon, labelled
     b = products.bearing_deg
     sea_rows = np.nonzero(finite.any(axis=1))[0]
@@ -103,7 +124,9 @@ def write_range_rings_png(path, cf: CameraFile, products: Products, frame: np.nd
             if u_t is None:
                 continue
             ax.plot([u_t, u_t], [row - 8, row + 8], color="yellow", lw=1.5)
-            ax.text(u_t, row + 22, f"{deg:+.0f}°", color="yellow", ha="center", fontsize=8)
+            # (a label at the frame's side is set inside it: centred, ±40° was cut in half)
+            ha = "left" if u_t < 0.03 * w else "right" if u_t > 0.97 * w else "center"
+            ax.text(u_t, row + 22, f"{deg:+.0f}°", color="yellow", ha=ha, fontsize=8)
     cb = fig.colorbar(im, ax=ax, fraction=0.03, pad=0.01)
     cb.set_label("range (m)")
     ax.set_xlim(-0.5, w - 0.5)
