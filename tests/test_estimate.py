@@ -110,17 +110,18 @@ def test_range_points_sigma_parts(thesis_camera):
     frame = range_points(cam, u, v, sigma_u_px=0.5, sigma_v_px=0.3)
     both = range_points(cam, u, v, sigma_u_px=0.5, sigma_v_px=0.3, covariance=cov)
     np.testing.assert_allclose(both.range_sigma_kept_m, cal.range_sigma_m, rtol=1e-12)
-    np.testing.assert_allclose(both.range_sigma_frame_m, frame.range_sigma_m, rtol=1e-12)
-    np.testing.assert_allclose(both.range_sigma_m, np.hypot(cal.range_sigma_m, frame.range_sigma_m), rtol=1e-12)
+    np.testing.assert_allclose(both.range_sigma_frame_m, frame.range_sigma_frame_m, rtol=1e-12)
+    # (σ's v share is the half-width of the v interval, ≈ the slope's to 1e-6 here; the parts are linear)
+    np.testing.assert_allclose(both.range_sigma_m, np.hypot(cal.range_sigma_m, frame.range_sigma_m), rtol=1e-4)
     np.testing.assert_allclose(both.bearing_sigma_deg, np.hypot(cal.bearing_sigma_deg, frame.bearing_sigma_deg),
                                rtol=1e-12)
     assert np.all(frame.range_sigma_kept_m == 0) and np.all(cal.range_sigma_frame_m == 0)
-    # a kept share of σ_v: in σ and in the kept part, not in the per-frame one (to 1e-4, not 1e-12:
-    # the v share's growth with the range's curvature is that of the whole σ_v, ≈ 1 + 1e-6 here)
+    # a kept share of σ_v: in σ and in the kept part, not in the per-frame one
     kept = range_points(cam, u, v, sigma_u_px=0.5, sigma_v_px=0.3, sigma_v_kept_px=0.4, covariance=cov)
-    np.testing.assert_allclose(kept.range_sigma_frame_m, frame.range_sigma_m, rtol=1e-4)
+    np.testing.assert_allclose(kept.range_sigma_frame_m, frame.range_sigma_frame_m, rtol=1e-12)
     v_only = range_points(cam, u, v, sigma_u_px=0.0, sigma_v_px=0.4)
-    np.testing.assert_allclose(kept.range_sigma_kept_m, np.hypot(cal.range_sigma_m, v_only.range_sigma_m), rtol=1e-4)
+    np.testing.assert_allclose(kept.range_sigma_kept_m, np.hypot(cal.range_sigma_m, v_only.range_sigma_frame_m),
+                               rtol=1e-12)
     np.testing.assert_allclose(kept.range_sigma_m, np.hypot(both.range_sigma_m, v_only.range_sigma_m), rtol=1e-4)
     # and of σ_u (the box centre's offset from the hull centre): the bearing's kept part
     kept_u = range_points(cam, u, v, sigma_u_px=0.5, sigma_v_px=0.3, sigma_u_kept_px=np.array([1.0, 2.0]))
@@ -155,6 +156,10 @@ def test_range_sigma_near_the_horizon_is_the_half_width_of_the_v_interval(thesis
     assert r.range_sigma_m[0] == pytest.approx(slope[0], rel=0.01)   # 1.5 km: nearly linear (0.6 %)
     assert r.range_sigma_m[1] > 1.1 * slope[1]          # 8 km: the far side reaches farther
     assert r.range_sigma_m[2] < 0.5 * slope[2]          # 17 km: the slope's σ was 44 km, twice the horizon's distance
+    # the parts stay the slope's: the tracks turn them back into the pixel's angle (depression)
+    np.testing.assert_allclose(r.range_sigma_frame_m, slope, rtol=1e-3)
+    kept = range_points(cam, u, v, sigma_u_px=0.0, sigma_v_px=0.3, sigma_v_kept_px=5.0)
+    np.testing.assert_allclose(kept.range_sigma_frame_m, slope * 0.3 / sv, rtol=1e-3)   # not grown by the kept share
 
 
 def test_px_per_m_matches_projection(fullhd_camera):

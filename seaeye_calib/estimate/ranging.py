@@ -14,6 +14,9 @@ For a waterline pixel (u, v) seen in a frame at ship attitude (θ, φ):
   edge taken on the sea below it). σ is returned in two parts too: per frame
   (``range_sigma_frame_m``) and kept (``range_sigma_kept_m``: the calibration's and those pixel
   shares) — tracking averages the first down over frames, not the second.
+* near the horizon, where s is far from linear in v, σ's v share is the half-width of
+  [s(v + σ_v), s(v − σ_v)] instead of g_v σ_v (the far end bounded by the horizon's distance);
+  the two parts stay linear, so σ² = σ_frame² + σ_kept² only where s is (below ~5 km).
 
 All derivatives are forward-mode (few inputs, many points). Batches are padded to power-of-two
 lengths so a run compiles a handful of shapes.
@@ -75,15 +78,6 @@ def _range_points(cam: Camera, x, att, names, p_cov):
     z = jnp.zeros(4)
     (s, b), (js, jb) = jax.vmap(lambda t: jax.jvp(by_x, (z,), (t,)), out_axes=(None, 0))(jnp.eye(4))
     js, jb = js.T, jb.T  # (N, 4)
-    # Near the horizon s grows as 1/depth: σ_v up moves the range much farther than the slope
-    # says (10+ km on the demo: |e|/σ 1.7–5.9 with the slope's σ, the truth mostly farther). The
-    # v share of σ is the half-width of [s(v + σ_v), s(v − σ_v)] (the slope × σ_v far from it), the
-    # far end bounded by the horizon's distance (a waterline is not beyond it).
-    s_h = camgeom.horizon_distance_m(cam)
-    reach = 0.5 * (jnp.where(jnp.isfinite(s_up) & (s_up < s_h), s_up, s_h) - s_down)
-    slope_reach = jnp.abs(js[:, 1]) * sig_v_all
-    grow = jnp.where(slope_reach > 0, reach / jnp.where(slope_reach > 0, slope_reach, 1.0), 1.0)
-    js = js.at[:, 1].multiply(grow)
     var_pix_s = (js[:, 0] * sig_u) ** 2 + (js[:, 1] * sig_v) ** 2
     var_pix_b = (jb[:, 0] * sig_u) ** 2 + (jb[:, 1] * sig_v) ** 2
     var_att_s = jnp.einsum("ni,ij,nj->n", js[:, 2:], att_cov, js[:, 2:])
@@ -100,7 +94,16 @@ def _range_points(cam: Camera, x, att, names, p_cov):
         ps, pb = jax.jacfwd(by_p)(p0)  # (N, P)
         var_kept_s = var_kept_s + jnp.einsum("ni,ij,nj->n", ps, p_cov, ps)
         var_kept_b = var_kept_b + jnp.einsum("ni,ij,nj->n", pb, p_cov, pb)
-    var_s, var_b = var_frame_s + var_kept_s, var_frame_b + var_kept_b
+    # Near the horizon s grows as 1/depth: σ_v up moves the range much farther than the slope says
+    # (beyond 10 km the errors were 1.6–1.7 slope-σ, the truth mostly farther). In σ the v share is
+    # the half-width of [s(v + σ_v), s(v − σ_v)] (the slope × σ_v far from the horizon), its far
+    # end bounded by the horizon's distance (a waterline is not beyond it). The two parts stay the
+    # slope's: the tracks turn them back into the pixel's angle (depression), which is linear.
+    s_h = camgeom.horizon_distance_m(cam)
+    half = 0.5 * (jnp.where(jnp.isfinite(s_up) & (s_up < s_h), s_up, s_h) - s_down)
+    slope_v = (js[:, 1] * sig_v_all) ** 2
+    var_s = var_frame_s + var_kept_s + jnp.where(jnp.isfinite(half), half ** 2 - slope_v, 0.0)
+    var_b = var_frame_b + var_kept_b
     ok = jnp.isfinite(s)
     nan = jnp.nan
     sd = lambda var: jnp.sqrt(jnp.maximum(var, 0.0))
