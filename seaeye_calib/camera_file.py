@@ -99,10 +99,16 @@ def _load_json(path) -> dict:
         raise CameraFileError(path, f"cannot read: {e.strerror or e}") from None
     try:
         text = raw.decode("utf-8-sig")   # (a BOM, as some Windows editors write, is no error)
-    except UnicodeDecodeError:
-        kind = next((k for sig, k in _BINARY_KINDS if raw.startswith(sig)), "binary data")
-        raise CameraFileError(path, f"not a text file: it is {kind}, a camera file is JSON (camera.json, an "
-                                    "INIT) or a mrcal .cameramodel") from None
+    except UnicodeDecodeError as e:
+        kind = next((k for sig, k in _BINARY_KINDS if raw.startswith(sig)), None)
+        if kind is not None:
+            raise CameraFileError(path, f"not a text file: it is {kind}, a camera file is JSON (camera.json, an "
+                                        "INIT) or a mrcal .cameramodel") from None
+        if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+            raise CameraFileError(path, "UTF-16 text (as Windows Notepad's \"Unicode\" saves it): save it as "
+                                        "UTF-8") from None
+        raise CameraFileError(path, f"not UTF-8 text (byte {e.start}): save it as UTF-8, or is it a camera "
+                                    "file at all?") from None
     try:
         d = json.loads(text)
     except json.JSONDecodeError as e:

@@ -75,8 +75,17 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:
         # the system refused a file at run time (a full disk, a place that takes no files such as
         # /proc); the outputs are checked before the work where they can be (commands/argtypes.py)
-        names = " → ".join(os.fspath(n) for n in (e.filename, e.filename2) if n is not None)
-        print(f"seaeye {args.command}: error: {names + ': ' if names else ''}{e.strerror or e}", file=sys.stderr)
+        if os.environ.get("SEAEYE_TRACEBACK"):   # (for a bug report: the whole traceback)
+            raise
+        # (of a move into place, the destination; the temporary file is gone)
+        name = e.filename2 if e.filename2 is not None else e.filename
+        if isinstance(e, BrokenPipeError):
+            from seaeye_calib.stdio import stdout_to_devnull
+            stdout_to_devnull()
+            print(f"seaeye {args.command}: stdout was closed by its reader", file=sys.stderr)
+            return 1
+        print(f"seaeye {args.command}: error: {os.fspath(name) + ': ' if name is not None else ''}"
+              f"{e.strerror or e}", file=sys.stderr)
         return 1
     finally:
         if argv is None:

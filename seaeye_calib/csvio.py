@@ -15,9 +15,11 @@ from seaeye_calib.errors import InputFileError
 
 
 def csv_rows(path: str | os.PathLike, required: list[str], *, whole_rows: bool = False) -> Iterator[tuple[int, dict]]:
-    """``whole_rows``: a row with another number of fields than the header is an ``InputFileError``
-    saying so (a line cut short was reported as a bad value in the first missing column, "got None");
-    without, such rows are yielded as ``csv.DictReader`` makes them, for readers that count and skip."""
+    """``whole_rows``: a row short of a ``required`` column, or with more values than the header has
+    columns, is an ``InputFileError`` saying so (a line cut short was reported as a bad value in the
+    first missing column, "got None"); empty fields past the header's (trailing commas) are dropped,
+    and optional columns left out at the end are None. Without it rows are yielded as
+    ``csv.DictReader`` makes them, for readers that count and skip."""
     try:
         f = open(path, newline="", encoding="utf-8")
     except OSError as e:
@@ -30,8 +32,10 @@ def csv_rows(path: str | os.PathLike, required: list[str], *, whole_rows: bool =
                                        f"{','.join(required)}, got {','.join(reader.fieldnames or []) or 'none'}",
                                  line=1)
         for row in reader:
-            if whole_rows and (None in row or None in row.values()):
-                n = sum(v is not None for k, v in row.items() if k is not None) + len(row.get(None) or ())
-                raise InputFileError(path, f"{n} fields, the header has {len(reader.fieldnames)}: a line cut short "
-                                           "or merged with another?", line=reader.line_num)
+            if whole_rows:
+                extra = [x for x in row.pop(None, None) or () if x.strip()]
+                if extra or any(row.get(c) is None for c in required):
+                    n = sum(v is not None for v in row.values()) + len(extra)
+                    raise InputFileError(path, f"{n} fields, the header has {len(reader.fieldnames)}: a line cut "
+                                               "short or merged with another?", line=reader.line_num)
             yield reader.line_num, row

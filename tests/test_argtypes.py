@@ -8,7 +8,7 @@ import os
 import pytest
 
 from seaeye_calib.commands.argtypes import (checked_by, int_at_least, number_above, number_in, output_file,
-                                           output_folder)
+                                           output_file_or_stdout, output_folder)
 
 
 @pytest.mark.parametrize("parse, text, value", [
@@ -45,20 +45,28 @@ def test_checked_by_keeps_the_text_and_passes_the_checkers_message():
 def test_output_places_are_checked_before_the_work(tmp_path):
     """-o FILE and -o DIR: an existing folder where a file goes, a file where a folder goes or on
     the way to one, are argument errors naming the path (they failed with a traceback after the
-    work: calibrate's whole fit lost); a new path in a folder that exists, or in folders still to
-    be made, and stdout (-) pass."""
+    work: calibrate's whole fit lost), and so are an empty path (taken as the current folder), a
+    symbolic link to nothing, and - where the command has no stdout output (it made a file "-");
+    a new path in a folder that exists, or in folders still to be made, pass."""
     f = tmp_path / "camera.json"
     f.write_text("{}")
     d = tmp_path / "out"
     d.mkdir()
-    for ok in (str(f), str(tmp_path / "new.csv"), str(tmp_path / "a" / "b" / "new.csv"), "-"):
-        assert output_file(ok) == ok
+    for ok in (str(f), str(tmp_path / "new.csv"), str(tmp_path / "a" / "b" / "new.csv")):
+        assert output_file(ok) == ok == output_file_or_stdout(ok)
+    assert output_file_or_stdout("-") == "-"
+    link = tmp_path / "link"
+    link.symlink_to(tmp_path / "nowhere" / "x")
     for ok in (str(d), str(tmp_path / "a" / "b")):
         assert output_folder(ok) == ok
     for parse, text, message in ((output_file, d, f"{d}: is a folder"),
                                  (output_file, f / "x.csv", f"{f / 'x.csv'}: cannot be made, {f} is a file, not a folder"),
                                  (output_folder, f, f"{f}: is a file; give a folder"),
-                                 (output_folder, f / "sub", f"cannot be made, {f} is a file")):
+                                 (output_folder, f / "sub", f"cannot be made, {f} is a file"),
+                                 (output_file, "-", "stdout.*is not an output of this command"),
+                                 (output_file, "", "an empty path"), (output_folder, " ", "an empty path"),
+                                 (output_folder, link, f"{link}: is a symbolic link to nothing"),
+                                 (output_file, link, "symbolic link to nothing")):
         with pytest.raises(argparse.ArgumentTypeError, match=message.replace("[", r"\[")):
             parse(str(text))
 

@@ -330,3 +330,21 @@ def test_files_with_no_rows_are_named_when_nothing_can_be_fitted(tmp_path):
              "--matches", str(tmp_path / "matches.csv"), "-o", str(tmp_path / "c.json"))
     assert r.returncode == 1 and not (tmp_path / "c.json").exists()
     assert f"{tmp_path / 'horizon.csv'} has no rows; {tmp_path / 'matches.csv'} has no rows" in r.stderr, r.stderr
+
+
+def test_trailing_commas_and_optional_columns_left_out_are_read(tmp_path):
+    """whole_rows: empty fields past the header's (a trailing comma, as spreadsheets write) and
+    optional columns left out at a line's end are fine (they were refused as "7 fields, the header
+    has 6"); a line short of a required column is not."""
+    from seaeye_calib.errors import InputFileError
+    from seaeye_calib.fit.observations import read_horizon_csv
+    h = tmp_path / "h.csv"
+    h.write_text("frame,u,v,weight,sigma_px,confidence\na,1,2,1,0.3,0.9,\nb,3,4,1\n")
+    frames, q, _ = read_horizon_csv(h)
+    assert frames == ["a", "b"] and q.tolist() == [[1.0, 2.0], [3.0, 4.0]]
+    h.write_text("frame,u,v,weight\na,1,2\n")
+    with pytest.raises(InputFileError, match=r"h.csv:2: 3 fields, the header has 4"):
+        read_horizon_csv(h)
+    h.write_text("frame,u,v,weight\na,1,2,1,7\n")
+    with pytest.raises(InputFileError, match=r"h.csv:2: 5 fields, the header has 4"):
+        read_horizon_csv(h)

@@ -236,3 +236,24 @@ def test_unknown_keys_inside_seaeye_objects_are_not_kept(tmp_path):
     assert set(out["mount"]) == {"height_m", "pitch_deg", "roll_deg", "yaw_deg"}
     assert set(out["earth"]) == {"radius_m", "refraction_k"}
     assert "height_note" not in out and "source" not in out  # not promoted to the top level either
+
+
+def test_a_camera_file_in_another_encoding_says_which(tmp_path):
+    """UTF-16 (Notepad's "Unicode") and Latin-1 text: named as such with the fix (both were "not a
+    text file: it is binary data"); a BOM'd UTF-8 file is read."""
+    import json as _json
+
+    import pytest as _pytest
+
+    from seaeye_calib.camera_file import read_init
+    from seaeye_calib.errors import CameraFileError
+    good = (REPO / "examples" / "thesis_camera.json").read_text()
+    f = tmp_path / "c.json"
+    f.write_bytes(good.encode("utf-16"))
+    with _pytest.raises(CameraFileError, match="UTF-16 text .*save it as UTF-8"):
+        read_init(f)
+    f.write_bytes(_json.dumps({**_json.loads(good), "vessel": "Kö"}).encode("latin-1").replace(b"\\u00f6", b"\xf6"))
+    with _pytest.raises(CameraFileError, match="not UTF-8 text"):
+        read_init(f)
+    f.write_bytes(b"\xef\xbb\xbf" + good.encode())
+    assert read_init(f).camera.imagersize == (704, 576)

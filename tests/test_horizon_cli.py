@@ -131,3 +131,21 @@ def test_frames_of_another_size_than_the_camera_are_not_called_unreadable(tmp_pa
     assert "1 of 1 are of another size than the camera's" in err and "no frame could be read" not in err
     assert "0 unreadable, 1 of the wrong size; nothing written" in err and " written in " not in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["small.png"]
+
+
+def test_the_summary_and_overlay_places_are_checked_before_the_frames(tmp_path, capsys):
+    """--summary DIR / --overlay FILE are argument errors, and the default summary beside the CSV
+    being a folder is refused before any frame (the CSV was written, then a traceback naming a
+    temporary file that no longer existed)."""
+    img = tmp_path / "f.png"
+    cv2.imwrite(str(img), np.full((48, 64), 128, np.uint8))
+    (tmp_path / "adir").mkdir()
+    for extra in (["--summary", str(tmp_path / "adir")], ["--overlay", str(img)]):
+        with pytest.raises(SystemExit) as e:
+            main(["horizon", str(img), "-o", str(tmp_path / "h.csv"), *extra])
+        assert e.value.code == 2
+    (tmp_path / "h2.summary.json").mkdir()
+    assert main(["horizon", str(img), "-o", str(tmp_path / "h2.csv"), "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert "h2.summary.json: is a folder" in err and "--summary FILE.json" in err, err
+    assert not (tmp_path / "h.csv").exists() and not (tmp_path / "h2.csv").exists()

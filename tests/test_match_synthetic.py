@@ -159,6 +159,11 @@ def test_cli_match_strict_and_refusals(dataset, tmp_path, capsys):
         assert main(["match", str(root), "--camera", str(root / "camera.json"), "-o", str(out3), opt, str(wrong)]) == 1
         err = capsys.readouterr().err
         assert f"{wrong}: no usable line: " in err and "right file?" in err and not out3.exists(), err
+    # … but one log of several that is unusable is said, and the others are used
+    assert main(["match", str(root), "--camera", str(root / "camera.json"), "-o", str(out3),
+                 "--nmea", str(root / "nmea.log"), "--nmea", str(root / "frames.csv")]) == 0
+    err = capsys.readouterr().err
+    assert "frames.csv: " in err and "warning: no usable line, is it the right file?" in err and out3.exists(), err
 
 
 def test_match_with_iso_prefixed_log_and_with_a_dma_csv(dataset, tmp_path):

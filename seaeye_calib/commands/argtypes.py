@@ -62,18 +62,36 @@ def _writable_place(path) -> None:
         raise argparse.ArgumentTypeError(f"{path}: cannot be written, no write permission in {up}")
 
 
+def _named(text: str) -> Path:
+    """An output's path: not empty (it was taken as the current folder) and not a symbolic link to
+    nothing (it passed, and the job failed at its end on "File exists")."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path; give a file or folder name")
+    p = Path(text)
+    if p.is_symlink() and not p.exists():
+        raise argparse.ArgumentTypeError(f"{text}: is a symbolic link to nothing ({os.readlink(p)})")
+    return p
+
+
 def output_file(text: str) -> str:
-    """A file to write (``-``, stdout, passes): not an existing folder, in a place that can be written."""
-    if text != "-":
-        if Path(text).is_dir():
-            raise argparse.ArgumentTypeError(f"{text}: is a folder; give the file's name (in it, or beside it)")
-        _writable_place(text)
+    """A file to write: not an existing folder, in a place that can be written; not ``-`` (this
+    command writes no file to stdout: it made a file named "-")."""
+    if text == "-":
+        raise argparse.ArgumentTypeError("- (stdout) is not an output of this command; give a file name")
+    if _named(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: is a folder; give the file's name (in it, or beside it)")
+    _writable_place(text)
     return text
+
+
+def output_file_or_stdout(text: str) -> str:
+    """``output_file``, or ``-`` for stdout."""
+    return text if text == "-" else output_file(text)
 
 
 def output_folder(text: str) -> str:
     """A folder to write into (made if missing): not an existing file, in a place that can be written."""
-    p = Path(text)
+    p = _named(text)
     if p.is_dir():
         if not os.access(p, os.W_OK | os.X_OK):
             raise argparse.ArgumentTypeError(f"{text}: cannot be written, no write permission")

@@ -44,7 +44,7 @@ import argparse
 import signal
 import sys
 
-from seaeye_calib.commands.argtypes import checked_by, number_above, output_file, output_folder
+from seaeye_calib.commands.argtypes import checked_by, number_above, output_file_or_stdout, output_folder
 from seaeye_calib.errors import SeaeyeError
 from seaeye_calib.nav.timeutil import parse_iso_utc
 from seaeye_calib.nav.ttm import parse_udp_target
@@ -57,7 +57,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="image files, a folder of images, a video, or a DATASET")
     p.add_argument("--camera", required=True, metavar="CAM.json",
                    help="calibrated camera (seaeye-camera/1; an INIT with hfov_deg is accepted as a first guess)")
-    p.add_argument("-o", "--output", required=True, metavar="D.jsonl", type=output_file, help="detections (JSON lines); - for stdout")
+    p.add_argument("-o", "--output", required=True, metavar="D.jsonl", type=output_file_or_stdout, help="detections (JSON lines); - for stdout")
     p.add_argument("--detector", type=checked_by(split_detector_spec), default="classical", metavar="classical|onnx:PATH",
                    help="vessel detector (default: classical)")
     p.add_argument("--detector-option", action="append", default=[], metavar="NAME=VALUE",

@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 
 from seaeye_calib.atomic import atomic_open
-from seaeye_calib.commands.argtypes import int_at_least, number_in, output_file
+from seaeye_calib.commands.argtypes import int_at_least, number_in, output_file, output_folder
 from seaeye_calib.errors import InputFileError, SeaeyeError
 
 HELP = "sub-pixel horizon points per frame (horizon.csv), refusing frames without a horizon"
@@ -41,9 +41,9 @@ HELP = "sub-pixel horizon points per frame (horizon.csv), refusing frames withou
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="image files, a folder of images, a video, or a DATASET")
     p.add_argument("-o", "--output", required=True, metavar="HORIZON.csv", type=output_file, help="output CSV")
-    p.add_argument("--overlay", metavar="DIR", help="write each frame with its points and curve drawn, as PNG")
+    p.add_argument("--overlay", metavar="DIR", type=output_folder, help="write each frame with its points and curve drawn, as PNG")
     p.add_argument("--camera", metavar="CAM.json", help="camera file (seaeye-camera/1) to limit the search band")
-    p.add_argument("--summary", metavar="FILE.json", help="JSON summary (default: beside the CSV)")
+    p.add_argument("--summary", metavar="FILE.json", type=output_file, help="JSON summary (default: beside the CSV)")
     p.add_argument("--min-confidence", type=number_in(0.0, 1.0), default=None, help="refuse frames below this confidence (0.5)")
     p.add_argument("--max-pitch-deg", type=float, default=None, help="with --camera: ship pitch range searched (8)")
     p.add_argument("--max-roll-deg", type=float, default=None, help="with --camera: ship roll range searched (20)")
@@ -83,6 +83,8 @@ def run(args) -> int:
     refs = hio.list_frames(args.inputs)
     out = Path(args.output)
     summary_path = Path(args.summary) if args.summary else out.with_name(out.stem + ".summary.json")
+    if summary_path.is_dir():   # (the default, beside the CSV: checked before the frames, as -o is)
+        raise SeaeyeError(f"{summary_path}: is a folder; the summary goes there by default — give --summary FILE.json")
     overlay = Path(args.overlay) if args.overlay else None
     if overlay is not None:
         overlay.mkdir(parents=True, exist_ok=True)

@@ -35,11 +35,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--camera", required=True, metavar="CAM.json",
                         help="camera guess: camera.json or an INIT file (camera_init.json)")
     parser.add_argument("-o", "--output", required=True, metavar="matches.csv", type=output_file, help="matches to write")
-    parser.add_argument("--nmea", nargs="+", metavar="F", help="NMEA 0183 log file(s)")
-    parser.add_argument("--ais-csv", nargs="+", metavar="F", help="AIS CSV export(s) (DMA or NOAA layout)")
+    parser.add_argument("--nmea", nargs="+", action="extend", metavar="F", help="NMEA 0183 log file(s); repeatable")
+    parser.add_argument("--ais-csv", nargs="+", action="extend", metavar="F",
+                        help="AIS CSV export(s) (DMA or NOAA layout); repeatable")
     parser.add_argument("--detections", metavar="D.jsonl", help="detections (default DATASET/detections.jsonl)")
     parser.add_argument("--strict", action="store_true", help="fail on any bad input line")
-    parser.add_argument("--candidates", metavar="C.csv",
+    parser.add_argument("--candidates", metavar="C.csv", type=output_file,
                         help="also write every candidate target per frame with its predicted pixel")
     parser.add_argument("--reference", choices=("waterline", "centre", "antenna"), default="waterline",
                         help="target point: near-side waterline on the line of sight (default), hull centre, or "
@@ -65,7 +66,7 @@ def _latlon(text: str) -> tuple[float, float]:
 
 
 def run(args) -> int:
-    from seaeye_calib.nav.job import run_match_job
+    from seaeye_calib.nav.job import run_match_job, unusable_file
     job = run_match_job(args.dataset, args.camera, args.output, nmea=args.nmea, ais_csv=args.ais_csv,
                         detections=args.detections, candidates=args.candidates, strict=args.strict,
                         reference=args.reference, heading_deg=args.heading_deg, position_deg=args.position,
@@ -73,7 +74,8 @@ def run(args) -> int:
                         model_sigma_px=args.model_sigma_px)
     err = sys.stderr
     for rep in job.reports:
-        print(rep.summary_line(), file=err)
+        print(rep.summary_line() + (" — warning: no usable line, is it the right file? (the other logs are used)"
+                                    if unusable_file(rep) else ""), file=err)
     for line in job.result.summary.lines():
         print(line, file=err)
     print(f"wrote {args.output}: {len(job.result.rows)} matches", file=err)

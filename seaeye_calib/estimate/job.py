@@ -24,6 +24,7 @@ import cv2
 from seaeye_calib.atomic import atomic_open
 from seaeye_calib.camera_file import CameraFile
 from seaeye_calib.errors import SeaeyeError
+from seaeye_calib.stdio import stdout_to_devnull
 from seaeye_calib.estimate.outputs import JsonlOutput, annotate, jsonl_line
 from seaeye_calib.estimate.report import NoRangeTally, Skip, skipped_lines
 from seaeye_calib.estimate.runner import Runner, RunnerSettings
@@ -53,21 +54,6 @@ class EstimateSummary:
 
 class _StdoutClosed(Exception):
     """-o -: the reader of stdout has gone (EPIPE): the run ends as at an interrupt."""
-
-
-def _stdout_to_devnull() -> None:
-    """After EPIPE on stdout: its descriptor pointed at /dev/null, so that what is left in its buffer
-    goes nowhere when Python flushes it at exit (instead of a second BrokenPipeError, "Exception
-    ignored …", exit 120). Nobody reads it any more."""
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):   # (not a file: nothing is flushed to a pipe at exit)
-        return
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, fd)
-    finally:
-        os.close(devnull)
 
 
 def _size(text: str):
@@ -298,7 +284,7 @@ def run_estimate(inputs: list[str], camera_file: CameraFile, *, output: str, det
                     sys.stdout.flush()
                 except BrokenPipeError:   # the reader has gone (| head): the run stops there
                     stdout_closed = True
-                    _stdout_to_devnull()
+                    stdout_to_devnull()
                     raise _StdoutClosed from None
                 stdout_frames += 1
             loop(to_stdout)

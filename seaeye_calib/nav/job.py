@@ -44,6 +44,11 @@ def _is_guess(camera_path) -> bool:
         return False
 
 
+def unusable_file(report) -> bool:
+    """A file of which no line could be used, and some were dropped as bad: the wrong file?"""
+    return bool(report.lines and not report.used and report.dropped)
+
+
 def run_match_job(dataset, camera_path, output, *, nmea=None, ais_csv=None, detections=None, candidates=None,
                   strict=False, reference="waterline", heading_deg=None, position_deg=None,
                   estimate_attitude=True, gate_chi2=None, model_sigma_px=None) -> MatchJob:
@@ -86,12 +91,16 @@ def run_match_job(dataset, camera_path, output, *, nmea=None, ais_csv=None, dete
     frames, frames_report = read_frames_csv(frames_path)
     dets = read_detections_jsonl(detections, frames)
     reports = list(log.reports) + [frames_report, dets.report]
-    for r in reports:
-        # a bad line is counted and skipped, but a file of which no line is usable is the wrong file
-        # (truth.json given as --nmea: 0 matches written, exit 0)
-        if r.lines and not r.used and r.dropped:
-            raise InputFileError(r.path, "no usable line: " + r.summary_line().split(": ", 1)[1]
-                                 + " — is it the right file?")
+    # a bad line is counted and skipped, but a file of which no line is usable is the wrong file
+    # (truth.json given as --nmea: 0 matches written, exit 0): refused when it is the frames, the
+    # detections or every navigation log; one log of several is said (commands/match.py) and the
+    # others are used (a day's logs with one garbled capture among them)
+    unusable = [r for r in reports if unusable_file(r)]
+    nav = list(log.reports)
+    fatal = [r for r in unusable if r not in nav] or (unusable if nav and all(r in unusable for r in nav) else [])
+    if fatal:
+        r = fatal[0]
+        raise InputFileError(r.path, "no usable line: " + r.summary_line()[len(r.path) + 2:] + " — is it the right file?")
     if strict:
         bad = [r for r in reports if r.n_problems]
         if bad:
