@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 
 import pytest
 
@@ -71,15 +72,16 @@ def test_output_places_are_checked_before_the_work(tmp_path):
             parse(str(text))
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root may write into any folder")
-def test_an_output_in_a_folder_without_write_permission_is_an_argument_error(tmp_path):
+def test_an_output_in_a_folder_without_write_permission_is_an_argument_error(tmp_path, monkeypatch):
+    """The folder's write permission as os.access reports it (made to say no: the tests run as root
+    in CI, for whom a chmod 0500 folder is writable, and a real-permission test was always skipped):
+    a file in it, the folder itself, and a folder still to be made under it are refused."""
+    from seaeye_calib.commands import argtypes
     ro = tmp_path / "ro"
     ro.mkdir()
-    ro.chmod(0o500)
-    try:
-        with pytest.raises(argparse.ArgumentTypeError, match="no write permission"):
-            output_file(str(ro / "x.csv"))
-        with pytest.raises(argparse.ArgumentTypeError, match="no write permission"):
-            output_folder(str(ro))
-    finally:
-        ro.chmod(0o700)
+    real = os.access
+    monkeypatch.setattr(argtypes.os, "access", lambda p, mode: False if Path(p) == ro else real(p, mode))
+    for parse, text in ((output_file, ro / "x.csv"), (output_folder, ro), (output_folder, ro / "new" / "deeper")):
+        with pytest.raises(argparse.ArgumentTypeError, match=f"{text}: cannot be written, no write permission in {ro}"):
+            parse(str(text))
+    assert output_file(str(tmp_path / "x.csv"))   # (the folder beside it is writable)

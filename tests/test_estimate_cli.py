@@ -509,4 +509,4 @@ def test_a_frames_csv_time_that_is_not_one_is_said(sd, tmp_path, capsys):
     note = [x for x in err.splitlines() if "not an ISO 8601 UTC time" in x]
     assert len(note) == 1 and "1 frame(s)" in note[0] and f"first: {name}, 'not-a-time'" in note[0], err
     recs = [json.loads(x) for x in det.read_text().splitlines()]
-    assert {r["time_utc"] for r in recs if r["frame"] == name} <= {"not-a-time"}
+    assert {r["time_utc"] for r in recs if r["frame"] == name} == {"not-a-time"}   # (the frame has records)

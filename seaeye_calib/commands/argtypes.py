@@ -48,18 +48,17 @@ def checked_by(check, errors=(ValueError,)):
     return parse
 
 
-
-def _writable_place(path) -> None:
-    """Refuse ``path`` (a file or folder to be made) when its nearest existing ancestor is a file,
-    or a folder this process cannot write into: the job would fail only at its end, its work lost
-    (a calibration's fit, minutes of frames)."""
-    up = Path(path).absolute().parent
+def _writable_place(name: str, folder: Path) -> None:
+    """Refuse the output ``name`` when ``folder`` (where it goes), or the nearest existing folder
+    above it, is a file or cannot be written into: the job would fail only at its end, its work
+    lost (a calibration's fit, minutes of frames)."""
+    up = folder.absolute()
     while not up.exists():
         up = up.parent
     if not up.is_dir():
-        raise argparse.ArgumentTypeError(f"{path}: cannot be made, {up} is a file, not a folder")
+        raise argparse.ArgumentTypeError(f"{name}: cannot be made, {up} is a file, not a folder")
     if not os.access(up, os.W_OK | os.X_OK):
-        raise argparse.ArgumentTypeError(f"{path}: cannot be written, no write permission in {up}")
+        raise argparse.ArgumentTypeError(f"{name}: cannot be written, no write permission in {up}")
 
 
 def _named(text: str) -> Path:
@@ -78,9 +77,10 @@ def output_file(text: str) -> str:
     command writes no file to stdout: it made a file named "-")."""
     if text == "-":
         raise argparse.ArgumentTypeError("- (stdout) is not an output of this command; give a file name")
-    if _named(text).is_dir():
+    p = _named(text)
+    if p.is_dir():
         raise argparse.ArgumentTypeError(f"{text}: is a folder; give the file's name (in it, or beside it)")
-    _writable_place(text)
+    _writable_place(text, p.parent)
     return text
 
 
@@ -92,11 +92,7 @@ def output_file_or_stdout(text: str) -> str:
 def output_folder(text: str) -> str:
     """A folder to write into (made if missing): not an existing file, in a place that can be written."""
     p = _named(text)
-    if p.is_dir():
-        if not os.access(p, os.W_OK | os.X_OK):
-            raise argparse.ArgumentTypeError(f"{text}: cannot be written, no write permission")
-    elif p.exists():
+    if p.exists() and not p.is_dir():
         raise argparse.ArgumentTypeError(f"{text}: is a file; give a folder (made if missing)")
-    else:
-        _writable_place(text)
+    _writable_place(text, p)
     return text

@@ -129,14 +129,15 @@ def _intrinsic_priors(path, names, sigma_px):
     return out, lens
 
 
-def _lens_region(init_region, prior_region, free, prior_given: bool):
+def _lens_region(init_region, prior_lens, free):
     """The valid-intrinsics region (mrcal's polygon, px) that belongs to the fitted lens, and why
     another was not kept (None when nothing was dropped). The region is where the *source* of the
-    lens is trusted: a chessboard calibration given as ``--prior-intrinsics`` (the fit stays tied to
-    it by its priors), else INIT's — but only while no lens parameter is free: a lens refitted from
-    horizons and vessels is another estimate, and the chessboard's region says nothing about it."""
-    if prior_given:
-        return prior_region, None
+    lens is trusted: a chessboard calibration given as ``--prior-intrinsics`` (``prior_lens``, a
+    CameraFile; the fit stays tied to it by its priors), else INIT's — but only while no lens
+    parameter is free: a lens refitted from horizons and vessels is another estimate, and the
+    chessboard's region says nothing about it."""
+    if prior_lens is not None:
+        return prior_lens.valid_intrinsics_region, None
     from seaeye_calib.geometry.parameters import LENS_NAMES
     refit = [n for n in LENS_NAMES if n in free]
     if init_region is not None and refit:
@@ -199,9 +200,7 @@ def run(args) -> int:
         say("note: not free, so set to the prior's value (its σ unused): "
             + ", ".join(f"{n} = {priors[n][0]:g}" for n in fixed))
     priors = {k: v for k, v in priors.items() if k in args.free}
-    region, dropped = _lens_region(init_cf.valid_intrinsics_region,
-                                   None if prior_lens is None else prior_lens.valid_intrinsics_region,
-                                   args.free, prior_lens is not None)
+    region, dropped = _lens_region(init_cf.valid_intrinsics_region, prior_lens, args.free)
     if dropped:
         say(f"note: {dropped}")
     settings = Settings(detection_sigma_px=args.detection_sigma_px, cauchy_c=args.robust_scale,

@@ -41,6 +41,7 @@ counted at the end by why (e.g. the waterline above the camera's horizon), with 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 
@@ -170,7 +171,6 @@ def run(args) -> int:
 def _print_summary(s, output: str) -> None:
     """The run's summary line on stderr, and the line on detections without a range."""
     from seaeye_calib.estimate.report import no_range_line
-    import os
     ms = s.per_frame_ms
     att = ", ".join(f"{k} {v}" for k, v in s.attitude_counts.items() if v)
     where = "stdout" if output == "-" else output

@@ -66,7 +66,7 @@ def _latlon(text: str) -> tuple[float, float]:
 
 
 def run(args) -> int:
-    from seaeye_calib.nav.job import run_match_job, unusable_file
+    from seaeye_calib.nav.job import run_match_job
     job = run_match_job(args.dataset, args.camera, args.output, nmea=args.nmea, ais_csv=args.ais_csv,
                         detections=args.detections, candidates=args.candidates, strict=args.strict,
                         reference=args.reference, heading_deg=args.heading_deg, position_deg=args.position,
@@ -75,7 +75,7 @@ def run(args) -> int:
     err = sys.stderr
     for rep in job.reports:
         print(rep.summary_line() + (" — warning: no usable line, is it the right file? (the other logs are used)"
-                                    if unusable_file(rep) else ""), file=err)
+                                    if rep.unusable else ""), file=err)
     for line in job.result.summary.lines():
         print(line, file=err)
     print(f"wrote {args.output}: {len(job.result.rows)} matches", file=err)

@@ -24,12 +24,12 @@ import cv2
 from seaeye_calib.atomic import atomic_open
 from seaeye_calib.camera_file import CameraFile
 from seaeye_calib.errors import SeaeyeError
-from seaeye_calib.stdio import stdout_to_devnull
 from seaeye_calib.estimate.outputs import JsonlOutput, annotate, jsonl_line
 from seaeye_calib.estimate.report import NoRangeTally, Skip, skipped_lines
 from seaeye_calib.estimate.runner import Runner, RunnerSettings
 from seaeye_calib.nav.timeutil import format_iso_utc, parse_iso_utc
 from seaeye_calib.nav.ttm import TargetNumbers
+from seaeye_calib.stdio import stdout_to_devnull
 
 
 @dataclass

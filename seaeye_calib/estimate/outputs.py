@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from seaeye_calib.atomic import temp_beside
+from seaeye_calib.vision.horizon_io import to_bgr8
 
 
 def jsonl_line(record: dict) -> str:
@@ -124,10 +125,7 @@ def range_label(range_m: float | None, bearing_deg: float | None) -> str:
 def annotate(image: np.ndarray, result, *, frame: str = "") -> np.ndarray:
     """BGR uint8 picture of one frame with boxes, waterline points, range/bearing labels and the
     horizon used, for a person to check."""
-    img = image
-    if img.dtype != np.uint8:
-        img = cv2.normalize(img.astype(np.float32), None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
-    img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
+    img = to_bgr8(image)
     h, w = img.shape[:2]
     fs = max(0.35, w / 2200)
     sh = 4  # fixed-point bits for sub-pixel drawing

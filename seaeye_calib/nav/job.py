@@ -44,11 +44,6 @@ def _is_guess(camera_path) -> bool:
         return False
 
 
-def unusable_file(report) -> bool:
-    """A file of which no line could be used, and some were dropped as bad: the wrong file?"""
-    return bool(report.lines and not report.used and report.dropped)
-
-
 def run_match_job(dataset, camera_path, output, *, nmea=None, ais_csv=None, detections=None, candidates=None,
                   strict=False, reference="waterline", heading_deg=None, position_deg=None,
                   estimate_attitude=True, gate_chi2=None, model_sigma_px=None) -> MatchJob:
@@ -95,18 +90,17 @@ def run_match_job(dataset, camera_path, output, *, nmea=None, ais_csv=None, dete
     # (truth.json given as --nmea: 0 matches written, exit 0): refused when it is the frames, the
     # detections or every navigation log; one log of several is said (commands/match.py) and the
     # others are used (a day's logs with one garbled capture among them)
-    unusable = [r for r in reports if unusable_file(r)]
-    nav = list(log.reports)
-    fatal = [r for r in unusable if r not in nav] or (unusable if nav and all(r in unusable for r in nav) else [])
+    nav = {id(r) for r in log.reports}
+    every_nav = all(r.unusable for r in log.reports)
+    fatal = [r for r in reports if r.unusable and (every_nav or id(r) not in nav)]
     if fatal:
-        r = fatal[0]
-        raise InputFileError(r.path, "no usable line: " + r.summary_line()[len(r.path) + 2:] + " — is it the right file?")
+        raise InputFileError(fatal[0].path, f"no usable line: {fatal[0].counts()} — is it the right file?")
     if strict:
         bad = [r for r in reports if r.n_problems]
         if bad:
             r = bad[0]
             more = f" (and {len(bad) - 1} more file(s) with problems)" if len(bad) > 1 else ""
-            raise InputFileError(r.path, "--strict: " + r.summary_line().split(": ", 1)[1] + more)
+            raise InputFileError(r.path, f"--strict: {r.counts()}{more}")
     if not frames:
         raise RefusedError(f"{frames_path}: no frame with a usable time")
 

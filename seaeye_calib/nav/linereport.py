@@ -84,9 +84,18 @@ class LineReport:
         """The accounting invariant: every line has exactly one outcome."""
         return self.used + sum(self.ignored.values()) + self.dropped == self.lines
 
+    @property
+    def unusable(self) -> bool:
+        """No line could be used and some were dropped as bad: the wrong file, most likely."""
+        return bool(self.lines and not self.used and self.dropped)
+
     def summary_line(self) -> str:
         """One line for humans: ``path: N lines, U used, I ignored, D dropped; kind ×n (lines …)``."""
-        text = (f"{self.path}: {self.lines} lines, {self.used} used, {sum(self.ignored.values())} ignored, "
+        return f"{self.path}: {self.counts()}"
+
+    def counts(self) -> str:
+        """``summary_line`` without the path."""
+        text = (f"{self.lines} lines, {self.used} used, {sum(self.ignored.values())} ignored, "
                 f"{self.dropped} dropped")
         parts = []
         for kind in PROBLEM_KINDS:

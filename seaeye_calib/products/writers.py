@@ -143,19 +143,13 @@ def write_range_rings_png(path, cf: CameraFile, products: Products, frame: np.nd
 
 
 def read_frame(path) -> np.ndarray:
-    """A frame for the range-rings picture, as 8-bit BGR (grey and 16-bit frames converted). Read as
-    the runner reads frames (``horizon_io.read_image``: no OpenCV warning on stderr before the error)."""
-    import cv2
-
-    from seaeye_calib.vision.horizon_io import read_image
+    """A frame for the range-rings picture, read as the runner reads frames (``horizon_io``: no
+    OpenCV warning on stderr before the error) and made 8-bit BGR as its pictures are."""
+    from seaeye_calib.vision.horizon_io import read_image, to_bgr8
     img, problem = read_image(Path(path))
     if img is None:
         raise InputFileError(path, problem)
-    if img.dtype == np.uint16:
-        img = (img >> 8).astype(np.uint8)
-    elif img.dtype != np.uint8:
-        img = np.clip(img, 0, 255).astype(np.uint8)
-    return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img
+    return to_bgr8(img)
 
 
 def write_products(out_dir, cf: CameraFile, products: Products, bearing_model: BearingModel | None, *,

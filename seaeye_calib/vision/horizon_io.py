@@ -91,6 +91,15 @@ def list_frames(inputs: list[str | os.PathLike]) -> list[FrameRef]:
     return refs
 
 
+def to_bgr8(image: np.ndarray) -> np.ndarray:
+    """A frame as a new 8-bit BGR picture to draw on: grey made BGR, other depths (uint16, float)
+    stretched to 0–255 over their own range (a 16-bit infrared frame uses a sliver of its scale)."""
+    img = image
+    if img.dtype != np.uint8:
+        img = cv2.normalize(img.astype(np.float32), None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
+
+
 def read_image(path: Path) -> tuple[np.ndarray | None, str]:
     """(image, "") or (None, problem). Grey or BGR uint8/uint16; alpha is dropped."""
     try:
@@ -167,10 +176,7 @@ def write_summary(path, summary: dict) -> None:
 def draw_overlay(image: np.ndarray, result) -> np.ndarray:
     """BGR uint8 picture of the frame with the detected points (green), the fitted curve (red) and
     a one-line verdict, for a person to check."""
-    img = image
-    if img.dtype != np.uint8:
-        img = cv2.normalize(img.astype(np.float32), None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
-    img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR) if img.ndim == 2 else img.copy()
+    img = to_bgr8(image)
     h, w = img.shape[:2]
     sc = 16  # fixed-point shift for sub-pixel drawing
     if result.curve is not None and result.found:
