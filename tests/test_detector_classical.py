@@ -660,6 +660,61 @@ def test_a_far_vessel_over_a_near_ones_deck_is_not_its_superstructure():
     assert len(_merge([hull, bridge], st.merge_gap_px, st.side_bottom, st.stack_gap)) == 1
 
 
+def _paint(img, poly, level, ss=8):
+    """``img`` with the polygon ``poly`` ((x, y) in pixel-centre coordinates) of grey ``level``,
+    area-sampled (drawn at ×``ss`` and averaged down)."""
+    import cv2
+    h, w = img.shape[:2]
+    m = np.zeros((h * ss, w * ss), np.uint8)
+    cv2.fillPoly(m, [np.round((np.asarray(poly, float) + 0.5) * ss).astype(np.int32)], 255)
+    a = cv2.resize(m.astype(np.float32) / 255, (w, h), interpolation=cv2.INTER_AREA)[..., None]
+    return (1 - a) * img + a * level
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_rolled_far_hull_over_a_near_deck_with_sea_between_is_its_own_vessel(seed):
+    """Session 20 (fullhd seed 35: a tanker at 1.3 km over a coaster at 500 m, both rolled, 4 px
+    of sea between them in every column; one box over both in 6 frames): the tanker's lowest row
+    and the coaster's forecastle, beside it, put their boxes on adjacent rows, and the boxes
+    stacked. Parts link only when their pixels come within 2 px; the old box rule boxed both
+    as one here in 2 of 6 seeds' frames (measured)."""
+    img, scene, _ = _drawn_frame(seed=seed)
+    far = [(300, 178), (340, 182), (340, 177), (300, 173)]               # 40 × 5 px, rolled
+    near = [(280, 206), (380, 206), (380, 187), (300, 187), (300, 183), (280, 183)]  # its forecastle left of it
+    img = np.clip(np.round(_paint(_paint(img.astype(float), far, 60), near, 50)), 0, 255).astype(np.uint8)
+    boxes = sorted(tuple(d.box) for d in ClassicalDetector().detect(img, scene))
+    assert len(boxes) == 2, boxes
+    (fx0, fy0, fx1, fy1), (nx0, ny0, nx1, ny1) = sorted(boxes, key=lambda b: b[1])
+    assert abs(fx0 - 299.5) <= 1 and abs(fx1 - 340.5) <= 1 and abs(fy1 - 182.5) <= 1
+    assert abs(nx0 - 279.5) <= 1 and abs(nx1 - 380.5) <= 1 and abs(ny0 - 182.5) <= 1
+
+
+def test_parts_apart_link_only_through_what_is_not_sea():
+    """``_merge`` with ``_Nearness``: boxes that touch link only if their pixels come within
+    ``link_reach`` px, or if what lies near both is mostly not sea in the wide residual (|z| ≥ 3
+    over ≥ 30 %: a pale superstructure the residual did not keep, between a funnel and its hull,
+    fullhd seed 14's ferry). Without it the boxes decide, as before."""
+    from seaeye_calib.vision.detector_classical import _Blob, _merge, _Nearness
+    st = ClassicalSettings()
+    lab = np.zeros((40, 80), np.int64)
+    lab[5:8, 20:40] = 1            # a strip, rows 5-7
+    lab[14:30, 0:60] = 2           # the hull, rows 14-29 …
+    lab[8:30, 60:70] = 2           # … with a raised stern whose top (row 8) touches the strip's box
+    blobs = lambda top=7: [_Blob(5, top, 20, 39, [1]), _Blob(8, 29, 0, 69, [2])]
+    zw = np.zeros(lab.shape)
+    near = lambda: _Nearness(lab, zw, st.link_reach, st.gap_reach, st.gap_z, st.gap_share)
+    n = lambda top=7, **kw: len(_merge(blobs(top), st.merge_gap_px, st.side_bottom, st.stack_gap, **kw))
+    assert n() == 1                                  # boxes touching: one vessel by the box rule
+    assert n(near=near()) == 2                       # 6 rows of sea between the pixels: two
+    zw[8:14, 15:45] = 40.0                           # the rows between are a pale superstructure
+    assert n(near=near()) == 1
+    zw[8:14, 15:45] = 0.0
+    lab[8:14, 30] = 1                                # the strip's own pixels reach down to the hull
+    assert n(13, near=near()) == 1
+    # a part with no pixel left in the label image (a light inside a hull's closing): the box decides
+    assert near()(_Blob(5, 7, 20, 39, [1]), _Blob(8, 29, 0, 69, [3]))
+
+
 def test_match_truth_rules():
     tg = [dict(box=[100, 50, 140, 60], u=120, v=60, visible=True, range_m=2000.0, transmittance=0.9),
           dict(box=[300, 50, 301.5, 51], u=300.7, v=51, visible=True, range_m=4000.0, transmittance=0.9),
@@ -693,10 +748,11 @@ _POOLED: dict = {}   # (preset, frames, seed) → (score_dataset's result, fresh
 # fresh sets that meet the goal (measured 2026-12-22, session 9: thesis-sd 24 met it, 90.3 % / 0.9 %;
 # thesis-sd 26 no longer does, 95.2 % / 5.3 %, one false detection more; session 11's mirrored
 # window at the frame's sides: thesis-sd 16 97.4 % / 3.1 %, 23 93.1 % / 4.7 %; session 13's fine far
-# strip: fullhd 19 81.7 → 92.1 % / 2.6 %): the others are xfail
+# strip: fullhd 19 81.7 → 92.1 % / 2.6 %; session 20's links by pixels: thesis-sd 17 89.1 → 90.0 % /
+# 1.7 %): the others are xfail
 _FRESH_MET = {("fullhd", 16), ("fullhd", 19), ("fullhd", 20), ("fullhd", 21), ("fullhd", 24), ("fullhd", 25), ("fullhd", 26),
-              ("thesis-sd", 16), ("thesis-sd", 23), ("thesis-sd", 24), ("thesis-sd", 25), ("thesis-sd", 26),
-              ("thesis-sd", 28)}
+              ("thesis-sd", 16), ("thesis-sd", 17), ("thesis-sd", 23), ("thesis-sd", 24), ("thesis-sd", 25),
+              ("thesis-sd", 26), ("thesis-sd", 28)}
 
 
 # the pooled figures printed after each set (docs/detector.md quotes the last ones)

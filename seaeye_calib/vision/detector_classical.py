@@ -41,7 +41,10 @@ neighboring pixels"), made sea-specific and scale-aware. docs/detector.md has th
    that overlap or touch corner to corner, parts stacked vertically (columns overlapping by half
    the narrower, gap ≤ max(1 px, ``stack_gap``·taller)), side by side (rows overlapping by half, gap ≤
    ``merge_gap_px``, bottoms within ``side_bottom`` of the taller: one waterline), and a part
-   standing on a group's top within its columns (a superstructure over a low-contrast hull); then
+   standing on a group's top within its columns (a superstructure over a low-contrast hull) — each
+   of these but side by side only when the parts' pixels come within ``link_reach`` px, or what
+   lies near both is mostly not sea (``gap_reach``, ``gap_z``, ``gap_share``): a box is not an
+   outline, and a rolled far hull over a near deck has its box touching the near one's; then
    groups side by side on one waterline, by the groups' boxes (a faint hull beside its bridge and a
    sunlit face, which link only as a group). A group whose bottom outline steps by more than
    ``split_step`` of its height and more than 2 rows (from one column to the next, or over up to
@@ -149,6 +152,11 @@ class ClassicalSettings:
     merge_gap_px: float = 2.0  # side-by-side parts merge across at most this gap …
     side_bottom: float = 0.15  # … when their bottoms differ by at most this share of the taller part
     stack_gap: float = 0.0  # parts stacked in one column range merge across max(1 px, this × the taller's height)
+    link_reach: int = 2  # parts whose boxes overlap, stack or touch link only if their pixels come within
+    # this many work px (Chebyshev; 0: the boxes alone decide) …
+    gap_reach: int = 6  # … or if, of the pixels within this many work px of both, …
+    gap_z: float = 3.0  # … at least ``gap_share`` are not sea: |wide-window z| ≥ this (a pale
+    gap_share: float = 0.3  # superstructure the residual did not keep, between a funnel and its hull)
     split_step: float = 0.15  # cut a group where its bottom outline steps by more than this share of its height (and 2 rows)
     split_whole_px: int = 4  # … also into pieces narrower than its share (≥ this many columns) where no
     # part crosses the step: two vessels whose parts only touch (0: off)
@@ -509,7 +517,8 @@ class ClassicalDetector:
         for k in cand:
             x, y, bwid, bh, _ = stats[k]
             blobs.append(_Blob(int(y), int(y + bh - 1), int(x), int(x + bwid - 1), [int(k)], dark=bool(k < n_d)))
-        blobs = _merge(blobs, s.merge_gap_px, s.side_bottom, s.stack_gap)
+        blobs = _merge(blobs, s.merge_gap_px, s.side_bottom, s.stack_gap,
+                       near=_Nearness(lab, zw, s.link_reach, s.gap_reach, s.gap_z, s.gap_share) if s.link_reach > 0 else None)
         lut = np.zeros(n_d + n_b, np.int64)
         for i, bl in enumerate(blobs):
             lut[bl.labels] = i + 1
@@ -1074,7 +1083,8 @@ def _pieces_of_parts(piece: np.ndarray, part: np.ndarray, level: np.ndarray, thr
     return np.where(move, main[part], piece)
 
 
-def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf, stack_gap: float = 0.0) -> list[_Blob]:
+def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf, stack_gap: float = 0.0,
+           near: "_Nearness | None" = None) -> list[_Blob]:
     """Single-linkage merge of blob parts. First pair by pair on the parts' own boxes (so that a
     merged box does not swallow a vessel behind it): boxes that overlap, parts stacked vertically
     (superstructure on hull: columns overlapping by half the narrower, vertical gap ≤
@@ -1082,7 +1092,9 @@ def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf, stack_ga
     deck lies), side by side (``_side_by_side``), or touching corner to corner. Then a
     group standing on another's top within its columns joins it (a superstructure over a hull
     too faint to show). Last, groups side by side on one waterline by the groups' boxes (only
-    that rule: its equal bottoms keep a vessel behind out)."""
+    that rule: its equal bottoms keep a vessel behind out). With ``near``, the links by
+    overlapping, stacked, touching or standing boxes also need the parts themselves to be near
+    (``_Nearness``): a box is not an outline."""
     n = len(blobs)
     parent = list(range(n))
 
@@ -1103,7 +1115,12 @@ def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf, stack_ga
             -ov_d <= np.maximum(1.0, stack_gap * np.maximum(hh[:, None], hh[None])))
         side = _side_by_side(blobs, gap, side_bottom)
         touching = (-ov_u <= 1) & (-ov_d <= 1)  # corner to corner
-        link = np.triu(crossing | stacked | side | touching, 1)
+        boxed = np.triu(crossing | stacked | touching, 1)
+        if near is not None and boxed.any():
+            # the rolled hull of a far vessel over a near one's deck has its box touching the near
+            # box while sea lies between them in every column (fullhd seed 35)
+            boxed[boxed] = [near(blobs[i], blobs[j]) for i, j in zip(*np.nonzero(boxed))]
+        link = boxed | np.triu(side, 1)
         for i, j in zip(*np.nonzero(link)):
             ri, rj = find(int(i)), find(int(j))
             if ri != rj:
@@ -1123,6 +1140,8 @@ def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf, stack_ga
                 if ra == rb or find(ra) == find(rb):
                     continue
                 if B[2] >= A[2] and B[3] <= A[3] and B[1] < A[0] and A[0] - B[1] - 1 <= 1 and (B[3] - B[2]) < (A[3] - A[2]):
+                    if near is not None and not near(_group_blob(blobs, find, ra, A), _group_blob(blobs, find, rb, B)):
+                        continue
                     parent[find(rb)] = find(ra)
                     changed = True
         if not changed:
@@ -1144,6 +1163,47 @@ def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf, stack_ga
                 parent[rj] = ri
         out = _grouped(out, [find(i) for i in range(len(out))])
     return out
+
+
+@dataclass(frozen=True)
+class _Nearness:
+    """Whether two blobs (sets of labels in ``lab``, work px) are near enough to be one vessel's
+    parts: a pixel of one within ``reach`` px (Chebyshev) of a pixel of the other — or, apart,
+    what lies within ``gap_reach`` px of both (neither's pixels) is mostly not sea: ≥ ``share`` of
+    it with |``zw``| ≥ ``z``, the wide-window residual, in which a pale superstructure that the
+    local background absorbed still stands out. A blob with no pixel left in ``lab`` (a light
+    wholly inside a dark hull's closing) is near."""
+    lab: np.ndarray
+    zw: np.ndarray
+    reach: int = 2
+    gap_reach: int = 6
+    z: float = 3.0
+    share: float = 0.3
+
+    def __call__(self, a: _Blob, b: _Blob) -> bool:
+        lab = self.lab
+        # a pixel within gap_reach of both lies in the boxes' intersection grown by gap_reach;
+        # the pixels it is near, in that grown by as much again
+        g = 2 * max(self.reach, self.gap_reach)
+        r0, r1 = max(max(a.d0, b.d0) - g, 0), min(min(a.d1, b.d1) + g, lab.shape[0] - 1)
+        c0, c1 = max(max(a.u0, b.u0) - g, 0), min(min(a.u1, b.u1) + g, lab.shape[1] - 1)
+        if r0 > r1 or c0 > c1:
+            return False
+        win = lab[r0:r1 + 1, c0:c1 + 1]
+        ma, mb = np.isin(win, a.labels), np.isin(win, b.labels)
+        if not ma.any() or not mb.any():
+            return not (np.isin(lab[a.d0:a.d1 + 1, a.u0:a.u1 + 1], a.labels).any()
+                        and np.isin(lab[b.d0:b.d1 + 1, b.u0:b.u1 + 1], b.labels).any())
+        grow = lambda m, n: cv2.dilate(m.astype(np.uint8), np.ones((2 * n + 1, 2 * n + 1), np.uint8)).astype(bool)
+        if (grow(ma, self.reach) & mb).any():
+            return True
+        zone = grow(ma, self.gap_reach) & grow(mb, self.gap_reach) & ~ma & ~mb
+        return bool(zone.any() and np.mean(np.abs(self.zw[r0:r1 + 1, c0:c1 + 1][zone]) >= self.z) >= self.share)
+
+
+def _group_blob(blobs: list[_Blob], find, root: int, box) -> _Blob:
+    """The group with root ``root`` as one blob: its box ``box`` = (d0, d1, u0, u1), its parts' labels."""
+    return _Blob(box[0], box[1], box[2], box[3], [l for i, b in enumerate(blobs) if find(i) == root for l in b.labels])
 
 
 def _side_by_side(blobs: list[_Blob], gap: float, side_bottom: float) -> np.ndarray:
