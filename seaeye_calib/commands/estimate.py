@@ -75,7 +75,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-tracking", action="store_true",
                    help="no frame-to-frame tracks (no track* keys; TTM numbers are per frame)")
     p.add_argument("--start-time", type=checked_by(parse_iso_utc), metavar="ISO", help="UTC time of a video's first frame, e.g. 2020-06-01T10:00:00Z")
-    p.add_argument("--fps", type=number_above(0.0), help="video frame rate when the container has none")
+    p.add_argument("--fps", type=number_above(0.0),
+                   help="video frame rate (frames/s), used instead of the container's; needed when it has none")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
