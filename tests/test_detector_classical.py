@@ -689,6 +689,13 @@ def test_a_rolled_far_hull_over_a_near_deck_with_sea_between_is_its_own_vessel(s
     assert abs(nx0 - 279.5) <= 1 and abs(nx1 - 380.5) <= 1 and abs(ny0 - 182.5) <= 1
 
 
+@pytest.mark.parametrize("name,value", [("link_reach", 1.5), ("gap_reach", float("inf")), ("peak_radius", -1)])
+def test_pixel_count_settings_are_whole_numbers(name, value):
+    with pytest.raises(ValueError, match=name):
+        ClassicalSettings(**{name: value})
+    assert getattr(ClassicalSettings(**{name: 0}), name) == 0   # 0: off (link_reach) or the least
+
+
 def test_parts_apart_link_only_through_what_is_not_sea():
     """``_merge`` with ``_Nearness``: boxes that touch link only if their pixels come within
     ``link_reach`` px, or if what lies near both is mostly not sea in the wide residual (|z| ≥ 3

@@ -194,6 +194,10 @@ class ClassicalSettings:
             x = getattr(self, name)
             if x != int(x) or x < 1 or math.isinf(x):
                 raise ValueError(f"{name} must be a whole number ≥ 1, got {x!r}")
+        for name in ("n_mean_dark", "peak_radius", "link_reach", "gap_reach", "split_whole_px"):  # pixel counts, 0 allowed
+            x = getattr(self, name)
+            if math.isinf(x) or x != int(x):
+                raise ValueError(f"{name} must be a whole number ≥ 0, got {x!r}")
         for name in ("bg_blocks", "noise_blocks", "noise_rows"):  # centred running windows
             if getattr(self, name) % 2 == 0:
                 raise ValueError(f"{name} must be odd (a window centred on its block), got {getattr(self, name)!r}")
@@ -219,12 +223,13 @@ def _horizon_rows(scene: FrameScene | None, w: int) -> np.ndarray | None:
 def _fine_settings(s: ClassicalSettings, w: int, f: int) -> ClassicalSettings:
     """The fine far strip's settings for a frame ``w`` px wide whose band is downscaled by ``f``: the
     strip's rows, downscale ⌈f/2⌉, the work-pixel lengths that stand for scene sizes (merge gap,
-    peak radius) scaled to it, its own smoothing, no strip of its own. Per run, not per frame."""
+    peak radius, link and gap reach) scaled to it, its own smoothing, no strip of its own. Per run, not per frame."""
     ff = math.ceil(f / 2)
     k = f / ff
     return dataclasses.replace(s, max_work_width=math.ceil(w / ff), min_range_m=s.fine_strip_m,
                                above_frac=s.fine_above_frac, fine_strip_m=0.0, smooth_px=s.fine_smooth_px,
-                               merge_gap_px=s.merge_gap_px * k, peak_radius=int(round(s.peak_radius * k)))
+                               merge_gap_px=s.merge_gap_px * k, peak_radius=int(round(s.peak_radius * k)),
+                               link_reach=int(round(s.link_reach * k)), gap_reach=int(round(s.gap_reach * k)))
 
 
 def _fill_nan(hv: np.ndarray) -> np.ndarray:
