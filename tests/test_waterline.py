@@ -285,5 +285,6 @@ def test_batch_equals_one_by_one(sim_base):
             elif not w1.found and not wb.found:
                 assert (w1.u, w1.v) == (wb.u, wb.v)
     assert n >= 20 and same >= 0.95 * n, (same, n)
+    print(f"batch vs one by one: {same} of {n} the same method, |dv| median {np.median(dv):.1e} px, max {np.max(dv):.1e} px")
     assert np.median(dv) < 1e-4 and np.max(dv) < 0.01, (np.median(dv), np.max(dv))
     assert refine_waterlines(img, []) == []

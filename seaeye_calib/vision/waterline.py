@@ -203,7 +203,8 @@ def refine_waterlines(image: np.ndarray, boxes, *, horizon_v: np.ndarray | None 
     (rows beyond a box's own region repeat its last one and are masked out) and every step of the
     module docstring is done for all boxes at once; the edge models are fitted in one
     ``horizon_fine.fit_edges`` call. A box's result depends only on its own pixels (the padding
-    is masked; only the order of floating-point sums can differ from a batch of one, ~1e-7).
+    is masked; only the order of floating-point sums differs from a batch of one: on 8 simulated
+    frames' 185 boxes a median 2e-6 px, at most 1.2e-4 px, ``test_batch_equals_one_by_one``).
     """
     st = settings or WaterlineSettings()
     img = np.asarray(image)
