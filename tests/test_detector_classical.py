@@ -709,7 +709,7 @@ def test_parts_apart_link_only_through_what_is_not_sea():
     lab[8:30, 60:70] = 2           # … with a raised stern whose top (row 8) touches the strip's box
     blobs = lambda top=7: [_Blob(5, top, 20, 39, [1]), _Blob(8, 29, 0, 69, [2])]
     zw = np.zeros(lab.shape)
-    near = lambda: _Nearness(lab, zw, st.link_reach, st.gap_reach, st.gap_z, st.gap_share)
+    near = lambda: _Nearness(lab, zw, st)
     n = lambda top=7, **kw: len(_merge(blobs(top), st.merge_gap_px, st.side_bottom, st.stack_gap, **kw))
     assert n() == 1                                  # boxes touching: one vessel by the box rule
     assert n(near=near()) == 2                       # 6 rows of sea between the pixels: two

@@ -94,11 +94,11 @@ def write_range_rings_png(path, cf: CameraFile, products: Products, frame: np.nd
         # a label overlapping a nearer ring's is left out (near the horizon the far rings crowd
         # into a few rows, and their labels overlapped): placed once to measure, then for good
         label = lambda r: f"{r / 1000:g} km"
+        level_of = {label(r): r for r in levels}   # (clabel's texts do not say their level)
         trial = ax.clabel(cs, fmt=label, fontsize=9, inline=False)
         fig.canvas.draw()
         renderer = fig.canvas.get_renderer()
-        boxes = sorted(((float(t.get_text().split()[0]) * 1000, t.get_window_extent(renderer)) for t in trial),
-                       key=lambda x: x[0])
+        boxes = sorted(((level_of[t.get_text()], t.get_window_extent(renderer)) for t in trial), key=lambda x: x[0])
         for t in trial:
             t.remove()
         shown, taken = [], []

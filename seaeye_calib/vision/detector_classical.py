@@ -523,7 +523,7 @@ class ClassicalDetector:
             x, y, bwid, bh, _ = stats[k]
             blobs.append(_Blob(int(y), int(y + bh - 1), int(x), int(x + bwid - 1), [int(k)], dark=bool(k < n_d)))
         blobs = _merge(blobs, s.merge_gap_px, s.side_bottom, s.stack_gap,
-                       near=_Nearness(lab, zw, s.link_reach, s.gap_reach, s.gap_z, s.gap_share) if s.link_reach > 0 else None)
+                       near=_Nearness(lab, zw, s) if s.link_reach > 0 else None)
         lut = np.zeros(n_d + n_b, np.int64)
         for i, bl in enumerate(blobs):
             lut[bl.labels] = i + 1
@@ -1133,20 +1133,15 @@ def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf, stack_ga
     # second pass: a part standing on a group (its columns inside the group's, touching its top) is
     # that group's superstructure, even when the hull below it has too little contrast to show
     for _ in range(2):
-        gb = {}
-        for i, b in enumerate(blobs):
-            r = find(i)
-            g = gb.get(r)
-            gb[r] = (b.d0, b.d1, b.u0, b.u1) if g is None else (min(g[0], b.d0), max(g[1], b.d1), min(g[2], b.u0),
-                                                                max(g[3], b.u1))
+        roots = [find(i) for i in range(n)]
+        gb = dict(zip(dict.fromkeys(roots), _grouped(blobs, roots)))   # root → its group (box, labels)
         changed = False
         for ra, A in gb.items():
             for rb, B in gb.items():
                 if ra == rb or find(ra) == find(rb):
                     continue
-                if B[2] >= A[2] and B[3] <= A[3] and B[1] < A[0] and A[0] - B[1] - 1 <= 1 and (B[3] - B[2]) < (A[3] - A[2]):
-                    if near is not None and not near(_group_blob(blobs, find, ra, A), _group_blob(blobs, find, rb, B)):
-                        continue
+                if (B.u0 >= A.u0 and B.u1 <= A.u1 and B.d1 < A.d0 and A.d0 - B.d1 - 1 <= 1 and B.u1 - B.u0 < A.u1 - A.u0
+                        and (near is None or near(A, B))):
                     parent[find(rb)] = find(ra)
                     changed = True
         if not changed:
@@ -1173,23 +1168,20 @@ def _merge(blobs: list[_Blob], gap: float, side_bottom: float = np.inf, stack_ga
 @dataclass(frozen=True)
 class _Nearness:
     """Whether two blobs (sets of labels in ``lab``, work px) are near enough to be one vessel's
-    parts: a pixel of one within ``reach`` px (Chebyshev) of a pixel of the other — or, apart,
-    what lies within ``gap_reach`` px of both (neither's pixels) is mostly not sea: ≥ ``share`` of
-    it with |``zw``| ≥ ``z``, the wide-window residual, in which a pale superstructure that the
-    local background absorbed still stands out. A blob with no pixel left in ``lab`` (a light
-    wholly inside a dark hull's closing) is near."""
+    parts (``ClassicalSettings`` ``s``): a pixel of one within ``link_reach`` px (Chebyshev) of a
+    pixel of the other — or, apart, what lies within ``gap_reach`` px of both (neither's pixels) is
+    mostly not sea: ≥ ``gap_share`` of it with |``zw``| ≥ ``gap_z``, the wide-window residual, in
+    which a pale superstructure that the local background absorbed still stands out. A blob with no
+    pixel left in ``lab`` (a light wholly inside a dark hull's closing) is near."""
     lab: np.ndarray
     zw: np.ndarray
-    reach: int = 2
-    gap_reach: int = 6
-    z: float = 3.0
-    share: float = 0.3
+    s: ClassicalSettings
 
     def __call__(self, a: _Blob, b: _Blob) -> bool:
-        lab = self.lab
+        lab, reach, gap = self.lab, self.s.link_reach, self.s.gap_reach
         # a pixel within gap_reach of both lies in the boxes' intersection grown by gap_reach;
         # the pixels it is near, in that grown by as much again
-        g = 2 * max(self.reach, self.gap_reach)
+        g = 2 * max(reach, gap)
         r0, r1 = max(max(a.d0, b.d0) - g, 0), min(min(a.d1, b.d1) + g, lab.shape[0] - 1)
         c0, c1 = max(max(a.u0, b.u0) - g, 0), min(min(a.u1, b.u1) + g, lab.shape[1] - 1)
         if r0 > r1 or c0 > c1:
@@ -1199,16 +1191,11 @@ class _Nearness:
         if not ma.any() or not mb.any():
             return not (np.isin(lab[a.d0:a.d1 + 1, a.u0:a.u1 + 1], a.labels).any()
                         and np.isin(lab[b.d0:b.d1 + 1, b.u0:b.u1 + 1], b.labels).any())
-        grow = lambda m, n: cv2.dilate(m.astype(np.uint8), np.ones((2 * n + 1, 2 * n + 1), np.uint8)).astype(bool)
-        if (grow(ma, self.reach) & mb).any():
+        grow = lambda m, k: cv2.dilate(m.astype(np.uint8), np.ones((2 * k + 1, 2 * k + 1), np.uint8)).astype(bool)
+        if (grow(ma, reach) & mb).any():
             return True
-        zone = grow(ma, self.gap_reach) & grow(mb, self.gap_reach) & ~ma & ~mb
-        return bool(zone.any() and np.mean(np.abs(self.zw[r0:r1 + 1, c0:c1 + 1][zone]) >= self.z) >= self.share)
-
-
-def _group_blob(blobs: list[_Blob], find, root: int, box) -> _Blob:
-    """The group with root ``root`` as one blob: its box ``box`` = (d0, d1, u0, u1), its parts' labels."""
-    return _Blob(box[0], box[1], box[2], box[3], [l for i, b in enumerate(blobs) if find(i) == root for l in b.labels])
+        zone = grow(ma, gap) & grow(mb, gap) & ~ma & ~mb
+        return bool(zone.any() and np.mean(np.abs(self.zw[r0:r1 + 1, c0:c1 + 1][zone]) >= self.s.gap_z) >= self.s.gap_share)
 
 
 def _side_by_side(blobs: list[_Blob], gap: float, side_bottom: float) -> np.ndarray:
