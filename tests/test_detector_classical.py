@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -689,7 +690,7 @@ def test_a_rolled_far_hull_over_a_near_deck_with_sea_between_is_its_own_vessel(s
     assert abs(nx0 - 279.5) <= 1 and abs(nx1 - 380.5) <= 1 and abs(ny0 - 182.5) <= 1
 
 
-@pytest.mark.parametrize("name,value", [("link_reach", 1.5), ("gap_reach", float("inf")), ("peak_radius", -1)])
+@pytest.mark.parametrize("name,value", [("link_reach", 1.5), ("gap_reach", float("inf")), ("split_whole_px", 2.5)])
 def test_pixel_count_settings_are_whole_numbers(name, value):
     with pytest.raises(ValueError, match=name):
         ClassicalSettings(**{name: value})
@@ -751,6 +752,20 @@ _MERGED_CARGO = pytest.mark.xfail(strict=False, reason=(
 # sea and weather (a scenario's all but its fleet come from the seed), so thesis-sd takes 26 for it;
 # thesis-sd 27, 28 and fullhd 26, 27 were drawn after session 8's rules
 _FRESH_SEEDS = (14, 15, 16, 17, *range(18, 29))
+
+
+def _seeds(text: str) -> tuple[int, ...]:
+    """"35-40,47" → (35, …, 40, 47)."""
+    out = []
+    for part in filter(None, (x.strip() for x in text.split(","))):
+        a, _, b = part.partition("-")
+        out += range(int(a), int(b or a) + 1)
+    return tuple(out)
+
+
+# more fresh seeds, both presets, for a measurement (the sets drawn after session 19: 35–40, 41–46
+# and 47–52): SEAEYE_DETECTOR_SEEDS=41-52 pytest -m slow … -k "acceptance and extra"
+_EXTRA_SEEDS = _seeds(os.environ.get("SEAEYE_DETECTOR_SEEDS", ""))
 _POOLED: dict = {}   # (preset, frames, seed) → (score_dataset's result, fresh?), over the sets run so far
 # fresh sets that meet the goal (measured 2026-12-22, session 9: thesis-sd 24 met it, 90.3 % / 0.9 %;
 # thesis-sd 26 no longer does, 95.2 % / 5.3 %, one false detection more; session 11's mirrored
@@ -767,13 +782,14 @@ _POOLS = (("all sets", lambda p, s, fresh: True), ("fresh sets", lambda p, s, fr
           ("tuning sets", lambda p, s, fresh: not fresh),
           ("fresh sets held out in session 8 (seeds 22-25)", lambda p, s, fresh: fresh and 22 <= s <= 25),
           ("fresh sets drawn after session 8's rules", lambda p, s, fresh: fresh and (
-              (p, s) in {("fullhd", 26), ("thesis-sd", 27), ("fullhd", 27), ("thesis-sd", 28)})))
+              (p, s) in {("fullhd", 26), ("thesis-sd", 27), ("fullhd", 27), ("thesis-sd", 28)})),
+          ("sets of SEAEYE_DETECTOR_SEEDS", lambda p, s, fresh: s in _EXTRA_SEEDS))
 
 
-def _fresh(preset, seed):
+def _fresh(preset, seed, kind="fresh"):
     frames = 24 if preset == "thesis-sd" else 16
     marks = () if (preset, seed) in _FRESH_MET else (_FRESH,)
-    return pytest.param(preset, frames, seed, 14, marks=marks, id=f"{preset}-{seed}-fresh")
+    return pytest.param(preset, frames, seed, 14, marks=marks, id=f"{preset}-{seed}-{kind}")
 
 
 @pytest.mark.slow
@@ -786,16 +802,18 @@ def _fresh(preset, seed):
     # seeds never used in tuning, 14 targets: 14, 15 measured after session 6's change, 16, 17
     # drawn in session 7, 18–25 in session 8 (18–21 looked at for its changes, 22–25 held out)
     *(_fresh(p, s) for s in _FRESH_SEEDS for p in ("thesis-sd", "fullhd")
-      if (p, s) not in {("thesis-sd", 21), ("fullhd", 28)})])
+      if (p, s) not in {("thesis-sd", 21), ("fullhd", 28)}),
+    *(_fresh(p, s, "extra") for s in _EXTRA_SEEDS if s not in _FRESH_SEEDS for p in ("thesis-sd", "fullhd"))])
 def test_acceptance_recall_and_false_detections(sim_base, preset, frames, seed, targets):
     ds = cached_dataset(sim_base, preset, frames, seed, **({} if targets is None else {"targets": targets}))
     r = score_dataset(ds)
-    msg = _fmt(f"{preset} seed {seed} ({frames} frames{', fresh' if targets == 14 and seed in _FRESH_SEEDS else ''})", r)
+    fresh = targets == 14 and (seed in _FRESH_SEEDS or seed in _EXTRA_SEEDS)
+    msg = _fmt(f"{preset} seed {seed} ({frames} frames{', fresh' if fresh else ''})", r)
     print("\n" + msg)
     # the pooled figures docs/detector.md quotes: printed after each set, over the sets run so far
     # (all of them, the fresh and the tuning ones apart, after the last)
     # (thesis-sd seed 21 is a tuning set with 30 frames and 12 targets and a fresh one with 24 and 14)
-    _POOLED[(preset, frames, seed)] = (r, targets == 14 and seed in _FRESH_SEEDS)
+    _POOLED[(preset, frames, seed)] = (r, fresh)
     for name, keep in _POOLS:
         rs = [v for (p, fr, sd), (v, fresh) in _POOLED.items() if keep(p, sd, fresh)]
         if rs:
